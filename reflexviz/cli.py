@@ -1,0 +1,80 @@
+"""The ``reflexviz`` command: one verb per job."""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+
+@dataclass
+class Table1:
+    """Reproduce the paper's Table I: PGD vs CFGD convergence on random shapes."""
+
+    trials: int = 100
+    """Random shapes (and start points) per shape kind."""
+    seed: int = 0
+    json: bool = False
+    """Print one JSON object instead of the table."""
+    out: Path = Path("out/table1")
+    """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
+    figures: bool = True
+    literal: bool = False
+    """Also run eq. 11 read literally (n₁ inside φ₂), to show that it does not reproduce Table I."""
+
+    def run(self) -> int:
+        from reflexviz.studies.table1 import convergence_table, format_table
+
+        if self.trials < 1:
+            raise SystemExit("--trials must be at least 1")
+        methods = ("pgd", "cfgd", "cfgd_literal") if self.literal else ("pgd", "cfgd")
+        result = convergence_table(self.trials, self.seed, methods=methods)
+        if self.figures:
+            from reflexviz.studies.table1_figures import failures_figure, paths_figure
+
+            self.out.mkdir(parents=True, exist_ok=True)
+            result["figures"] = [
+                str(paths_figure(self.out / "paths.png", self.seed)),
+                str(failures_figure(self.out / "cfgd_failures.png", self.seed)),
+            ]
+        if self.json:
+            print(json.dumps(result))
+        else:
+            print(format_table(result))
+            for f in result.get("figures", []):
+                print(f"wrote {f}")
+        return 0
+
+
+@dataclass
+class Bench:
+    """Print timing figures (median and p99) for the project's speed targets."""
+
+    json: bool = False
+    """Print one JSON object of figures instead of a table."""
+    only: Annotated[list[str], tyro.conf.arg(help="Run only these rows (by name).")] = field(default_factory=list)
+
+    def run(self) -> int:
+        from reflexviz.bench import run_bench
+
+        return run_bench(self.only, as_json=self.json)
+
+
+VERBS = {
+    "table1": Table1,
+    "bench": Bench,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    verb = tyro.extras.subcommand_cli_from_dict(VERBS, args=args, prog="reflexviz")
+    return verb.run()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

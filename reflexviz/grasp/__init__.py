@@ -1,0 +1,37 @@
+"""The paper's grasp maths: stability angles, velocity fields and the mode machine.
+
+Pure numpy, no I/O. Arrays of contacts ``c`` and unit normals ``n`` have shape
+(..., m, 3): m fingertips, any leading batch dimensions.
+"""
+
+from reflexviz.grasp.adjustment import cfgd_velocities, pgd_velocities, with_normal_bias
+from reflexviz.grasp.closing import closing_velocities
+from reflexviz.grasp.modes import GraspMode, ReflexState, next_mode
+from reflexviz.grasp.orientation import orientation_velocities, sensing_angle_gradients, sensing_angles
+from reflexviz.grasp.stability import (
+    ANTIPODAL,
+    AntipodalStability,
+    StabilityFunction,
+    stability_angles,
+    stability_gradients,
+    stability_value,
+)
+
+__all__ = [
+    "ANTIPODAL",
+    "AntipodalStability",
+    "GraspMode",
+    "ReflexState",
+    "StabilityFunction",
+    "cfgd_velocities",
+    "closing_velocities",
+    "next_mode",
+    "orientation_velocities",
+    "pgd_velocities",
+    "sensing_angle_gradients",
+    "sensing_angles",
+    "stability_angles",
+    "stability_gradients",
+    "stability_value",
+    "with_normal_bias",
+]

@@ -1,0 +1,56 @@
+"""Grasp-adjustment velocity fields: PGD (eq. 4), CFGD (eq. 11) and the normal bias (eq. 14).
+
+Every field lies in the contact tangent planes: ẋ_i · n_i = 0. The gradients have
+norm 1/‖c_j − c_i‖, so V_a has units of m²/(s·rad): at a grasp width w the
+tangential speed is at most V_a / w.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reflexviz.grasp._checks import contacts_and_normals, finite_scalar
+from reflexviz.grasp.geometry import tangent_projection
+from reflexviz.grasp.stability import ANTIPODAL, StabilityFunction
+
+
+def pgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """Projected gradient descent, eq. 4: ẋ_i = −V_a (I − n_i n_iᵀ) ∇_{c_i} f."""
+    c_, n_ = contacts_and_normals(c, n)
+    g = function.angle_gradients(c_, n_)  # (..., j, i, 3)
+    return -finite_scalar("speed", speed) * tangent_projection(np.sum(g, axis=-3), n_)
+
+
+def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """Cross-finger gradient descent, eq. 11: each finger descends the *other* finger's angle,
+
+        ẋ₁ = −V_a (I − n₁n₁ᵀ) ∇_{c₁} φ₂(c₁, c₂, n₂),
+        ẋ₂ = −V_a (I − n₂n₂ᵀ) ∇_{c₂} φ₁(c₁, c₂, n₁).
+
+    The printed eq. 11 writes φ₂(c₁, c₂, n₁) and φ₁(c₁, c₂, n₂); but φ_j is a function
+    of n_j (eq. 10), and taken literally the printed form is gradient *ascent* of
+    each finger's own angle (∠(n₁, c₁ − c₂) = π − φ₁). ``reflexviz table1`` runs
+    both: this reading reproduces Table I (CFGD ≈ 100 %), the literal one does not
+    (see ``reflexviz.studies.table1.cfgd_literal_velocities``). For m > 2 fingers
+    finger i descends the sum of all the other fingers' angles.
+    """
+    c_, n_ = contacts_and_normals(c, n)
+    g = function.angle_gradients(c_, n_)
+    m = c_.shape[-2]
+    own = g[..., np.arange(m), np.arange(m), :]  # ∇_{c_i} φ_i
+    cross = np.sum(g, axis=-3) - own  # Σ_{j≠i} ∇_{c_i} φ_j
+    return -finite_scalar("speed", speed) * tangent_projection(cross, n_)
+
+
+def with_normal_bias(v: object, n: object, normal_speed: float) -> np.ndarray:
+    """Sticky-skin correction of Sec. IV-D, eq. 14: ẋ_i ↦ ẋ_i − V_n n_i.
+
+    n_i is the fingertip's outward normal (toward the object), so V_n > 0 eases each
+    tip back off the object, relieving the friction that tangential sliding drags
+    along; V_n < 0 presses in.
+    """
+    n_ = np.asarray(n, dtype=float)
+    v_ = np.asarray(v, dtype=float)
+    if v_.shape != n_.shape:
+        raise ValueError(f"velocities {v_.shape} and normals {n_.shape} must have the same shape")
+    return v_ - finite_scalar("normal_speed", normal_speed) * n_

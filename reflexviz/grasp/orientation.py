@@ -1,0 +1,68 @@
+"""Keeping the contact inside the fingertip's valid sensing area (eq. 5).
+
+θ_i = ∠(x_{i,r} − x_i, c_i − x_i), where x_i is the fingertip centre and
+x_{i,r} − x_i = R_i a_i for the reference direction a_i fixed in the tip frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from reflexviz.grasp._checks import as_points, finite_scalar
+from reflexviz.grasp.geometry import angle
+
+
+def _rotations(R: object, m: int) -> np.ndarray:
+    R_ = np.asarray(R, dtype=float)
+    if R_.shape[-3:] != (m, 3, 3):
+        raise ValueError(f"fingertip rotations R must have shape (..., {m}, 3, 3), got {R_.shape}")
+    if not np.all(np.isfinite(R_)):
+        raise ValueError("fingertip rotations R contain NaN or infinite values")
+    return R_
+
+
+def _reference_world(x: object, R: object, c: object, ref_dir: object) -> tuple[np.ndarray, np.ndarray]:
+    x_ = as_points("fingertip positions x", x)
+    c_ = as_points("contacts c", c, x_.shape[-2])
+    R_ = _rotations(R, x_.shape[-2])
+    a = np.broadcast_to(np.asarray(ref_dir, dtype=float), x_.shape)
+    if not np.all(np.linalg.norm(a, axis=-1) > 1e-12):
+        raise ValueError("reference direction must be non-zero")
+    a_world = np.einsum("...ij,...j->...i", R_, a)
+    return a_world / np.linalg.norm(a_world, axis=-1, keepdims=True), c_ - x_
+
+
+def sensing_angles(x: object, R: object, c: object, ref_dir: object) -> np.ndarray:
+    """θ_i between the reference direction R_i a_i and the contact direction c_i − x_i."""
+    a, b = _reference_world(x, R, c, ref_dir)
+    return angle(a, b)
+
+
+def sensing_angle_gradients(x: object, R: object, c: object, ref_dir: object) -> np.ndarray:
+    """∇_ω θ_i: the derivative of θ_i under a world-frame rotation R_i ↦ exp([ω]) R_i.
+
+    With â = R_i a_i/‖a_i‖ and b̂ the unit contact direction, ∇_ω θ = −(â × b̂)/sin θ,
+    a unit vector. This equals 2 [skew(∂θ/∂R_i R_iᵀ)]_vec, the paper's eq. 5 operator,
+    the factor 2 being the Frobenius metric on skew matrices. At θ = π the
+    direction is any axis perpendicular to â; a fixed one is chosen.
+    """
+    a, b = _reference_world(x, R, c, ref_dir)
+    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
+    axis = np.cross(a, b)
+    s = np.linalg.norm(axis, axis=-1, keepdims=True)
+    # Fallback axis for θ ∈ {0, π}: perpendicular to â.
+    helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
+    perp = np.cross(a, helper)
+    perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
+    return -np.where(s > 1e-9, axis / np.maximum(s, 1e-12), perp)
+
+
+def orientation_velocities(
+    x: object, R: object, c: object, ref_dir: object, speed: float, delta: float
+) -> np.ndarray:
+    """ω_{i,des} = −W ∇_ω θ_i (eq. 5) where θ_i > δ, else 0; |ω_{i,des}| = W where active."""
+    w = finite_scalar("speed", speed)
+    d = finite_scalar("delta", delta)
+    theta = sensing_angles(x, R, c, ref_dir)
+    grad = sensing_angle_gradients(x, R, c, ref_dir)
+    return np.where((theta > d)[..., None], -w * grad, 0.0)

@@ -1,0 +1,84 @@
+"""Grasp stability functions f(c₁…c_m, n₁…n_m) (eq. 1) and their per-finger terms.
+
+A stability function is a sum of per-finger angles φ_j; the velocity fields need
+those angles and the gradients ∇_{c_i} φ_j, so that is the interface.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from reflexviz.grasp._checks import contacts_and_normals
+from reflexviz.grasp.geometry import angle, angle_gradient_b
+
+COINCIDENT = 1e-9
+"""Contacts closer than this (m) give no direction: each angle is then π/2."""
+
+
+class StabilityFunction(Protocol):
+    """f = Σ_j φ_j(c, n); lower is more stable, 0 is ideal.
+
+    Its methods take arrays already validated by the public functions below.
+    """
+
+    def angles(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """φ_j for each finger j: shape (..., m)."""
+        ...
+
+    def angle_gradients(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+        """G[..., j, i, :] = ∇_{c_i} φ_j with the normals held fixed: shape (..., m, m, 3)."""
+        ...
+
+
+def _others_direction(c: np.ndarray) -> np.ndarray:
+    """d_j = (mean of the other contacts) − c_j; for two fingers d₁ = c₂ − c₁, d₂ = c₁ − c₂."""
+    m = c.shape[-2]
+    others = (np.sum(c, axis=-2, keepdims=True) - c) / (m - 1)
+    return others - c
+
+
+class AntipodalStability:
+    """The antipodal stability function of eq. 10: f = φ₁ + φ₂ with
+    φ₁ = ∠(n₁, c₂ − c₁) and φ₂ = ∠(n₂, c₁ − c₂).
+
+    The normals n_i are the fingertips' outward surface normals at the contacts,
+    so at an antipodal grasp each points along the chord toward the other contact
+    and f = 0. For m > 2 fingers φ_j is the angle between n_j and the direction to
+    the centroid of the other contacts, which is eq. 10 exactly when m = 2.
+    Coincident contacts have no direction and count as φ = π/2 each (unstable).
+    """
+
+    def angles(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+        d = _others_direction(c)
+        phi = angle(n, d)
+        return np.where(np.linalg.norm(d, axis=-1) > COINCIDENT, phi, np.pi / 2)
+
+    def angle_gradients(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+        m = c.shape[-2]
+        d = _others_direction(c)
+        g = angle_gradient_b(n, d)  # ∂φ_j/∂d_j, (..., m, 3)
+        g = np.where(np.linalg.norm(d, axis=-1, keepdims=True) > COINCIDENT, g, 0.0)
+        # d_j = (Σ_{k≠j} c_k)/(m−1) − c_j, so ∂d_j/∂c_i = −I if i = j else I/(m−1).
+        weight = np.full((m, m), 1.0 / (m - 1))
+        np.fill_diagonal(weight, -1.0)
+        return weight[..., :, :, None] * g[..., :, None, :]
+
+
+ANTIPODAL = AntipodalStability()
+
+
+def stability_angles(c: object, n: object, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """φ_j for each fingertip (eq. 10 for two fingers); c and n of shape (..., m, 3)."""
+    return function.angles(*contacts_and_normals(c, n))
+
+
+def stability_value(c: object, n: object, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """f = Σ_j φ_j (eq. 1, eq. 10)."""
+    return np.sum(stability_angles(c, n, function), axis=-1)
+
+
+def stability_gradients(c: object, n: object, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """∇_{c_i} φ_j as G[..., j, i, :] (normals held fixed)."""
+    return function.angle_gradients(*contacts_and_normals(c, n))

@@ -1,0 +1,1 @@
+"""Studies that reproduce the paper's results (Table I, Sec. IV-C)."""

@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+
+from reflexviz.grasp import (
+    cfgd_velocities,
+    closing_velocities,
+    pgd_velocities,
+    stability_gradients,
+    with_normal_bias,
+)
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=float)
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+@pytest.fixture
+def random_grasps():
+    rng = np.random.default_rng(7)
+    return rng.normal(size=(200, 2, 3)), _unit(rng.normal(size=(200, 2, 3)))
+
+
+@pytest.mark.parametrize("field", [pgd_velocities, cfgd_velocities])
+def test_adjustment_lies_in_tangent_planes(field, random_grasps):
+    c, n = random_grasps
+    v = field(c, n, 0.3)
+    np.testing.assert_allclose(np.sum(v * n, axis=-1), 0.0, atol=1e-12)
+    biased = with_normal_bias(v, n, 0.002)
+    np.testing.assert_allclose(np.sum(biased * n, axis=-1), -0.002, atol=1e-12)
+
+
+def test_cfgd_descends_the_other_fingers_angle(random_grasps):
+    c, n = random_grasps
+    g = stability_gradients(c, n)  # g[..., j, i] = ∇_{c_i} φ_j
+    v = cfgd_velocities(c, n, 2.0)
+    for i, j in ((0, 1), (1, 0)):
+        grad = g[:, j, i]
+        expected = -2.0 * (grad - np.sum(grad * n[:, i], axis=-1, keepdims=True) * n[:, i])
+        np.testing.assert_allclose(v[:, i], expected, atol=1e-12)
+
+
+def test_pgd_descends_f(random_grasps):
+    c, n = random_grasps
+    g = stability_gradients(c, n).sum(axis=-3)
+    v = pgd_velocities(c, n, 1.0)
+    # A descent direction: the projected step never increases f to first order.
+    assert np.all(np.sum(v * g, axis=(-1, -2)) <= 1e-12)
+
+
+def test_pgd_cancels_where_the_paper_says_it_is_trapped():
+    # A horizontal chord of a circle below its centre: both inward normals tilt upward,
+    # ∇_{c_i}φ₁ = −∇_{c_i}φ₂ ≠ 0, so PGD stands still while CFGD lifts both fingers.
+    a = np.deg2rad(30)
+    c = np.array([[-np.cos(a), -np.sin(a), 0.0], [np.cos(a), -np.sin(a), 0.0]])
+    n = -c
+    np.testing.assert_allclose(pgd_velocities(c, n, 1.0), 0.0, atol=1e-12)
+    v = cfgd_velocities(c, n, 1.0)
+    assert v[0, 1] > 0.1 and v[1, 1] > 0.1
+
+
+@pytest.mark.parametrize("field", [pgd_velocities, cfgd_velocities])
+def test_zero_at_an_antipodal_grasp(field):
+    c = np.array([[0.0, 0.03, 0.0], [0.0, -0.03, 0.0]])
+    n = np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    np.testing.assert_array_equal(field(c, n, 1.0), 0.0)
+
+
+def test_symmetric_right_angle_case_is_finite():
+    # φ₁ = φ₂ = π/2: CFGD's failure case of Fig. 6; no NaN, and no progress.
+    c = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    n = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    for field in (pgd_velocities, cfgd_velocities):
+        assert np.all(np.isfinite(field(c, n, 1.0)))
+
+
+def test_closing_toward_centroid_then_along_retained_normals():
+    x = np.array([[0.0, 0.05, 0.0], [0.0, -0.05, 0.0]])
+    v = closing_velocities(x, 0.02)
+    np.testing.assert_allclose(v, [[0, -0.02, 0], [0, 0.02, 0]])
+    retained = np.array([[np.nan] * 3, _unit([1.0, -1.0, 0.0])])
+    v = closing_velocities(x, 0.02, retained)
+    np.testing.assert_allclose(v[0], [0, -0.02, 0])
+    np.testing.assert_allclose(v[1], 0.02 * _unit([1.0, -1.0, 0.0]))
+    np.testing.assert_array_equal(closing_velocities(np.zeros((2, 3)), 0.02), 0.0)
+
+
+def test_bad_speed_and_shapes():
+    c = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    n = np.array([[1.0, 0, 0], [0.0, 1, 0]])
+    with pytest.raises(ValueError, match="speed"):
+        cfgd_velocities(c, n, float("nan"))
+    with pytest.raises(ValueError, match="retained_normals"):
+        closing_velocities(c, 0.01, np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="same shape"):
+        with_normal_bias(np.zeros((2, 3)), np.zeros((3, 3)), 0.1)
