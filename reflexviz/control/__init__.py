@@ -1,0 +1,18 @@
+"""The controller and its joint-space QP (eq. 12)."""
+
+from reflexviz.control.limits import CollisionLimit, PositionLimit, Rows, VelocityLimit
+from reflexviz.control.qp import JointVelocityQP, QPResult
+from reflexviz.control.tasks import VelocityTask, centre_task, fingertip_tasks, frame_pose_task
+
+__all__ = [
+    "CollisionLimit",
+    "JointVelocityQP",
+    "PositionLimit",
+    "QPResult",
+    "Rows",
+    "VelocityLimit",
+    "VelocityTask",
+    "centre_task",
+    "fingertip_tasks",
+    "frame_pose_task",
+]

@@ -1,0 +1,60 @@
+"""Constraint families of the joint-space QP (eq. 12), each returning its own rows
+lower ≤ A q̇ ≤ upper with a sparsity pattern fixed at construction."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from reflexviz.robot.collision import Distances
+
+
+@dataclass(frozen=True)
+class Rows:
+    A: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+
+class VelocityLimit:
+    """q̇_min ≤ q̇ ≤ q̇_max."""
+
+    def __init__(self, vmax: np.ndarray):
+        self.vmax = np.asarray(vmax, dtype=float)
+        self.pattern = np.eye(self.vmax.size, dtype=bool)
+
+    def rows(self, scale: float) -> Rows:
+        v = scale * self.vmax
+        return Rows(np.eye(v.size), -v, v)
+
+
+class PositionLimit:
+    """q_min ≤ q + q̇ H ≤ q_max, its bounds clipped into the velocity box so that a
+    configuration already past a limit asks for the fastest allowed return, never an
+    infeasible problem. Unlimited joints (±inf) get ±inf rows."""
+
+    def __init__(self, q_min: np.ndarray, q_max: np.ndarray, vmax: np.ndarray):
+        self.q_min, self.q_max, self.vmax = q_min, q_max, np.asarray(vmax, dtype=float)
+        self.pattern = np.eye(q_min.size, dtype=bool)
+
+    def rows(self, q: np.ndarray, horizon: float, scale: float) -> Rows:
+        v = scale * self.vmax
+        with np.errstate(invalid="ignore"):
+            lo = np.clip((self.q_min - q) / horizon, -np.inf, v)
+            hi = np.clip((self.q_max - q) / horizon, -v, np.inf)
+        return Rows(np.eye(q.size), lo, hi)
+
+
+class CollisionLimit:
+    """Γ(q) + dΓ/dq q̇ H ≥ ε_Γ for every collision pair closer than ``activation``;
+    farther pairs keep their rows with an open bound (fixed sparsity)."""
+
+    def __init__(self, pattern: np.ndarray, activation: float = 0.1):
+        self.pattern = pattern.astype(bool)
+        self.activation = activation
+
+    def rows(self, d: Distances, horizon: float, margin: float) -> Rows:
+        near = d.values < self.activation
+        lower = np.where(near, (margin - d.values) / horizon, -np.inf)
+        return Rows(np.where(near[:, None], d.jacobian, 0.0), lower, np.full(d.values.size, np.inf))

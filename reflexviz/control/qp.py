@@ -1,0 +1,95 @@
+"""The joint-space QP of eq. 12, solved with OSQP on a sparsity pattern fixed at set-up.
+
+minimise Σ_t w_t ‖v_t − J_t q̇‖² + λ‖q̇‖²  subject to the rows of each limit. The OSQP
+object is built once and then only ``update``d and warm-started.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from reflexviz.control.limits import Rows
+from reflexviz.control.tasks import VelocityTask
+
+BIG = 1e20  # OSQP's infinity
+
+
+@dataclass(frozen=True)
+class QPResult:
+    qdot: np.ndarray
+    status: str
+    solved: bool
+    solve_time_s: float
+    iterations: int
+
+
+class JointVelocityQP:
+    """OSQP set up once for ``n`` variables and the given row patterns (in order)."""
+
+    def __init__(self, n: int, patterns: list[np.ndarray], eps: float = 1e-4, max_iter: int = 200):
+        self.n = n
+        pattern = np.vstack(patterns).astype(bool)
+        self.m = pattern.shape[0]
+        # Structural entries of A and of P's upper triangle, in CSC order, for Ax/Px updates.
+        A = sp.csc_matrix(pattern.astype(float))
+        A.sort_indices()
+        self._a_rows, self._a_cols = A.indices, np.repeat(np.arange(n), np.diff(A.indptr))
+        P = sp.csc_matrix(np.triu(np.ones((n, n))))
+        P.sort_indices()
+        self._p_rows, self._p_cols = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
+        self.solver = osqp.OSQP()
+        self.solver.setup(
+            P, np.zeros(n), A, -np.full(self.m, BIG), np.full(self.m, BIG),
+            verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=False,
+            warm_starting=True, adaptive_rho=True,
+        )
+
+    def solve(self, tasks: list[VelocityTask], limits: list[Rows], damping: np.ndarray, vmax: np.ndarray) -> QPResult:
+        """Solve; a result that is not "solved" is zero velocity, and every command is clipped to ±vmax.
+        ``damping`` is λ per joint (n,)."""
+        n = self.n
+        H = np.diag(np.broadcast_to(np.asarray(damping, dtype=float), (n,)))
+        g = np.zeros(n)
+        for t in tasks:
+            if t.jacobian.shape[1] != n:
+                raise ValueError(f"task jacobian has {t.jacobian.shape[1]} columns, the robot has {n} joints")
+            JtW = t.weight * t.jacobian.T
+            H += JtW @ t.jacobian
+            g -= JtW @ t.target
+        A = np.vstack([r.A for r in limits])
+        lower = np.concatenate([r.lower for r in limits])
+        upper = np.concatenate([r.upper for r in limits])
+        if A.shape != (self.m, n):
+            raise ValueError(f"limit rows have shape {A.shape}, the QP was set up for {(self.m, n)}")
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+            raise ValueError("QP data contains NaN or infinite values")
+        if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+            raise ValueError("QP bounds contain NaN")
+        if np.any(lower > upper):
+            # OSQP refuses such bounds in ``update`` and would then solve the previous problem.
+            return QPResult(np.zeros(n), "primal infeasible (lower bound above upper bound)", False, 0.0, 0)
+        t0 = time.perf_counter()
+        # A convex QP whose unconstrained minimiser is feasible has it as its solution:
+        # exact, and far cheaper than OSQP, which is only called when some row binds.
+        x = np.linalg.solve(H, -g)
+        Ax = A @ x
+        if np.all(Ax >= lower) and np.all(Ax <= upper) and np.all(np.abs(x) <= vmax):
+            return QPResult(x, "solved", True, time.perf_counter() - t0, 0)
+        self.solver.update(
+            q=g,
+            l=np.clip(lower, -BIG, BIG),
+            u=np.clip(upper, -BIG, BIG),
+            Px=H[self._p_rows, self._p_cols],
+            Ax=A[self._a_rows, self._a_cols],
+        )
+        result = self.solver.solve(raise_error=False)
+        elapsed = time.perf_counter() - t0
+        status = str(result.info.status)
+        solved = status == "solved" and result.x is not None and np.all(np.isfinite(result.x))
+        qdot = np.clip(result.x, -vmax, vmax) if solved else np.zeros(n)
+        return QPResult(qdot, status, bool(solved), elapsed, int(result.info.iter))

@@ -1,0 +1,61 @@
+"""Velocity tasks of the joint-space QP (eq. 12): each is ‖v − J q̇‖² with a weight."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from reflexviz.robot.model import FingertipKinematics
+
+
+@dataclass(frozen=True)
+class VelocityTask:
+    """weight · ‖target − jacobian q̇‖²; jacobian (r, n), target (r,)."""
+
+    jacobian: np.ndarray
+    target: np.ndarray
+    weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.jacobian.ndim != 2 or self.target.shape != (self.jacobian.shape[0],):
+            raise ValueError(f"task jacobian {self.jacobian.shape} and target {self.target.shape} do not match")
+        if not (np.all(np.isfinite(self.jacobian)) and np.all(np.isfinite(self.target)) and np.isfinite(self.weight)):
+            raise ValueError("task contains NaN or infinite values")
+        if self.weight < 0:
+            raise ValueError(f"task weight must be non-negative, got {self.weight}")
+
+
+def fingertip_tasks(
+    kin: FingertipKinematics, linear: np.ndarray, angular: np.ndarray | None = None, alpha: np.ndarray | None = None
+) -> list[VelocityTask]:
+    """Σ_i ‖ẋ_{i,des} − J_i^x q̇‖² + α_i ‖ω_{i,des} − J_i^R q̇‖² of eq. 12."""
+    tasks = [VelocityTask(kin.Jx[i], np.asarray(linear[i], dtype=float)) for i in range(kin.x.shape[0])]
+    if angular is not None and alpha is not None:
+        tasks += [VelocityTask(kin.JR[i], np.asarray(angular[i], dtype=float), float(alpha[i]))
+                  for i in range(kin.x.shape[0]) if alpha[i] > 0]
+    return tasks
+
+
+def pose_twist(current: pin.SE3, target: pin.SE3, gain: float, max_linear: float, max_angular: float) -> np.ndarray:
+    """A world-aligned twist (v, ω) that moves ``current`` toward ``target``, speed-bounded."""
+    v = gain * (target.translation - current.translation)
+    w = gain * pin.log3(target.rotation @ current.rotation.T)
+    nv, nw = np.linalg.norm(v), np.linalg.norm(w)
+    if nv > max_linear:
+        v *= max_linear / nv
+    if nw > max_angular:
+        w *= max_angular / nw
+    return np.concatenate([v, w])
+
+
+def frame_pose_task(jacobian6: np.ndarray, current: pin.SE3, target: pin.SE3, gain: float,
+                    max_linear: float = 0.2, max_angular: float = 1.0, weight: float = 1.0) -> VelocityTask:
+    """Track a frame pose (the palm) with a LOCAL_WORLD_ALIGNED 6×n Jacobian."""
+    return VelocityTask(jacobian6, pose_twist(current, target, gain, max_linear, max_angular), weight)
+
+
+def centre_task(kin: FingertipKinematics, target_velocity: np.ndarray, weight: float = 1.0) -> VelocityTask:
+    """The fingertip-centre velocity (ẋ₁ + … + ẋ_m)/m, used for reaching (Sec. IV-C)."""
+    return VelocityTask(np.mean(kin.Jx, axis=0), np.asarray(target_velocity, dtype=float), weight)

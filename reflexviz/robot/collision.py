@@ -1,0 +1,121 @@
+"""Signed distances Γ(q) and their Jacobians dΓ/dq over the scene's collision pairs (coal).
+
+Robot geoms come from the robot MJCF through Pinocchio; environment obstacles are the
+world geoms of the MuJoCo scene. The grasped object is not part of it: the controller
+has no object model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import coal
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from reflexviz.robot.model import RobotModel
+from reflexviz.robot.scene import SceneError
+
+
+@dataclass(frozen=True)
+class Distances:
+    """Γ (k,) signed distances (negative: penetration), dΓ/dq (k, n), witness points (k, 2, 3)."""
+
+    values: np.ndarray
+    jacobian: np.ndarray
+    witness: np.ndarray
+
+
+def _coal_shape(geom_type: int, size: np.ndarray) -> coal.ShapeBase:
+    t = mujoco.mjtGeom
+    if geom_type == t.mjGEOM_BOX:
+        return coal.Box(*(2 * size))
+    if geom_type == t.mjGEOM_SPHERE:
+        return coal.Sphere(size[0])
+    if geom_type == t.mjGEOM_CAPSULE:
+        return coal.Capsule(size[0], 2 * size[1])
+    if geom_type == t.mjGEOM_CYLINDER:
+        return coal.Cylinder(size[0], 2 * size[1])
+    if geom_type == t.mjGEOM_PLANE:
+        return coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0)
+    raise SceneError(f"environment geom type {mujoco.mjtGeom(geom_type).name} is not supported (box, sphere, capsule, cylinder, plane)")
+
+
+class CollisionModel:
+    """The collision pairs of a scene, evaluated for the QP's Γ(q) + dΓ/dq q̇ H ≥ ε_Γ rows."""
+
+    def __init__(self, robot: RobotModel):
+        spec = robot.spec
+        self.robot = robot
+        self.geom_model = pin.buildGeomFromMJCF(robot.model, str(spec.robot), pin.COLLISION)
+        try:
+            scene = mujoco.MjModel.from_xml_path(str(spec.mjcf))
+        except ValueError as e:
+            raise SceneError(f"{spec.mjcf}: MuJoCo could not read this scene: {e}") from e
+        data = mujoco.MjData(scene)
+        mujoco.mj_kinematics(scene, data)
+        for name in spec.environment:
+            gid = mujoco.mj_name2id(scene, mujoco.mjtObj.mjOBJ_GEOM, name)
+            if gid < 0 or scene.geom_bodyid[gid] != 0:
+                raise SceneError(f"{spec.mjcf}: no world geom named '{name}' (collision.environment of {spec.path})")
+            pose = pin.SE3(data.geom_xmat[gid].reshape(3, 3).copy(), data.geom_xpos[gid].copy())
+            obj = pin.GeometryObject(name, 0, 0, pose, _coal_shape(scene.geom_type[gid], scene.geom_size[gid]))
+            self.geom_model.addGeometryObject(obj)
+
+        def gid(name: str) -> int:
+            if not self.geom_model.existGeometryName(name):
+                raise SceneError(f"{spec.robot}: no collision geom named '{name}' (named in {spec.path})")
+            return self.geom_model.getGeometryId(name)
+
+        pairs: list[tuple[int, int]] = []
+        for group in spec.self_pairs:
+            pairs += [(gid(a), gid(b)) for a in group.a for b in group.b if a != b]
+        pairs += [(gid(link), gid(env)) for env in spec.environment for link in spec.environment_links]
+        pairs = list(dict.fromkeys(tuple(sorted(p)) for p in pairs))
+        for a, b in pairs:
+            self.geom_model.addCollisionPair(pin.CollisionPair(a, b))
+        self.geom_data = pin.GeometryData(self.geom_model)
+        for req in self.geom_data.distanceRequests:
+            req.enable_signed_distance = True
+            req.gjk_tolerance = 1e-9  # the default 1e-6 leaves distance noise that finite differences see
+        self.pair_names = [(self.geom_model.geometryObjects[a].name, self.geom_model.geometryObjects[b].name) for a, b in pairs]
+        # Which velocity columns move each geom: the supporting joints of its parent joint.
+        model = robot.model
+        support = np.zeros((model.njoints, model.nv))
+        for j in range(1, model.njoints):
+            for k in model.supports[j][1:]:
+                support[j, model.joints[k].idx_v] = 1.0
+        parents = np.array([[self.geom_model.geometryObjects[i].parentJoint for i in p] for p in pairs])
+        self._mask = support[parents]  # (k, 2, n)
+
+    @property
+    def pattern(self) -> np.ndarray:
+        """(k, n) bool: the joints that can change each pair's distance."""
+        return self._mask.max(axis=1) > 0
+
+    @property
+    def num_pairs(self) -> int:
+        return len(self.pair_names)
+
+    def distances(self) -> Distances:
+        """Γ and dΓ/dq at the configuration of the robot's last ``update`` (its FK and Jacobians)."""
+        model, data = self.robot.model, self.robot.data
+        pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
+        pin.computeDistances(self.geom_model, self.geom_data)
+        k = self.num_pairs
+        values = np.empty(k)
+        witness = np.empty((k, 2, 3))
+        normal = np.empty((k, 3))
+        for i, r in enumerate(self.geom_data.distanceResults):
+            values[i] = r.min_distance
+            witness[i, 0] = r.getNearestPoint1()
+            witness[i, 1] = r.getNearestPoint2()
+            normal[i] = r.normal
+        # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
+        # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J.
+        Jv, Jw = data.J[:3], data.J[3:]
+        nJv = normal @ Jv
+        rows = [nJv + np.cross(witness[:, s], normal) @ Jw for s in (0, 1)]
+        jacobian = self._mask[:, 1] * rows[1] - self._mask[:, 0] * rows[0]
+        return Distances(values, jacobian, witness)
