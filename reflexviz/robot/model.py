@@ -51,6 +51,14 @@ class RobotModel:
         if np.any(spec.home < self.q_min) or np.any(spec.home > self.q_max):
             raise SceneError(f"{spec.path}: home lies outside the joint limits of {spec.robot}")
         self.reference_directions, self.tip_radii = self._tip_geometry()
+        hand = set().union(*(self._supports(f) for f in self.tip_frames)) - self._supports(self.palm_frame)
+        self.finger_joints = np.array(sorted(hand))
+        self.finger_selection = np.eye(self.nv)[self.finger_joints]
+        """Rows selecting the finger joints' velocities (those that move a tip but not the palm)."""
+
+    def _supports(self, frame: int) -> set[int]:
+        joint = self.model.frames[frame].parentJoint
+        return {self.model.joints[j].idx_v for j in self.model.supports[joint][1:]}
 
     @property
     def num_fingers(self) -> int:

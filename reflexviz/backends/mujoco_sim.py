@@ -1,0 +1,136 @@
+"""The MuJoCo backend: 1 kHz physics and low-level velocity tracking, tactile readings at
+the sensor rate, all in simulated time and deterministic for a seed."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from reflexviz.backends.objects import ObjectSpec
+from reflexviz.backends.sensor import TactileEmulator, tip_contact
+from reflexviz.config import SensorParams
+from reflexviz.control.signals import Command, Observation
+from reflexviz.robot.model import RobotModel
+from reflexviz.robot.scene import SceneError, SceneSpec
+
+ARM_WINDUP = 0.05  # rad: how far a joint target may run ahead of the joint (arm)
+FINGER_WINDUP = 0.25  # rad: for fingers, which press on the object through this offset
+OBJECT_BODY = "object"
+
+
+def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
+    """The scene's MJCF plus the object as a free body (unknown to the controller)."""
+    try:
+        spec = mujoco.MjSpec.from_file(str(scene.mjcf))
+    except ValueError as e:
+        raise SceneError(f"{scene.mjcf}: MuJoCo could not read this scene: {e}") from e
+    if obj is not None:
+        body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0.5, 0, obj.half_height()])
+        body.add_freejoint(name="object_free")
+        geom_kw = dict(name="object_geom", rgba=[0.2, 0.55, 0.85, 1], mass=obj.mass,
+                       friction=[obj.friction, 0.02, 0.0001], condim=6, contype=3, conaffinity=3)
+        if obj.kind == "mesh":
+            import trimesh
+
+            mesh = trimesh.load(obj.mesh, force="mesh")
+            scale = obj.size[3]
+            spec.add_mesh(name="object_mesh", uservert=(mesh.vertices * scale).ravel().tolist(),
+                          userface=np.asarray(mesh.faces).ravel().tolist())
+            body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="object_mesh", **geom_kw)
+        else:
+            kind = getattr(mujoco.mjtGeom, f"mjGEOM_{obj.kind.upper()}")
+            body.add_geom(type=kind, size=obj.mujoco_size() + [0] * (3 - len(obj.mujoco_size())), **geom_kw)
+    return spec.compile()
+
+
+@dataclass
+class ObjectPose:
+    position: np.ndarray
+    yaw: float = 0.0
+
+
+class MujocoSim:
+    """A simulated robot behind the backend interface."""
+
+    def __init__(self, scene: SceneSpec, robot: RobotModel, obj: ObjectSpec | None, sensor: SensorParams = SensorParams(), seed: int = 0):
+        self.scene, self.robot, self.obj = scene, robot, obj
+        self.model = build_model(scene, obj)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.control_period = 1.0 / sensor.rate_hz
+        self.substeps = max(1, int(round(self.control_period / m.opt.timestep)))
+        names = robot.joint_names
+        self.qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in names])
+        self.dof_adr = np.array([m.jnt_dofadr[m.joint(n).id] for n in names])
+        try:
+            self.act = np.array([m.actuator(n).id for n in names])
+        except KeyError as e:
+            raise SceneError(f"{scene.mjcf}: every robot joint needs a position actuator of the same name ({e})") from e
+        self.tip_geoms = [m.geom(t.geom).id for t in scene.fingertips]
+        self.tip_sites = [m.site(t.centre_site).id for t in scene.fingertips]
+        root = m.body_rootid[m.site_bodyid[self.tip_sites[0]]]
+        self.robot_geoms = {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == root}
+        self.object_body = m.body(OBJECT_BODY).id if obj is not None else -1
+        self.windup = np.where(np.isin(np.arange(robot.nv), robot.finger_joints), FINGER_WINDUP, ARM_WINDUP)
+        self.sensor_params = sensor
+        self.seed = seed
+        self.reset(scene.home)
+
+    # State -----------------------------------------------------------------------------------
+    def reset(self, q: np.ndarray, object_pose: ObjectPose | None = None) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self.qpos_adr] = q
+        self.target = np.array(q, dtype=float)
+        self.qdot_des = np.zeros(self.robot.nv)
+        if self.obj is not None:
+            pose = object_pose or ObjectPose(np.array([0.5, 0.0, self.obj.half_height()]))
+            self.set_object_pose(pose)
+        self.data.ctrl[self.act] = self.target
+        mujoco.mj_forward(self.model, self.data)
+        self.sensor = TactileEmulator(self.sensor_params, self.robot.tip_radii, self.seed)
+
+    def set_object_pose(self, pose: ObjectPose) -> None:
+        adr = self.model.jnt_qposadr[self.model.body_jntadr[self.object_body]]
+        dadr = self.model.jnt_dofadr[self.model.body_jntadr[self.object_body]]
+        self.data.qpos[adr : adr + 3] = pose.position
+        self.data.qpos[adr + 3 : adr + 7] = [np.cos(pose.yaw / 2), 0, 0, np.sin(pose.yaw / 2)]
+        self.data.qvel[dadr : dadr + 6] = 0
+        mujoco.mj_forward(self.model, self.data)
+
+    def object_position(self) -> np.ndarray:
+        return self.data.xpos[self.object_body].copy()
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    # Backend interface ---------------------------------------------------------------------
+    def observe(self) -> Observation:
+        d = self.data
+        q = d.qpos[self.qpos_adr].copy()
+        readings = []
+        for i, (g, s) in enumerate(zip(self.tip_geoms, self.tip_sites)):
+            force, point = tip_contact(self.model, d, g, self.robot_geoms)
+            R = d.site_xmat[s].reshape(3, 3)
+            readings.append(self.sensor.reading(self.time, force, point, d.site_xpos[s], R, self.robot.tip_radii[i]))
+        tactile = self.sensor.sample(self.time, tuple(readings))
+        return Observation(self.time, q, d.qvel[self.dof_adr].copy(), tactile)
+
+    def apply(self, command: Command) -> None:
+        qdot = np.asarray(command.qdot, dtype=float)
+        if qdot.shape != (self.robot.nv,) or not np.all(np.isfinite(qdot)):
+            qdot = np.zeros(self.robot.nv)  # a bad command is a stop, never a motion
+        self.qdot_des = qdot
+
+    def advance(self) -> None:
+        """One control period of 1 kHz steps: integrate q̇_des into the position targets."""
+        m, d = self.model, self.data
+        dt = m.opt.timestep
+        for _ in range(self.substeps):
+            q = d.qpos[self.qpos_adr]
+            self.target = np.clip(self.target + self.qdot_des * dt, q - self.windup, q + self.windup)
+            self.target = np.clip(self.target, self.robot.q_min, self.robot.q_max)
+            d.ctrl[self.act] = self.target
+            mujoco.mj_step(m, d)

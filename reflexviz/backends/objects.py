@@ -1,0 +1,80 @@
+"""Objects to grasp, from short specs such as ``box:0.06x0.08x0.12``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+FORMS = {
+    "box": ("full sizes x, y, z", 3),
+    "cylinder": ("radius x height", 2),
+    "ellipsoid": ("semi-axes a x b x c", 3),
+    "sphere": ("radius", 1),
+    "capsule": ("radius x cylinder length", 2),
+}
+SPEC_HELP = (
+    "box:XxYxZ (full sizes), cylinder:RxH, ellipsoid:AxBxC (semi-axes), sphere:R, capsule:RxL, "
+    "mesh:FILE[:SCALE] (any format trimesh reads); metres"
+)
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    kind: str
+    size: tuple[float, ...]
+    mesh: Path | None = None
+    mass: float = 0.15
+    friction: float = 1.0
+
+    def half_height(self) -> float:
+        """Half its extent along z when upright (for placing it on the table)."""
+        if self.kind == "box":
+            return self.size[2] / 2
+        if self.kind == "cylinder":
+            return self.size[1] / 2
+        if self.kind == "ellipsoid":
+            return self.size[2]
+        if self.kind == "sphere":
+            return self.size[0]
+        if self.kind == "capsule":
+            return self.size[1] / 2 + self.size[0]
+        return float(self.size[2] / 2)
+
+    def mujoco_size(self) -> list[float]:
+        if self.kind == "box":
+            return [s / 2 for s in self.size]
+        if self.kind in ("cylinder", "capsule"):
+            return [self.size[0], self.size[1] / 2]
+        return list(self.size)
+
+
+def parse_object(text: str, mass: float = 0.15, friction: float = 1.0) -> ObjectSpec:
+    """Parse an object spec; a malformed one raises ValueError that shows the accepted forms."""
+    kind, _, rest = text.partition(":")
+    if kind == "mesh":
+        path_text, _, scale_text = rest.partition(":")
+        path = Path(path_text)
+        if not path.is_file():
+            raise ValueError(f"mesh file {path} not found")
+        import trimesh
+
+        try:
+            mesh = trimesh.load(path, force="mesh")
+        except Exception as e:  # trimesh raises many types for unreadable files
+            raise ValueError(f"{path}: trimesh could not read this mesh: {e}") from e
+        scale = float(scale_text) if scale_text else 1.0
+        extents = tuple(float(v) * scale for v in mesh.extents)
+        return ObjectSpec("mesh", extents + (scale,), path, mass, friction)
+    if kind not in FORMS:
+        raise ValueError(f"unknown object {text!r}; expected {SPEC_HELP}")
+    try:
+        size = tuple(float(v) for v in rest.split("x"))
+    except ValueError:
+        raise ValueError(f"object {text!r}: sizes must be numbers; {kind} takes {FORMS[kind][0]}") from None
+    if len(size) != FORMS[kind][1] or not all(np.isfinite(size)) or min(size) <= 0 or max(size) > 1.0:
+        raise ValueError(f"object {text!r}: {kind} takes {FORMS[kind][0]}, positive, at most 1 m")
+    if not (0 < mass < 20 and 0 < friction < 5):
+        raise ValueError(f"object mass {mass} kg and friction {friction} must be positive and plausible")
+    return ObjectSpec(kind, size, None, mass, friction)

@@ -1,0 +1,85 @@
+"""Fingertip tactile sensor emulation from MuJoCo contacts (the paper's spherical sensor).
+
+A reading is the force-weighted contact location on the tip sphere, with a contact
+probability from the normal force, Gaussian location noise, latency, dropouts and a
+valid sensing cap outside of which nothing is reported.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import mujoco
+import numpy as np
+
+from reflexviz.config import SensorParams
+from reflexviz.control.signals import TactileReading
+
+PROBABILITY_WIDTH = 0.2  # N: how sharply the probability rises around the minimum force
+CAP_AZIMUTH_DEG = (-135.0, 45.0)  # about the tip's z axis, from its forward (x) axis
+CAP_ELEVATION_DEG = 45.0
+
+
+def in_sensing_cap(point_tip: np.ndarray) -> bool:
+    """The real sensor's valid area: ±45° in elevation and -135°..+45° in azimuth around x."""
+    u = point_tip / np.linalg.norm(point_tip)
+    azimuth = np.degrees(np.arctan2(u[1], u[0]))
+    elevation = np.degrees(np.arcsin(np.clip(u[2], -1, 1)))
+    return CAP_AZIMUTH_DEG[0] <= azimuth <= CAP_AZIMUTH_DEG[1] and abs(elevation) <= CAP_ELEVATION_DEG
+
+
+def contact_probability(force: float, min_force: float) -> float:
+    return float(1.0 / (1.0 + np.exp(-(force - min_force) / PROBABILITY_WIDTH)))
+
+
+def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, robot_geoms: set[int]) -> tuple[float, np.ndarray]:
+    """Total normal force on a tip geom from non-robot geoms and its force-weighted contact point."""
+    total, point = 0.0, np.zeros(3)
+    wrench = np.zeros(6)
+    for k in range(d.ncon):
+        con = d.contact[k]
+        if tip_geom not in (con.geom1, con.geom2):
+            continue
+        other = con.geom2 if con.geom1 == tip_geom else con.geom1
+        if other in robot_geoms:
+            continue
+        mujoco.mj_contactForce(m, d, k, wrench)
+        fn = abs(wrench[0])
+        total += fn
+        point += fn * con.pos
+    return total, (point / total if total > 0 else np.full(3, np.nan))
+
+
+class TactileEmulator:
+    """One sensor per fingertip, sampled once per control period."""
+
+    def __init__(self, params: SensorParams, radii: np.ndarray, seed: int = 0):
+        self.params = params
+        self.radii = radii
+        self.rng = np.random.default_rng(seed)
+        self._queue: deque[tuple[float, tuple[TactileReading, ...]]] = deque()
+        self._delivered = tuple(TactileReading.none() for _ in radii)
+
+    def reading(self, stamp: float, force: float, point_world: np.ndarray, x: np.ndarray, R: np.ndarray, radius: float) -> TactileReading:
+        p = self.params
+        if force < p.min_force or not np.all(np.isfinite(point_world)):
+            return TactileReading(stamp, contact_probability(force, p.min_force) if force > 0 else 0.0, np.full(3, np.nan), force)
+        world = point_world + self.rng.normal(scale=p.noise_m, size=3) if p.noise_m > 0 else point_world
+        local = R.T @ (world - x)
+        if np.linalg.norm(local) < 1e-9:
+            return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
+        local = radius * local / np.linalg.norm(local)  # on the sphere
+        if p.cap_enabled and not in_sensing_cap(local):
+            return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
+        return TactileReading(stamp, contact_probability(force, p.min_force), local, force)
+
+    def sample(self, stamp: float, readings: tuple[TactileReading, ...]) -> tuple[TactileReading, ...]:
+        """Queue this sample; deliver the newest one at least ``latency`` old (dropouts keep the last)."""
+        self._queue.append((stamp, readings))
+        latency = self.params.latency_ms / 1000.0
+        ready = None
+        while self._queue and self._queue[0][0] <= stamp - latency + 1e-9:
+            ready = self._queue.popleft()[1]
+        if ready is not None and not (self.params.dropout > 0 and self.rng.random() < self.params.dropout):
+            self._delivered = ready
+        return self._delivered
