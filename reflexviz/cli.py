@@ -6,7 +6,7 @@ import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -64,9 +64,53 @@ class Bench:
         return run_bench(self.only, as_json=self.json)
 
 
+@dataclass
+class Episode:
+    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift 10 cm, hold 2 s)."""
+
+    object: Annotated[str, tyro.conf.arg(help="Object spec: " + "box:XxYxZ (full sizes), cylinder:RxH, "
+                                          "ellipsoid:AxBxC (semi-axes), sphere:R, capsule:RxL, mesh:FILE[:SCALE]; metres")] = "box:0.05x0.07x0.10"
+    method: Literal["vanilla", "pgd", "cfgd"] = "cfgd"
+    offset: str = "0,0,0"
+    """Perception error x* − object centre, metres, as x,y,z."""
+    yaw: float = 0.0
+    """Object yaw about the vertical, degrees."""
+    seed: int = 0
+    ideal_sensor: bool = False
+    """No noise, latency, dropouts or sensing cap."""
+    json: bool = False
+    log: Path = Path("out/episode.jsonl")
+    """Where the episode log (replayable) is written."""
+    scene: Path | None = None
+
+    def run(self) -> int:
+        from reflexviz.config import SensorParams
+        from reflexviz.studies.episode import EpisodeConfig, run_episode
+
+        try:
+            offset = tuple(float(v) for v in self.offset.split(","))
+            if len(offset) != 3:
+                raise ValueError
+        except ValueError:
+            raise SystemExit(f"--offset must be three numbers x,y,z, got {self.offset!r}") from None
+        cfg = EpisodeConfig(object=self.object, method=self.method, offset=offset, yaw_deg=self.yaw, seed=self.seed,
+                            sensor=SensorParams.ideal() if self.ideal_sensor else SensorParams(), scene=self.scene, log=self.log)
+        try:
+            result = run_episode(cfg)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        if self.json:
+            print(json.dumps(result))
+        else:
+            for key, value in result.items():
+                print(f"{key:24s} {value}")
+        return 0
+
+
 VERBS = {
     "table1": Table1,
     "bench": Bench,
+    "episode": Episode,
 }
 
 

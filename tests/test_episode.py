@@ -1,0 +1,56 @@
+import json
+
+import pytest
+
+from reflexviz.log import LogError, read_log
+from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return Simulation.for_scene(None)
+
+
+def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
+    r = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", method="cfgd", yaw_deg=20, log=tmp_path / "e.jsonl"), sim)
+    assert r["outcome"] == "lifted" and r["stable"] and r["lifted"] and r["held"]
+    assert r["mean_angle_at_lift_deg"] < 10.0
+    header, ticks, events = read_log(tmp_path / "e.jsonl")
+    assert header["config"]["method"] == "cfgd" and len(ticks) == r["steps"]
+    assert events[-1]["result"]["outcome"] == "lifted"
+
+
+def test_vanilla_lifts_the_rotated_box_with_a_larger_angle(sim):
+    vanilla = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", method="vanilla", yaw_deg=20), sim)
+    assert vanilla["lifted"] and not vanilla["stable"]
+    assert vanilla["mean_angle_at_lift_deg"] > 15.0
+
+
+def test_episodes_are_deterministic(sim):
+    a = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
+    b = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
+    for key in ("outcome", "steps", "mean_angle_at_lift_deg", "object_rise_m"):
+        assert a[key] == b[key]
+
+
+def test_missing_object_is_a_no_contact_outcome(sim):
+    r = run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim)
+    assert r["outcome"] == "no_contact" and not r["lifted"]
+
+
+def test_bad_object_spec_is_a_clear_error(sim):
+    with pytest.raises(ValueError, match="cylinder takes radius x height"):
+        run_episode(EpisodeConfig(object="cylinder:0.03"), sim)
+
+
+def test_truncated_log_reads_to_the_last_complete_tick(sim, tmp_path):
+    path = tmp_path / "e.jsonl"
+    run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", log=path), sim)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:50]) + "\n" + lines[50][:20])
+    header, ticks, _ = read_log(path)
+    assert len(ticks) == 49
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text(json.dumps({"format": "other"}) + "\n")
+    with pytest.raises(LogError, match="bad.jsonl: not a reflexviz episode log"):
+        read_log(bad)
