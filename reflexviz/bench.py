@@ -16,8 +16,74 @@ def _table1() -> dict[str, float]:
     return {"median_s": float(np.median(runs)), "max_s": float(np.max(runs)), "target_s": 5.0}
 
 
-ROWS: dict[str, tuple[str, Callable[[], dict[str, float]]]] = {
+def _grasp_trajectory() -> tuple[list, object]:
+    """Observations of a recorded CFGD episode on a rotated box (reach, close, adjust, lift, hold)."""
+    import tempfile
+    from pathlib import Path
+
+    from reflexviz.control.signals import Observation, TactileReading
+    from reflexviz.log import read_log
+    from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+
+    sim = Simulation.for_scene(None)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.jsonl"
+        run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20, log=path), sim)
+        header, ticks, _ = read_log(path)
+    nan = lambda v: np.nan if v is None else v  # noqa: E731
+    obs = []
+    for t in ticks:
+        tactile = tuple(TactileReading(nan(r[0]), nan(r[1]), np.array([nan(v) for v in r[2:5]]), nan(r[5])) for r in t["tactile"])
+        obs.append(Observation(t["t"], np.array(t["q"]), np.zeros(len(t["q"])), tactile))
+    return obs, (sim, header)
+
+
+def _control_step() -> dict[str, float]:
+    from reflexviz.control.controller import ReflexController
+
+    obs, (sim, header) = _grasp_trajectory()
+    step_us, kin_us, qp_us, osqp_us = [], [], [], []
+    while len(step_us) < 2000:
+        controller = ReflexController(sim.robot, sim.collision)
+        start = np.array(header["object_start"])
+        controller.reach(start, then_grasp=True)
+        for o in obs:
+            t0 = time.perf_counter()
+            _, info = controller.step(o)
+            step_us.append((time.perf_counter() - t0) * 1e6)
+            qp_us.append(info.qp_time_s * 1e6)
+            t1 = time.perf_counter()
+            sim.robot.update(o.q)
+            sim.robot.fingertips()
+            sim.collision.distances()
+            kin_us.append((time.perf_counter() - t1) * 1e6)
+    # OSQP alone, on the problems where some row binds (the rest are solved in closed form).
+    controller = ReflexController(sim.robot, sim.collision)
+    qp = controller.qp.qp
+    for _ in range(2000):
+        t0 = time.perf_counter()
+        qp.solver.solve(raise_error=False)
+        osqp_us.append((time.perf_counter() - t0) * 1e6)
+
+    def stats(x: list[float]) -> dict[str, float]:
+        return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
+
+    return {"control_step_us": stats(step_us), "kinematics_distances_us": stats(kin_us),
+            "qp_us": stats(qp_us), "osqp_solve_us": stats(osqp_us), "ticks": len(step_us)}
+
+
+def _episode_speed() -> dict[str, float]:
+    from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+
+    sim = Simulation.for_scene(None)
+    r = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20), sim)
+    return {"realtime_factor": r["sim_time_s"] / r["wall_time_s"], "sim_time_s": r["sim_time_s"], "target": 10.0}
+
+
+ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
+    "control": ("control step on a recorded CFGD grasp (µs; target median ≤ 200, p99 ≤ 500)", _control_step),
+    "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
 }
 
 
@@ -25,14 +91,16 @@ def run_bench(only: list[str], as_json: bool) -> int:
     unknown = sorted(set(only) - set(ROWS))
     if unknown:
         raise SystemExit(f"unknown bench rows {unknown}; known: {sorted(ROWS)}")
-    results: dict[str, dict[str, float]] = {}
+    results: dict[str, dict] = {}
     for name, (label, fn) in ROWS.items():
         if only and name not in only:
             continue
         t0 = time.perf_counter()
         results[name] = fn()
         if not as_json:
-            figures = ", ".join(f"{k} {v:.4g}" for k, v in results[name].items())
+            figures = ", ".join(
+                f"{k} " + (" / ".join(f"{x:.4g}" for x in v.values()) if isinstance(v, dict) else f"{v:.4g}")
+                for k, v in results[name].items())
             print(f"{label:60s} {figures}  ({time.perf_counter() - t0:.1f} s)", flush=True)
     if as_json:
         print(json.dumps(results))

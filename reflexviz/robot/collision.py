@@ -42,6 +42,13 @@ def _coal_shape(geom_type: int, size: np.ndarray) -> coal.ShapeBase:
     raise SceneError(f"environment geom type {mujoco.mjtGeom(geom_type).name} is not supported (box, sphere, capsule, cylinder, plane)")
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise a × b for (k, 3) arrays (np.cross costs more than this for small k)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
 class CollisionModel:
     """The collision pairs of a scene, evaluated for the QP's Γ(q) + dΓ/dq q̇ H ≥ ε_Γ rows."""
 
@@ -79,6 +86,8 @@ class CollisionModel:
         for req in self.geom_data.distanceRequests:
             req.enable_signed_distance = True
             req.gjk_tolerance = 1e-9  # the default 1e-6 leaves distance noise that finite differences see
+        # Proxies to the C++ results, which computeDistances overwrites in place.
+        self._results = list(self.geom_data.distanceResults)
         self.pair_names = [(self.geom_model.geometryObjects[a].name, self.geom_model.geometryObjects[b].name) for a, b in pairs]
         # Which velocity columns move each geom: the supporting joints of its parent joint.
         model = robot.model
@@ -103,19 +112,19 @@ class CollisionModel:
         model, data = self.robot.model, self.robot.data
         pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
         pin.computeDistances(self.geom_model, self.geom_data)
-        k = self.num_pairs
-        values = np.empty(k)
-        witness = np.empty((k, 2, 3))
-        normal = np.empty((k, 3))
-        for i, r in enumerate(self.geom_data.distanceResults):
-            values[i] = r.min_distance
-            witness[i, 0] = r.getNearestPoint1()
-            witness[i, 1] = r.getNearestPoint2()
-            normal[i] = r.normal
+        values = np.array([r.min_distance for r in self._results])
+        p1 = np.array([r.getNearestPoint1() for r in self._results])
+        p2 = np.array([r.getNearestPoint2() for r in self._results])
+        witness = np.stack([p1, p2], axis=1)
+        # coal's witness points satisfy p₂ − p₁ = Γ n̂ for either sign of Γ.
+        apart = np.abs(values) > 1e-9
+        normal = (p2 - p1) / np.where(apart, values, 1.0)[:, None]
+        for i in np.flatnonzero(~apart):
+            normal[i] = self._results[i].normal
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
         # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J.
         Jv, Jw = data.J[:3], data.J[3:]
         nJv = normal @ Jv
-        rows = [nJv + np.cross(witness[:, s], normal) @ Jw for s in (0, 1)]
+        rows = [nJv + _cross(witness[:, s], normal) @ Jw for s in (0, 1)]
         jacobian = self._mask[:, 1] * rows[1] - self._mask[:, 0] * rows[0]
         return Distances(values, jacobian, witness)
