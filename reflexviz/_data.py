@@ -1,23 +1,19 @@
 """Where the top-level ``scenes/`` and ``static/`` folders are.
 
-A plain ``pip install .`` installs them as the packages ``reflexviz.scenes`` and
-``reflexviz.static``; in a checkout or an editable install they are beside the package.
+A plain ``pip install .`` installs them inside the package (``reflexviz/scenes``,
+``reflexviz/static``); in a checkout or an editable install they sit beside it.
 """
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
+
+_PACKAGE = Path(__file__).resolve().parent
 
 
 def data_dir(name: str) -> Path:
-    try:
-        installed = Path(str(resources.files(f"reflexviz.{name}")))
-        if installed.is_dir():
-            return installed
-    except ModuleNotFoundError:
-        pass
-    return Path(__file__).resolve().parent.parent / name
+    installed = _PACKAGE / name
+    return installed if installed.is_dir() else _PACKAGE.parent / name
 
 
 def scenes_dir() -> Path:
