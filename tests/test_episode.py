@@ -54,3 +54,10 @@ def test_truncated_log_reads_to_the_last_complete_tick(sim, tmp_path):
     bad.write_text(json.dumps({"format": "other"}) + "\n")
     with pytest.raises(LogError, match="bad.jsonl: not a reflexviz episode log"):
         read_log(bad)
+
+
+def test_cfgd_on_an_offset_cylinder_lifts_where_pgd_stalls(sim):
+    cfgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="cfgd", offset=(0.015, 0.0, 0.0)), sim)
+    assert cfgd["outcome"] == "lifted" and cfgd["mean_angle_at_lift_deg"] < 10.0
+    pgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="pgd", offset=(0.015, 0.0, 0.0)), sim)
+    assert not pgd["stable"]

@@ -34,7 +34,7 @@ from reflexviz.robot.model import RobotModel
 
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
-SQUEEZE = 0.3  # fraction of V_c kept along the retained normals while lifting and holding
+SQUEEZE = 1.0  # V_c along the retained normals while lifting and holding (0.3 let a cylinder slip out)
 REACH_TOLERANCE = 0.004
 REACH_SPEED = 0.15
 

@@ -118,8 +118,8 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
                 break
         if info.phase is Phase.HOLDING:
             hold_start = hold_start if hold_start is not None else t
-            if not info.in_contact.all():
-                held = False
+            if backend.object_position()[2] - start[2] < LIFT_SUCCESS:
+                held = False  # "held" means never dropped: above the lift mark all through the hold
             if t - hold_start >= HOLD_TIME:
                 break
         backend.advance()
