@@ -7,7 +7,6 @@ tick; floats are written with repr, so a replay sees bit-identical values.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
 from pathlib import Path
 from typing import IO, Any
 
@@ -89,6 +88,3 @@ def read_log(path: Path) -> tuple[dict, list[dict], list[dict]]:
     events = [r for r in records[1:] if r.get("type") == "event"]
     return header, ticks, events
 
-
-def params_record(params) -> dict:
-    return asdict(params)

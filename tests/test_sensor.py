@@ -11,7 +11,7 @@ RADIUS = 0.01
 
 
 def test_reading_lies_on_the_sphere_with_the_right_probability():
-    emu = TactileEmulator(SensorParams.ideal(), np.array([RADIUS]))
+    emu = TactileEmulator(SensorParams.ideal(), 1)
     R = np.eye(3)
     x = np.array([0.1, 0.2, 0.3])
     touch = x + RADIUS * np.array([np.cos(-0.7), np.sin(-0.7), 0.0])
@@ -21,7 +21,7 @@ def test_reading_lies_on_the_sphere_with_the_right_probability():
 
 
 def test_no_reading_below_minimum_force_or_outside_the_cap():
-    emu = TactileEmulator(SensorParams(noise_m=0.0, min_force=1.0), np.array([RADIUS]))
+    emu = TactileEmulator(SensorParams(noise_m=0.0, min_force=1.0), 1)
     x, R = np.zeros(3), np.eye(3)
     pad = RADIUS * np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0.0])
     weak = emu.reading(0.0, 0.5, pad, x, R, RADIUS)
@@ -33,7 +33,7 @@ def test_no_reading_below_minimum_force_or_outside_the_cap():
 
 def test_noise_and_latency_behave_as_configured():
     params = SensorParams(noise_m=0.001, latency_ms=10.0, dropout=0.0, min_force=0.1, cap_enabled=False)
-    emu = TactileEmulator(params, np.array([RADIUS]), seed=3)
+    emu = TactileEmulator(params, 1, seed=3)
     x, R = np.zeros(3), np.eye(3)
     pad = RADIUS * np.array([1.0, 0.0, 0.0])
     spread = np.array([emu.reading(0.0, 2.0, pad, x, R, RADIUS).point_tip for _ in range(400)])
@@ -44,7 +44,7 @@ def test_noise_and_latency_behave_as_configured():
 
 
 def test_dropouts_repeat_the_last_reading():
-    emu = TactileEmulator(SensorParams(dropout=0.5, latency_ms=0.0), np.array([RADIUS]), seed=1)
+    emu = TactileEmulator(SensorParams(dropout=0.5, latency_ms=0.0), 1, seed=1)
     stamps = [emu.sample(t, (TactileReading(t, 1.0, np.ones(3), 1.0),))[0].stamp for t in np.arange(0, 1, 0.005)]
     stale = np.mean(np.array(stamps) < np.arange(0, 1, 0.005) - 1e-9)
     assert 0.3 < stale < 0.7

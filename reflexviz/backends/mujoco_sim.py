@@ -18,6 +18,7 @@ from reflexviz.robot.scene import SceneError, SceneSpec
 ARM_WINDUP = 0.05  # rad: how far a joint target may run ahead of the joint (arm)
 FINGER_WINDUP = 0.25  # rad: for fingers, which press on the object through this offset
 OBJECT_BODY = "object"
+OBJECT_XY = np.array([0.5, 0.0])  # where the object stands on the table by default
 
 
 def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
@@ -27,7 +28,7 @@ def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
     except ValueError as e:
         raise SceneError(f"{scene.mjcf}: MuJoCo could not read this scene: {e}") from e
     if obj is not None:
-        body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[0.5, 0, obj.half_height()])
+        body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[*OBJECT_XY, obj.half_height()])
         body.add_freejoint(name="object_free")
         geom_kw = dict(name="object_geom", rgba=[0.2, 0.55, 0.85, 1], mass=obj.mass,
                        friction=[obj.friction, 0.02, 0.0001], condim=6, contype=3, conaffinity=3)
@@ -85,11 +86,11 @@ class MujocoSim:
         self.target = np.array(q, dtype=float)
         self.qdot_des = np.zeros(self.robot.nv)
         if self.obj is not None:
-            pose = object_pose or ObjectPose(np.array([0.5, 0.0, self.obj.half_height()]))
+            pose = object_pose or ObjectPose(np.array([*OBJECT_XY, self.obj.half_height()]))
             self.set_object_pose(pose)
         self.data.ctrl[self.act] = self.target
         mujoco.mj_forward(self.model, self.data)
-        self.sensor = TactileEmulator(self.sensor_params, self.robot.tip_radii, self.seed)
+        self.sensor = TactileEmulator(self.sensor_params, self.robot.num_fingers, self.seed)
 
     def set_object_pose(self, pose: ObjectPose) -> None:
         adr = self.model.jnt_qposadr[self.model.body_jntadr[self.object_body]]

@@ -53,12 +53,11 @@ def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, robot_geoms:
 class TactileEmulator:
     """One sensor per fingertip, sampled once per control period."""
 
-    def __init__(self, params: SensorParams, radii: np.ndarray, seed: int = 0):
+    def __init__(self, params: SensorParams, num_tips: int, seed: int = 0):
         self.params = params
-        self.radii = radii
         self.rng = np.random.default_rng(seed)
         self._queue: deque[tuple[float, tuple[TactileReading, ...]]] = deque()
-        self._delivered = tuple(TactileReading.none() for _ in radii)
+        self._delivered = tuple(TactileReading.none() for _ in range(num_tips))
 
     def reading(self, stamp: float, force: float, point_world: np.ndarray, x: np.ndarray, R: np.ndarray, radius: float) -> TactileReading:
         p = self.params

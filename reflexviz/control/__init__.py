@@ -2,7 +2,7 @@
 
 from reflexviz.control.limits import CollisionLimit, PositionLimit, Rows, VelocityLimit
 from reflexviz.control.qp import JointVelocityQP, QPResult
-from reflexviz.control.tasks import VelocityTask, centre_task, fingertip_tasks, frame_pose_task
+from reflexviz.control.tasks import VelocityTask, fingertip_tasks, frame_pose_task
 
 __all__ = [
     "CollisionLimit",
@@ -12,7 +12,6 @@ __all__ = [
     "Rows",
     "VelocityLimit",
     "VelocityTask",
-    "centre_task",
     "fingertip_tasks",
     "frame_pose_task",
 ]

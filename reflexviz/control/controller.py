@@ -85,7 +85,6 @@ class ControllerState:
     phase: Phase = Phase.IDLE
     reflex: ReflexState | None = None
     lift_start_z: float = 0.0
-    phase_since: float = 0.0
     reach_target: np.ndarray | None = None
     palm_target: pin.SE3 | None = None
     grasp_on_arrival: bool = False
@@ -126,10 +125,15 @@ class ReflexController:
         self.state.reason = reason
 
     # The control step ----------------------------------------------------------------------
-    def _enter(self, phase: Phase, t: float) -> None:
-        self.state.phase, self.state.phase_since = phase, t
+    def _start_grasp(self) -> None:
+        self.state.reflex = ReflexState.initial(self.robot.num_fingers)
+        self.state.phase = Phase.CLOSING
 
-    def _apply_requests(self, t: float, q: np.ndarray) -> None:
+    def _start_lift(self) -> None:
+        self.state.lift_start_z = float(self.robot.palm_pose().translation[2])
+        self.state.phase = Phase.LIFTING
+
+    def _apply_requests(self) -> None:
         if self._next_params is not None:
             self.params, self._next_params = self._next_params, None
         req, self.state.pending = self.state.pending, _Requests()
@@ -137,28 +141,26 @@ class ReflexController:
         if req.action is None:
             return
         if req.action == "fault":
-            self._enter(Phase.FAULT, t)
+            s.phase = Phase.FAULT
         elif req.action == "stop":
             s.reason = ""
-            self._enter(Phase.IDLE, t)
+            s.phase = Phase.IDLE
         elif req.action == "reach":
             s.reach_target, s.grasp_on_arrival = req.reach_target, req.then_grasp
             s.palm_target = pin.SE3(self.robot.palm_pose())
-            self._enter(Phase.REACHING, t)
+            s.phase = Phase.REACHING
         elif req.action == "palm":
             if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
                 s.palm_target = req.palm_target
         elif req.action == "grasp":
-            s.reflex = ReflexState.initial(self.robot.num_fingers)
             s.palm_target = None
-            self._enter(Phase.CLOSING, t)
+            self._start_grasp()
         elif req.action == "lift":
-            s.lift_start_z = float(self.robot.palm_pose().translation[2])
             if s.reflex is None:
                 s.reflex = ReflexState.initial(self.robot.num_fingers)
-            self._enter(Phase.LIFTING, t)
+            self._start_lift()
         elif req.action == "release":
-            self._enter(Phase.RELEASING, t)
+            s.phase = Phase.RELEASING
 
     def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self.robot.num_fingers
@@ -181,7 +183,7 @@ class ReflexController:
         if not np.isfinite(obs.stamp):
             raise ValueError("observation stamp must be finite")
         self.robot.update(q)  # requests read the current palm pose
-        self._apply_requests(obs.stamp, q)
+        self._apply_requests()
         kin = self.robot.fingertips()
         touch, c, n = self._tactile(obs, kin)
         m = self.robot.num_fingers
@@ -191,7 +193,7 @@ class ReflexController:
         if touch.all():
             info.angles = stability_angles(c, n)
             info.sensing_angles = sensing_angles(kin.x, kin.R, c, self.robot.reference_directions)
-        tasks = self._tasks(obs.stamp, kin, touch, c, n, info)
+        tasks = self._tasks(kin, touch, c, n, info)
         info.phase = self.state.phase
         if tasks is None:
             info.qp_status = "hold"
@@ -201,7 +203,7 @@ class ReflexController:
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _tasks(self, t, kin, touch, c, n, info: StepInfo) -> list[VelocityTask] | None:
+    def _tasks(self, kin, touch, c, n, info: StepInfo) -> list[VelocityTask] | None:
         s, p = self.state, self.params
         if s.phase is Phase.FAULT:
             return None
@@ -214,12 +216,11 @@ class ReflexController:
             error = s.reach_target - centre
             if np.linalg.norm(error) < REACH_TOLERANCE:
                 if s.grasp_on_arrival:
-                    s.reflex = ReflexState.initial(self.robot.num_fingers)
-                    self._enter(Phase.CLOSING, t)
+                    self._start_grasp()
                 else:
-                    self._enter(Phase.IDLE, t)
+                    s.phase = Phase.IDLE
                     s.palm_target = pin.SE3(self.robot.palm_pose())
-                return self._tasks(t, kin, touch, c, n, info)
+                return self._tasks(kin, touch, c, n, info)
             # eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the
             # palm's orientation kept: the palm target moves with the centre's error.
             palm = self.robot.palm_pose()
@@ -233,12 +234,9 @@ class ReflexController:
             s.reflex = s.reflex.update(touch, np.where(touch[:, None], n, np.nan), f, threshold)
             mode = s.reflex.mode
             if mode is GraspMode.STABLE:
-                s.lift_start_z = float(self.robot.palm_pose().translation[2])
-                self._enter(Phase.LIFTING, t)
-                return self._tasks(t, kin, touch, c, n, info)
-            phase = Phase.CLOSING if mode is GraspMode.CLOSING else Phase.ADJUSTING
-            if phase is not s.phase:
-                self._enter(phase, t)
+                self._start_lift()
+                return self._tasks(kin, touch, c, n, info)
+            s.phase = Phase.CLOSING if mode is GraspMode.CLOSING else Phase.ADJUSTING
             if mode is GraspMode.CLOSING:
                 info.linear = closing_velocities(kin.x, p.closing_speed, s.reflex.retained_normals)
                 return fingertip_tasks(kin, info.linear)
@@ -254,7 +252,7 @@ class ReflexController:
             up = np.zeros_like(kin.x)
             if s.phase is Phase.LIFTING:
                 if self.robot.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
-                    self._enter(Phase.HOLDING, t)
+                    s.phase = Phase.HOLDING
                 else:
                     up[:, 2] = LIFT_SPEED
             info.linear = up + SQUEEZE * p.closing_speed * squeeze

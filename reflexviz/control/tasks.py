@@ -55,7 +55,3 @@ def frame_pose_task(jacobian6: np.ndarray, current: pin.SE3, target: pin.SE3, ga
     """Track a frame pose (the palm) with a LOCAL_WORLD_ALIGNED 6×n Jacobian."""
     return VelocityTask(jacobian6, pose_twist(current, target, gain, max_linear, max_angular), weight)
 
-
-def centre_task(kin: FingertipKinematics, target_velocity: np.ndarray, weight: float = 1.0) -> VelocityTask:
-    """The fingertip-centre velocity (ẋ₁ + … + ẋ_m)/m, used for reaching (Sec. IV-C)."""
-    return VelocityTask(np.mean(kin.Jx, axis=0), np.asarray(target_velocity, dtype=float), weight)

@@ -8,14 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from reflexviz.backends.mujoco_sim import MujocoSim, ObjectPose
+from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
 from reflexviz.backends.objects import parse_object
 from reflexviz.config import ControllerParams, Method, SensorParams, validated
 from reflexviz.control.controller import Phase, ReflexController
 from reflexviz.log import EpisodeLog
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 
-OBJECT_XY = np.array([0.5, 0.0])
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
 CONTACT_TIMEOUT = 5.0
@@ -72,7 +71,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
                                "scene": str(sim.robot.spec.path), "object_start": start}) if cfg.log else None
     outcome, stable_time, angle_at_lift, held = "", None, None, True
     phase_start, last_contact, qp_fail_since, had_contact = 0.0, 0.0, None, False
-    steps, prev_phase, lift_time = 0, Phase.IDLE, None
+    steps, prev_phase = 0, Phase.IDLE
     hold_start = None
     limit = REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
     while backend.time < limit:
@@ -88,7 +87,6 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         if info.phase is not prev_phase:
             phase_start = t
             if info.phase is Phase.LIFTING:
-                lift_time = t
                 angle_at_lift = float(np.degrees(info.mean_angle)) if np.all(np.isfinite(info.angles)) else None
                 stable_time = t
         prev_phase = info.phase
@@ -113,7 +111,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
             if had_contact and not info.in_contact.any() and t - last_contact > CONTACT_TIMEOUT:
                 outcome = "contact_lost"
                 break
-            if lift_time is None and t > REACH_TIMEOUT + GRASP_TIMEOUT:
+            if stable_time is None and t > REACH_TIMEOUT + GRASP_TIMEOUT:
                 outcome = "not_stable"
                 break
         if info.phase is Phase.HOLDING:
@@ -132,7 +130,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         "object": cfg.object,
         "outcome": outcome,
         "stable": stable_time is not None and cfg.method != "vanilla",
-        "time_to_stable_s": None if stable_time is None else stable_time,
+        "time_to_stable_s": stable_time,
         "mean_angle_at_lift_deg": angle_at_lift,
         "lifted": bool(lifted),
         "held": bool(held and lifted),
