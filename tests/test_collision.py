@@ -40,3 +40,15 @@ def test_pairs_cover_self_and_environment(collision):
     names = set(collision.pair_names)
     assert ("left_tip", "right_tip") in names
     assert any("table" in pair for pair in names)
+
+
+def test_distances_within_reads_only_near_pairs(scene, robot, collision):
+    robot.update(scene.home)
+    full = collision.distances()
+    near = collision.distances(within=0.1)
+    close = full.values < 0.1
+    assert 0 < close.sum() < close.size
+    np.testing.assert_array_equal(near.values, full.values)
+    np.testing.assert_allclose(near.jacobian[close], full.jacobian[close])
+    np.testing.assert_allclose(near.witness[close], full.witness[close])
+    assert np.all(near.jacobian[~close] == 0) and np.all(np.isnan(near.witness[~close]))

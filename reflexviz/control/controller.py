@@ -23,9 +23,9 @@ from reflexviz.grasp import (
     ReflexState,
     cfgd_velocities,
     closing_velocities,
-    orientation_velocities,
+    orientation_field,
     pgd_velocities,
-    sensing_angles,
+    sensing_angles_and_gradients,
     stability_angles,
     with_normal_bias,
 )
@@ -166,16 +166,14 @@ class ReflexController:
         m = self.robot.num_fingers
         if len(obs.tactile) != m:
             raise ValueError(f"observation has {len(obs.tactile)} tactile readings, the robot has {m} fingertips")
-        touch = np.zeros(m, dtype=bool)
-        c = np.full((m, 3), np.nan)
-        n = np.full((m, 3), np.nan)
-        for i, r in enumerate(obs.tactile):
-            p = np.asarray(r.point_tip, dtype=float)
-            norm = np.linalg.norm(p) if np.all(np.isfinite(p)) else 0.0
-            if np.isfinite(r.probability) and r.probability > self.params.contact_probability and norm > 1e-9:
-                touch[i] = True
-                n[i] = kin.R[i] @ (p / norm)  # the sphere's outward normal at the contact
-                c[i] = kin.x[i] + self.robot.tip_radii[i] * n[i]
+        prob = np.array([r.probability for r in obs.tactile], dtype=float)
+        p = np.array([r.point_tip for r in obs.tactile], dtype=float).reshape(m, 3)
+        norm = np.linalg.norm(p, axis=1)
+        with np.errstate(invalid="ignore"):
+            touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
+        # The sphere's outward normal at the contact, in the world frame.
+        n = np.where(touch[:, None], (kin.R @ (p / np.where(touch, norm, 1.0)[:, None])[..., None])[..., 0], np.nan)
+        c = kin.x + self.robot.tip_radii[:, None] * n
         return touch, c, n
 
     def step(self, obs: Observation) -> tuple[Command, StepInfo]:
@@ -190,20 +188,22 @@ class ReflexController:
         p = self.params
         info = StepInfo(self.state.phase, touch, c, n, np.full(m, np.nan), np.full(m, np.nan),
                         np.zeros((m, 3)), np.zeros((m, 3)), reason=self.state.reason)
+        theta_gradients = None
         if touch.all():
             info.angles = stability_angles(c, n)
-            info.sensing_angles = sensing_angles(kin.x, kin.R, c, self.robot.reference_directions)
-        tasks = self._tasks(kin, touch, c, n, info)
+            info.sensing_angles, theta_gradients = sensing_angles_and_gradients(
+                kin.x, kin.R, c, self.robot.reference_directions)
+        tasks = self._tasks(kin, touch, c, n, info, theta_gradients)
         info.phase = self.state.phase
         if tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
-        d = self.collision.distances()
+        d = self.collision.distances(within=self.qp.collision_limit.activation)
         res = self.qp.solve(q, tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping)
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _tasks(self, kin, touch, c, n, info: StepInfo) -> list[VelocityTask] | None:
+    def _tasks(self, kin, touch, c, n, info: StepInfo, theta_gradients=None) -> list[VelocityTask] | None:
         s, p = self.state, self.params
         if s.phase is Phase.FAULT:
             return None
@@ -220,7 +220,7 @@ class ReflexController:
                 else:
                     s.phase = Phase.IDLE
                     s.palm_target = pin.SE3(self.robot.palm_pose())
-                return self._tasks(kin, touch, c, n, info)
+                return self._tasks(kin, touch, c, n, info, theta_gradients)
             # eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the
             # palm's orientation kept: the palm target moves with the centre's error.
             palm = self.robot.palm_pose()
@@ -235,7 +235,7 @@ class ReflexController:
             mode = s.reflex.mode
             if mode is GraspMode.STABLE:
                 self._start_lift()
-                return self._tasks(kin, touch, c, n, info)
+                return self._tasks(kin, touch, c, n, info, theta_gradients)
             s.phase = Phase.CLOSING if mode is GraspMode.CLOSING else Phase.ADJUSTING
             if mode is GraspMode.CLOSING:
                 info.linear = closing_velocities(kin.x, p.closing_speed, s.reflex.retained_normals)
@@ -244,7 +244,7 @@ class ReflexController:
             info.linear = with_normal_bias(field(c, n, p.adjust_speed), n, p.normal_speed)
             theta = info.sensing_angles
             delta = np.deg2rad(p.delta_deg)
-            info.angular = orientation_velocities(kin.x, kin.R, c, self.robot.reference_directions, p.rotation_speed, delta)
+            info.angular = orientation_field(theta, theta_gradients, p.rotation_speed, delta)
             alpha = (theta > delta).astype(float)
             return fingertip_tasks(kin, info.linear, info.angular, alpha)
         if s.phase in (Phase.LIFTING, Phase.HOLDING):

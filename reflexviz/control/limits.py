@@ -23,10 +23,11 @@ class VelocityLimit:
     def __init__(self, vmax: np.ndarray):
         self.vmax = np.asarray(vmax, dtype=float)
         self.pattern = np.eye(self.vmax.size, dtype=bool)
+        self._A = np.eye(self.vmax.size)
 
     def rows(self, scale: float) -> Rows:
         v = scale * self.vmax
-        return Rows(np.eye(v.size), -v, v)
+        return Rows(self._A, -v, v)
 
 
 class PositionLimit:
@@ -37,13 +38,14 @@ class PositionLimit:
     def __init__(self, q_min: np.ndarray, q_max: np.ndarray, vmax: np.ndarray):
         self.q_min, self.q_max, self.vmax = q_min, q_max, np.asarray(vmax, dtype=float)
         self.pattern = np.eye(q_min.size, dtype=bool)
+        self._A = np.eye(q_min.size)
 
     def rows(self, q: np.ndarray, horizon: float, scale: float) -> Rows:
         v = scale * self.vmax
-        with np.errstate(invalid="ignore"):
-            lo = np.clip((self.q_min - q) / horizon, -np.inf, v)
-            hi = np.clip((self.q_max - q) / horizon, -v, np.inf)
-        return Rows(np.eye(q.size), lo, hi)
+        # np.minimum/np.maximum rather than np.clip: the same here, several times cheaper.
+        lo = np.minimum((self.q_min - q) / horizon, v)
+        hi = np.maximum((self.q_max - q) / horizon, -v)
+        return Rows(self._A, lo, hi)
 
 
 class CollisionLimit:
@@ -53,8 +55,9 @@ class CollisionLimit:
     def __init__(self, pattern: np.ndarray, activation: float = 0.1):
         self.pattern = pattern.astype(bool)
         self.activation = activation
+        self._upper = np.full(self.pattern.shape[0], np.inf)
 
     def rows(self, d: Distances, horizon: float, margin: float) -> Rows:
         near = d.values < self.activation
         lower = np.where(near, (margin - d.values) / horizon, -np.inf)
-        return Rows(np.where(near[:, None], d.jacobian, 0.0), lower, np.full(d.values.size, np.inf))
+        return Rows(np.where(near[:, None], d.jacobian, 0.0), lower, self._upper[: d.values.size])

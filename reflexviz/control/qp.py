@@ -42,6 +42,7 @@ class JointVelocityQP:
         P = sp.csc_matrix(np.triu(np.ones((n, n))))
         P.sort_indices()
         self._p_rows, self._p_cols = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
+        self._A, self._lower, self._upper = np.zeros((self.m, n)), np.zeros(self.m), np.zeros(self.m)
         self.solver = osqp.OSQP()
         self.solver.setup(
             P, np.zeros(n), A, -np.full(self.m, BIG), np.full(self.m, BIG),
@@ -53,24 +54,33 @@ class JointVelocityQP:
         """Solve; a result that is not "solved" is zero velocity, and every command is clipped to ±vmax.
         ``damping`` is λ per joint (n,)."""
         n = self.n
-        H = np.diag(np.broadcast_to(np.asarray(damping, dtype=float), (n,)))
-        g = np.zeros(n)
         for t in tasks:
             if t.jacobian.shape[1] != n:
                 raise ValueError(f"task jacobian has {t.jacobian.shape[1]} columns, the robot has {n} joints")
-            JtW = t.weight * t.jacobian.T
-            H += JtW @ t.jacobian
-            g -= JtW @ t.target
-        A = np.vstack([r.A for r in limits])
-        lower = np.concatenate([r.lower for r in limits])
-        upper = np.concatenate([r.upper for r in limits])
-        if A.shape != (self.m, n):
-            raise ValueError(f"limit rows have shape {A.shape}, the QP was set up for {(self.m, n)}")
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(H)) and np.all(np.isfinite(g))):
+        H = np.diag(np.broadcast_to(np.asarray(damping, dtype=float), (n,)))
+        g = np.zeros(n)
+        if tasks:
+            J = np.concatenate([t.jacobian for t in tasks])
+            v = np.concatenate([t.target for t in tasks])
+            w = np.concatenate([np.full(t.target.size, t.weight) for t in tasks])
+            JtW = J.T * w
+            H += JtW @ J
+            g -= JtW @ v
+        rows = sum(r.A.shape[0] for r in limits)
+        if rows != self.m or any(r.A.shape[1] != n for r in limits):
+            shape = (rows, limits[0].A.shape[1] if limits else 0)
+            raise ValueError(f"limit rows have shape {shape}, the QP was set up for {(self.m, n)}")
+        A, lower, upper = self._A, self._lower, self._upper
+        k = 0
+        for r in limits:
+            e = k + r.A.shape[0]
+            A[k:e], lower[k:e], upper[k:e] = r.A, r.lower, r.upper
+            k = e
+        if not (np.isfinite(A).all() and np.isfinite(H).all() and np.isfinite(g).all()):
             raise ValueError("QP data contains NaN or infinite values")
-        if np.any(np.isnan(lower)) or np.any(np.isnan(upper)):
+        if np.isnan(lower).any() or np.isnan(upper).any():
             raise ValueError("QP bounds contain NaN")
-        if np.any(lower > upper):
+        if (lower > upper).any():
             # OSQP refuses such bounds in ``update`` and would then solve the previous problem.
             return QPResult(np.zeros(n), "primal infeasible (lower bound above upper bound)", False, 0.0, 0)
         t0 = time.perf_counter()
@@ -78,18 +88,18 @@ class JointVelocityQP:
         # exact, and far cheaper than OSQP, which is only called when some row binds.
         x = np.linalg.solve(H, -g)
         Ax = A @ x
-        if np.all(Ax >= lower) and np.all(Ax <= upper) and np.all(np.abs(x) <= vmax):
+        if (Ax >= lower).all() and (Ax <= upper).all() and (np.abs(x) <= vmax).all():
             return QPResult(x, "solved", True, time.perf_counter() - t0, 0)
         self.solver.update(
             q=g,
-            l=np.clip(lower, -BIG, BIG),
-            u=np.clip(upper, -BIG, BIG),
+            l=np.maximum(lower, -BIG),
+            u=np.minimum(upper, BIG),
             Px=H[self._p_rows, self._p_cols],
             Ax=A[self._a_rows, self._a_cols],
         )
         result = self.solver.solve(raise_error=False)
         elapsed = time.perf_counter() - t0
         status = str(result.info.status)
-        solved = status == "solved" and result.x is not None and np.all(np.isfinite(result.x))
-        qdot = np.clip(result.x, -vmax, vmax) if solved else np.zeros(n)
+        solved = status == "solved" and result.x is not None and np.isfinite(result.x).all()
+        qdot = np.minimum(np.maximum(result.x, -vmax), vmax) if solved else np.zeros(n)
         return QPResult(qdot, status, bool(solved), elapsed, int(result.info.iter))

@@ -21,7 +21,7 @@ class VelocityTask:
     def __post_init__(self) -> None:
         if self.jacobian.ndim != 2 or self.target.shape != (self.jacobian.shape[0],):
             raise ValueError(f"task jacobian {self.jacobian.shape} and target {self.target.shape} do not match")
-        if not (np.all(np.isfinite(self.jacobian)) and np.all(np.isfinite(self.target)) and np.isfinite(self.weight)):
+        if not (np.isfinite(self.jacobian).all() and np.isfinite(self.target).all() and np.isfinite(self.weight)):
             raise ValueError("task contains NaN or infinite values")
         if self.weight < 0:
             raise ValueError(f"task weight must be non-negative, got {self.weight}")

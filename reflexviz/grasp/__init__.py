@@ -7,7 +7,13 @@ Pure numpy, no I/O. Arrays of contacts ``c`` and unit normals ``n`` have shape
 from reflexviz.grasp.adjustment import cfgd_velocities, pgd_velocities, with_normal_bias
 from reflexviz.grasp.closing import closing_velocities
 from reflexviz.grasp.modes import GraspMode, ReflexState, next_mode
-from reflexviz.grasp.orientation import orientation_velocities, sensing_angle_gradients, sensing_angles
+from reflexviz.grasp.orientation import (
+    orientation_field,
+    orientation_velocities,
+    sensing_angle_gradients,
+    sensing_angles,
+    sensing_angles_and_gradients,
+)
 from reflexviz.grasp.stability import (
     ANTIPODAL,
     AntipodalStability,
@@ -26,10 +32,12 @@ __all__ = [
     "cfgd_velocities",
     "closing_velocities",
     "next_mode",
+    "orientation_field",
     "orientation_velocities",
     "pgd_velocities",
     "sensing_angle_gradients",
     "sensing_angles",
+    "sensing_angles_and_gradients",
     "stability_angles",
     "stability_gradients",
     "stability_value",

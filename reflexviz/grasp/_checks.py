@@ -14,7 +14,7 @@ def as_points(name: str, x: object, m: int | None = None) -> np.ndarray:
         raise ValueError(f"{name} must have shape (..., m, 3), got {a.shape}")
     if m is not None and a.shape[-2] != m:
         raise ValueError(f"{name} must have {m} rows (one per fingertip), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise ValueError(f"{name} contains NaN or infinite values")
     return a
 

@@ -7,13 +7,23 @@ import numpy as np
 EPS = 1e-12
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis; np.cross costs several times more on the small arrays used here."""
+    a, b = np.broadcast_arrays(a, b)
+    out = np.empty(a.shape)
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """∠(a, b) = arccos(aᵀb / ‖a‖‖b‖) over the last axis, computed as atan2(‖a×b‖, aᵀb).
 
     The atan2 form is exact near 0 and π where arccos loses precision and its
     derivative blows up. A zero vector gives 0 (callers treat that case).
     """
-    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+    return np.arctan2(np.linalg.norm(cross(a, b), axis=-1), np.sum(a * b, axis=-1))
 
 
 def angle_gradient_b(a: np.ndarray, b: np.ndarray) -> np.ndarray:

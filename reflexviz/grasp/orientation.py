@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 
 from reflexviz.grasp._checks import as_points, finite_scalar
-from reflexviz.grasp.geometry import angle
+from reflexviz.grasp.geometry import angle, cross
 
 
 def _rotations(R: object, m: int) -> np.ndarray:
     R_ = np.asarray(R, dtype=float)
     if R_.shape[-3:] != (m, 3, 3):
         raise ValueError(f"fingertip rotations R must have shape (..., {m}, 3, 3), got {R_.shape}")
-    if not np.all(np.isfinite(R_)):
+    if not np.isfinite(R_).all():
         raise ValueError("fingertip rotations R contain NaN or infinite values")
     return R_
 
@@ -26,9 +26,9 @@ def _reference_world(x: object, R: object, c: object, ref_dir: object) -> tuple[
     c_ = as_points("contacts c", c, x_.shape[-2])
     R_ = _rotations(R, x_.shape[-2])
     a = np.broadcast_to(np.asarray(ref_dir, dtype=float), x_.shape)
-    if not np.all(np.linalg.norm(a, axis=-1) > 1e-12):
+    if not (np.linalg.norm(a, axis=-1) > 1e-12).all():
         raise ValueError("reference direction must be non-zero")
-    a_world = np.einsum("...ij,...j->...i", R_, a)
+    a_world = (R_ @ a[..., None])[..., 0]
     return a_world / np.linalg.norm(a_world, axis=-1, keepdims=True), c_ - x_
 
 
@@ -46,23 +46,35 @@ def sensing_angle_gradients(x: object, R: object, c: object, ref_dir: object) ->
     the factor 2 being the Frobenius metric on skew matrices. At θ = π the
     direction is any axis perpendicular to â; a fixed one is chosen.
     """
-    a, b = _reference_world(x, R, c, ref_dir)
-    b = b / np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-12)
-    axis = np.cross(a, b)
+    return sensing_angles_and_gradients(x, R, c, ref_dir)[1]
+
+
+def sensing_angles_and_gradients(x: object, R: object, c: object, ref_dir: object) -> tuple[np.ndarray, np.ndarray]:
+    """θ_i and ∇_ω θ_i together, from one evaluation of the contact geometry."""
+    return _angles_and_gradients(*_reference_world(x, R, c, ref_dir))
+
+
+def _angles_and_gradients(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """θ and ∇_ω θ from the unit reference directions â and the contact directions b."""
+    axis = cross(a, b)
     s = np.linalg.norm(axis, axis=-1, keepdims=True)
+    theta = np.arctan2(s[..., 0], np.sum(a * b, axis=-1))
     # Fallback axis for θ ∈ {0, π}: perpendicular to â.
     helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
-    perp = np.cross(a, helper)
+    perp = cross(a, helper)
     perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
-    return -np.where(s > 1e-9, axis / np.maximum(s, 1e-12), perp)
+    return theta, -np.where(s > 1e-9 * np.linalg.norm(b, axis=-1, keepdims=True), axis / np.maximum(s, 1e-300), perp)
 
 
 def orientation_velocities(
     x: object, R: object, c: object, ref_dir: object, speed: float, delta: float
 ) -> np.ndarray:
     """ω_{i,des} = −W ∇_ω θ_i (eq. 5) where θ_i > δ, else 0; |ω_{i,des}| = W where active."""
+    return orientation_field(*sensing_angles_and_gradients(x, R, c, ref_dir), speed, delta)
+
+
+def orientation_field(theta: np.ndarray, gradients: np.ndarray, speed: float, delta: float) -> np.ndarray:
+    """eq. 5 from θ_i and ∇_ω θ_i already at hand: −W ∇_ω θ_i where θ_i > δ, else 0."""
     w = finite_scalar("speed", speed)
     d = finite_scalar("delta", delta)
-    theta = sensing_angles(x, R, c, ref_dir)
-    grad = sensing_angle_gradients(x, R, c, ref_dir)
-    return np.where((theta > d)[..., None], -w * grad, 0.0)
+    return np.where((np.asarray(theta) > d)[..., None], -w * np.asarray(gradients), 0.0)

@@ -14,13 +14,17 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from reflexviz.grasp.geometry import cross
 from reflexviz.robot.model import RobotModel
 from reflexviz.robot.scene import SceneError
 
 
 @dataclass(frozen=True)
 class Distances:
-    """Γ (k,) signed distances (negative: penetration), dΓ/dq (k, n), witness points (k, 2, 3)."""
+    """Γ (k,) signed distances (negative: penetration), dΓ/dq (k, n), witness points (k, 2, 3).
+
+    Pairs farther than the ``within`` of :meth:`CollisionModel.distances` have zero
+    Jacobian rows and NaN witness points (their rows are open in the QP)."""
 
     values: np.ndarray
     jacobian: np.ndarray
@@ -40,13 +44,6 @@ def _coal_shape(geom_type: int, size: np.ndarray) -> coal.ShapeBase:
     if geom_type == t.mjGEOM_PLANE:
         return coal.Halfspace(np.array([0.0, 0.0, 1.0]), 0.0)
     raise SceneError(f"environment geom type {mujoco.mjtGeom(geom_type).name} is not supported (box, sphere, capsule, cylinder, plane)")
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise a × b for (k, 3) arrays (np.cross costs more than this for small k)."""
-    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
-                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
 
 
 class CollisionModel:
@@ -107,24 +104,36 @@ class CollisionModel:
     def num_pairs(self) -> int:
         return len(self.pair_names)
 
-    def distances(self) -> Distances:
-        """Γ and dΓ/dq at the configuration of the robot's last ``update`` (its FK and Jacobians)."""
+    def distances(self, within: float = np.inf) -> Distances:
+        """Γ and dΓ/dq at the configuration of the robot's last ``update`` (its FK and Jacobians).
+
+        Witness points and Jacobian rows are read only for pairs closer than ``within``
+        (the QP's activation distance): reading the C++ results costs more than coal's
+        own distance queries."""
         model, data = self.robot.model, self.robot.data
         pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
         pin.computeDistances(self.geom_model, self.geom_data)
-        values = np.array([r.min_distance for r in self._results])
-        p1 = np.array([r.getNearestPoint1() for r in self._results])
-        p2 = np.array([r.getNearestPoint2() for r in self._results])
-        witness = np.stack([p1, p2], axis=1)
+        results = self._results
+        values = np.array([r.min_distance for r in results])
+        k = values.size
+        witness = np.full((k, 2, 3), np.nan)
+        jacobian = np.zeros((k, model.nv))
+        near = np.flatnonzero(values < within)
+        if near.size == 0:
+            return Distances(values, jacobian, witness)
+        p1 = np.array([results[i].getNearestPoint1() for i in near])
+        p2 = np.array([results[i].getNearestPoint2() for i in near])
+        witness[near, 0], witness[near, 1] = p1, p2
+        v = values[near]
         # coal's witness points satisfy p₂ − p₁ = Γ n̂ for either sign of Γ.
-        apart = np.abs(values) > 1e-9
-        normal = (p2 - p1) / np.where(apart, values, 1.0)[:, None]
-        for i in np.flatnonzero(~apart):
-            normal[i] = self._results[i].normal
+        apart = np.abs(v) > 1e-9
+        normal = (p2 - p1) / np.where(apart, v, 1.0)[:, None]
+        for a in np.flatnonzero(~apart):
+            normal[a] = results[near[a]].normal
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
         # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J.
         Jv, Jw = data.J[:3], data.J[3:]
         nJv = normal @ Jv
-        rows = [nJv + _cross(witness[:, s], normal) @ Jw for s in (0, 1)]
-        jacobian = self._mask[:, 1] * rows[1] - self._mask[:, 0] * rows[0]
+        mask = self._mask[near]
+        jacobian[near] = mask[:, 1] * (nJv + cross(p2, normal) @ Jw) - mask[:, 0] * (nJv + cross(p1, normal) @ Jw)
         return Distances(values, jacobian, witness)

@@ -90,7 +90,7 @@ class RobotModel:
         q = np.asarray(q, dtype=float)
         if q.shape != (self.nv,):
             raise ValueError(f"q must have shape ({self.nv},), got {q.shape}")
-        if not np.all(np.isfinite(q)):
+        if not np.isfinite(q).all():
             raise ValueError("q contains NaN or infinite values")
         return q
 
@@ -104,10 +104,11 @@ class RobotModel:
 
     def fingertips(self) -> FingertipKinematics:
         """Fingertip kinematics at the configuration of the last ``update``."""
-        J = np.stack([self.frame_jacobian(f) for f in self.tip_frames])
+        J = np.array([self.frame_jacobian(f) for f in self.tip_frames])
+        poses = [self.data.oMf[f] for f in self.tip_frames]
         return FingertipKinematics(
-            x=np.stack([self.data.oMf[f].translation for f in self.tip_frames]),
-            R=np.stack([self.data.oMf[f].rotation for f in self.tip_frames]),
+            x=np.array([p.translation for p in poses]),
+            R=np.array([p.rotation for p in poses]),
             Jx=J[:, :3],
             JR=J[:, 3:],
         )
