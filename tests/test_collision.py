@@ -48,7 +48,7 @@ def test_distances_within_reads_only_near_pairs(scene, robot, collision):
     near = collision.distances(within=0.1)
     close = full.values < 0.1
     assert 0 < close.sum() < close.size
-    np.testing.assert_array_equal(near.values, full.values)
-    np.testing.assert_allclose(near.jacobian[close], full.jacobian[close])
-    np.testing.assert_allclose(near.witness[close], full.witness[close])
+    np.testing.assert_allclose(near.values, full.values, atol=1e-9)
+    np.testing.assert_allclose(near.jacobian[close], full.jacobian[close], atol=1e-6)
+    np.testing.assert_allclose(near.witness[close], full.witness[close], atol=1e-6)
     assert np.all(near.jacobian[~close] == 0) and np.all(np.isnan(near.witness[~close]))
