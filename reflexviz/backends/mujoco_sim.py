@@ -128,10 +128,13 @@ class MujocoSim:
     def advance(self) -> None:
         """One control period of 1 kHz steps: integrate q̇_des into the position targets."""
         m, d = self.model, self.data
-        dt = m.opt.timestep
+        step = self.qdot_des * m.opt.timestep
+        q_min, q_max, windup = self.robot.q_min, self.robot.q_max, self.windup
+        target = self.target
         for _ in range(self.substeps):
             q = d.qpos[self.qpos_adr]
-            self.target = np.clip(self.target + self.qdot_des * dt, q - self.windup, q + self.windup)
-            self.target = np.clip(self.target, self.robot.q_min, self.robot.q_max)
-            d.ctrl[self.act] = self.target
+            target = np.maximum(np.minimum(target + step, q + windup), q - windup)
+            target = np.maximum(np.minimum(target, q_max), q_min)
+            d.ctrl[self.act] = target
             mujoco.mj_step(m, d)
+        self.target = target
