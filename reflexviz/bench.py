@@ -73,17 +73,37 @@ def _control_step() -> dict[str, float]:
 
 
 def _episode_speed() -> dict[str, float]:
+    """Sim time over wall time for one CFGD episode per shape, in this process."""
     from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
     sim = Simulation.for_scene(None)
-    r = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20), sim)
-    return {"realtime_factor": r["sim_time_s"] / r["wall_time_s"], "sim_time_s": r["sim_time_s"], "target": 10.0}
+    run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim)  # warm up
+    sim_s = wall_s = 0.0
+    for cfg in (EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20),
+                EpisodeConfig(object="cylinder:0.03x0.12", offset=(0.015, 0.0, 0.0)),
+                EpisodeConfig(object="ellipsoid:0.03x0.04x0.03", offset=(0.0, 0.0, 0.015))):
+        r = run_episode(cfg, sim)
+        sim_s += r["sim_time_s"]
+        wall_s += r["wall_time_s"]
+    return {"realtime_factor": sim_s / wall_s, "sim_time_s": sim_s, "target": 10.0}
+
+
+def _study() -> dict[str, float]:
+    """The default ``reflexviz study`` (10 trials × 5 sizes × 3 shapes × 3 methods) on all cores."""
+    from reflexviz.studies.study import progress_bar, run_study, trials
+
+    todo = trials(10, seed=0)
+    t0 = time.perf_counter()
+    results = run_study(todo, progress=progress_bar(len(todo)))
+    wall = time.perf_counter() - t0
+    return {"wall_time_s": wall, "episodes": len(results), "target_s": 600.0}
 
 
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step on a recorded CFGD grasp (µs; target median ≤ 200, p99 ≤ 500)", _control_step),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
+    "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
 }
 
 

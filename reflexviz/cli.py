@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal
@@ -107,10 +108,62 @@ class Episode:
         return 0
 
 
+@dataclass
+class Study:
+    """The paper's simulation study (Fig. 9): box, cylinder, ellipsoid × 5 sizes × vanilla/PGD/CFGD."""
+
+    trials: int = 10
+    """Trials per (shape, size, method) cell; the methods of one trial share its perturbation."""
+    seed: int = 0
+    workers: int | None = None
+    """Worker processes (default: one per core)."""
+    shapes: tuple[Literal["box", "cylinder", "ellipsoid"], ...] = ("box", "cylinder", "ellipsoid")
+    methods: tuple[Literal["vanilla", "pgd", "cfgd"], ...] = ("vanilla", "pgd", "cfgd")
+    out: Path = Path("out/study")
+    """Folder for results.json, results.csv and fig9.png."""
+    json: bool = False
+    """Print the per-shape summary as one JSON object instead of tables."""
+    progress: bool = True
+    scene: Path | None = None
+    """Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack."""
+
+    def run(self) -> int:
+        from reflexviz.studies.study import by_shape, format_table, progress_bar, run_study, summarise, trials, write_results
+
+        try:
+            todo = trials(self.trials, self.seed, self.shapes, self.methods, str(self.scene) if self.scene else None)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        if self.workers is not None and self.workers < 1:
+            raise SystemExit("--workers must be at least 1")
+        if self.scene is not None:
+            from reflexviz.robot import load_scene
+
+            try:
+                load_scene(self.scene)
+            except ValueError as e:
+                raise SystemExit(f"error: {e}") from None
+        t0 = time.perf_counter()
+        results = run_study(todo, workers=self.workers, progress=progress_bar(len(todo)) if self.progress else None)
+        wall = time.perf_counter() - t0
+        config = {"trials": self.trials, "seed": self.seed, "shapes": list(self.shapes), "methods": list(self.methods),
+                  "episodes": len(todo), "wall_time_s": wall, "scene": str(self.scene) if self.scene else "table"}
+        paths = write_results(self.out, config, results)
+        if self.json:
+            print(json.dumps({"config": config, "shapes": by_shape(results), "files": {k: str(v) for k, v in paths.items()}}))
+        else:
+            print(format_table(summarise(results)))
+            print()
+            print(format_table(by_shape(results)))
+            print(f"\n{len(todo)} episodes in {wall:.0f} s; wrote " + ", ".join(str(p) for p in paths.values()))
+        return 0
+
+
 VERBS = {
     "table1": Table1,
     "bench": Bench,
     "episode": Episode,
+    "study": Study,
 }
 
 

@@ -37,6 +37,7 @@ class ControllerParams:
     reach_gain: float = _p(2.0, 0.1, 10.0, "1/s", "gain of the reaching / pose task")
     damping: float = _p(1e-4, 1e-8, 1.0, "", "joint-velocity damping λ of the QP")
     contact_probability: float = _p(0.5, 0.01, 0.99, "", "a tip is in contact above this probability")
+    grip_force: float = _p(4.0, 0.5, 30.0, "N", "normal force each fingertip holds while lifting")
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,6 @@ from reflexviz.robot.model import RobotModel
 
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
-SQUEEZE = 1.0  # V_c along the retained normals while lifting and holding (0.3 let a cylinder slip out)
 REACH_TOLERANCE = 0.004
 REACH_SPEED = 0.15
 
@@ -66,6 +65,12 @@ class StepInfo:
     qp_status: str = "idle"
     qp_time_s: float = 0.0
     reason: str = ""
+
+    @staticmethod
+    def empty(phase: Phase, m: int, reason: str = "") -> "StepInfo":
+        nan = np.full((m, 3), np.nan)
+        return StepInfo(phase, np.zeros(m, dtype=bool), nan, nan.copy(), np.full(m, np.nan), np.full(m, np.nan),
+                        np.zeros((m, 3)), np.zeros((m, 3)), qp_status="hold", reason=reason)
 
     @property
     def mean_angle(self) -> float:
@@ -184,6 +189,7 @@ class ReflexController:
         self._apply_requests()
         kin = self.robot.fingertips()
         touch, c, n = self._tactile(obs, kin)
+        self._last_tactile = obs.tactile
         m = self.robot.num_fingers
         p = self.params
         info = StepInfo(self.state.phase, touch, c, n, np.full(m, np.nan), np.full(m, np.nan),
@@ -255,7 +261,13 @@ class ReflexController:
                     s.phase = Phase.HOLDING
                 else:
                     up[:, 2] = LIFT_SPEED
-            info.linear = up + SQUEEZE * p.closing_speed * squeeze
+            # Squeeze along the retained normals, regulated toward the grip force: V_c below it,
+            # easing off above it (an unregulated squeeze drove 12 N into a 20 mm cylinder
+            # and popped it out of a grasp only 9° from antipodal).
+            force = np.array([r.force for r in self._last_tactile], dtype=float)
+            force = np.where(np.isfinite(force), force, 0.0)
+            gain = np.clip((p.grip_force - force) / p.grip_force, -1.0, 1.0)
+            info.linear = up + p.closing_speed * gain[:, None] * squeeze
             return fingertip_tasks(kin, info.linear)
         if s.phase is Phase.RELEASING:
             info.linear = -closing_velocities(kin.x, p.closing_speed)

@@ -71,21 +71,41 @@ def _names(value: object, where: str, file: Path) -> tuple[str, ...]:
     return tuple(value)
 
 
-def load_scene(path: str | Path | None = None) -> SceneSpec:
-    """Read and check a scene TOML file (the built-in table scene by default)."""
-    file = Path(path) if path is not None else default_scene_path()
+def _read(file: Path, seen: tuple[Path, ...] = ()) -> dict:
+    """The file's table over the one it ``extends`` (keys replace the base's; [collision]
+    merges key by key); mjcf and robot paths are resolved beside the file naming them."""
     if not file.is_file():
-        raise SceneError(f"{file}: scene file not found")
+        raise SceneError(f"{file}: scene file not found" + (f" (extended by {seen[-1]})" if seen else ""))
+    if file.resolve() in seen:
+        raise SceneError(f"{file}: 'extends' forms a cycle")
     try:
         raw = tomllib.loads(file.read_text())
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{file}: not valid TOML: {e}") from e
+    for key in ("mjcf", "robot"):
+        if key in raw:
+            f = file.parent / _get(raw, key, str, "the scene", file)
+            if not f.is_file():
+                raise SceneError(f"{file}: '{key}' names {f}, which does not exist")
+            raw[key] = f
+    if "extends" not in raw:
+        return raw
+    base = _read(file.parent / _get(raw, "extends", str, "the scene", file), (*seen, file.resolve()))
+    merged = {**base, **raw}
+    if isinstance(base.get("collision"), dict) and isinstance(raw.get("collision"), dict):
+        merged["collision"] = {**base["collision"], **raw["collision"]}
+    return merged
+
+
+def load_scene(path: str | Path | None = None) -> SceneSpec:
+    """Read and check a scene TOML file (the built-in table scene by default).
+
+    A scene may name another with ``extends = "table.toml"`` and change only what differs."""
+    file = Path(path) if path is not None else default_scene_path()
+    raw = _read(file)
     files = {}
     for key in ("mjcf", "robot"):
-        f = file.parent / _get(raw, key, str, "the scene", file)
-        if not f.is_file():
-            raise SceneError(f"{file}: '{key}' names {f}, which does not exist")
-        files[key] = f
+        files[key] = _get(raw, key, Path, "the scene", file)
     home = _get(raw, "home", list, "the scene", file)
     if not all(isinstance(v, (int, float)) for v in home):
         raise SceneError(f"{file}: home must be a list of joint angles (numbers), got {home!r}")

@@ -11,7 +11,8 @@ import numpy as np
 from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
 from reflexviz.backends.objects import parse_object
 from reflexviz.config import ControllerParams, Method, SensorParams, validated
-from reflexviz.control.controller import Phase, ReflexController
+from reflexviz.control.controller import Phase, ReflexController, StepInfo
+from reflexviz.control.signals import Command, Observation
 from reflexviz.log import EpisodeLog
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 
@@ -38,6 +39,13 @@ class EpisodeConfig:
     log: Path | None = None
     mass: float = 0.15
     friction: float = 1.0
+
+
+def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray) -> dict:
+    """One line of the episode log: what the controller saw, decided and commanded."""
+    return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
+            "tactile": [[r.stamp, r.probability, *r.point_tip, r.force] for r in obs.tactile],
+            "contacts": info.contacts, "angles": info.angles, "qp": info.qp_status, "object": object_position}
 
 
 @dataclass
@@ -93,10 +101,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         if info.in_contact.any():
             had_contact, last_contact = True, t
         if log:
-            log.tick({"t": t, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
-                      "tactile": [[r.stamp, r.probability, *r.point_tip, r.force] for r in obs.tactile],
-                      "contacts": info.contacts, "angles": info.angles, "qp": info.qp_status,
-                      "object": backend.object_position()})
+            log.tick(tick_record(obs, command, info, backend.object_position()))
         qp_fail_since = None if info.qp_status in ("solved", "hold") else (qp_fail_since if qp_fail_since is not None else t)
         if qp_fail_since is not None and t - qp_fail_since > QP_FAIL_TIMEOUT:
             outcome = "qp_infeasible"

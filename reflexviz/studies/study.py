@@ -1,0 +1,227 @@
+"""The paper's simulation study (Sec. IV-C, Fig. 9): box, cylinder and ellipsoid, five
+sizes each, the paper's perception errors, vanilla / PGD / CFGD, N trials per cell.
+
+Trials are plain data (:class:`Trial`) run by a module-level function, so any
+``concurrent.futures.Executor`` (a process pool here; Ray's or Dask's for a cluster)
+can take them. Each trial's perturbation depends only on (seed, shape, size, trial
+index), so the three methods meet the same initial states and a study is reproducible.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterable
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+
+SHAPES = ("box", "cylinder", "ellipsoid")
+METHODS = ("vanilla", "pgd", "cfgd")
+
+SIZES: dict[str, tuple[str, ...]] = {
+    # Full sizes; y is the closing direction of the hand at the reach pose.
+    "box": ("box:0.05x0.04x0.10", "box:0.06x0.045x0.10", "box:0.07x0.05x0.10",
+            "box:0.07x0.055x0.11", "box:0.08x0.06x0.12"),
+    # Radius x height.
+    "cylinder": ("cylinder:0.02x0.10", "cylinder:0.025x0.10", "cylinder:0.03x0.12",
+                 "cylinder:0.035x0.12", "cylinder:0.04x0.12"),
+    # Semi-axes; resting on the shortest (vertical) one so that it stands still.
+    "ellipsoid": ("ellipsoid:0.03x0.035x0.025", "ellipsoid:0.03x0.04x0.03", "ellipsoid:0.035x0.04x0.03",
+                  "ellipsoid:0.035x0.045x0.032", "ellipsoid:0.04x0.045x0.035"),
+}
+
+
+@dataclass(frozen=True)
+class Trial:
+    shape: str
+    size_index: int
+    trial: int
+    method: str
+    object: str
+    offset: tuple[float, float, float]
+    yaw_deg: float
+    seed: int
+    scene: str | None = None
+    """Scene TOML (None: the built-in table scene; e.g. the rack scene)."""
+
+
+def perturbation(shape: str, spec: str, rng: np.random.Generator) -> tuple[tuple[float, float, float], float]:
+    """The paper's perception errors: yaw about the vertical for boxes, a horizontal offset
+    (across the closing direction) for cylinders, a vertical offset for ellipsoids."""
+    sign = 1.0 if rng.random() < 0.5 else -1.0
+    size = [float(v) for v in spec.partition(":")[2].split("x")]
+    if shape == "box":
+        return (0.0, 0.0, 0.0), sign * rng.uniform(15.0, 35.0)
+    if shape == "cylinder":
+        return (sign * rng.uniform(0.4, 0.7) * size[0], 0.0, 0.0), 0.0
+    if shape == "ellipsoid":
+        # Upward only: the reach keeps the fingertips 3 cm above the table, which would
+        # swallow a downward error on objects this small.
+        return (0.0, 0.0, rng.uniform(0.35, 0.6) * size[2]), 0.0
+    raise ValueError(f"unknown shape {shape!r}; expected one of {SHAPES}")
+
+
+def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Iterable[str] = METHODS,
+           scene: str | None = None) -> list[Trial]:
+    """Every (shape, size, trial, method), the perturbation shared by the methods of a trial."""
+    if n < 1:
+        raise ValueError(f"trials per cell must be at least 1, got {n}")
+    out = []
+    for shape in shapes:
+        if shape not in SIZES:
+            raise ValueError(f"unknown shape {shape!r}; expected one of {SHAPES}")
+        for s, spec in enumerate(SIZES[shape]):
+            for k in range(n):
+                key = zlib.crc32(f"{shape}/{s}/{k}".encode())
+                rng = np.random.default_rng([seed, key])
+                offset, yaw = perturbation(shape, spec, rng)
+                episode_seed = int(rng.integers(2**31))
+                out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene) for m in methods]
+    return out
+
+
+_WORKER = threading.local()  # one robot model per worker thread or process, per scene
+
+
+def run_trial(trial: Trial) -> dict:
+    """One episode (the robot model is built once per worker and scene)."""
+    sims = _WORKER.__dict__.setdefault("sims", {})
+    if trial.scene not in sims:
+        sims[trial.scene] = Simulation.for_scene(Path(trial.scene) if trial.scene else None)
+    cfg = EpisodeConfig(object=trial.object, method=trial.method, offset=trial.offset,  # type: ignore[arg-type]
+                        yaw_deg=trial.yaw_deg, seed=trial.seed)
+    result = run_episode(cfg, sims[trial.scene])
+    return {**asdict(trial), **{k: result[k] for k in (
+        "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "lifted", "held",
+        "object_rise_m", "steps", "sim_time_s", "wall_time_s")}}
+
+
+def progress_bar(total: int, stream=sys.stderr) -> Callable[[int], None]:
+    start = time.perf_counter()
+
+    def show(done: int) -> None:
+        filled = int(30 * done / total)
+        elapsed = time.perf_counter() - start
+        eta = elapsed / done * (total - done) if done else 0.0
+        stream.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {done}/{total}  {elapsed:5.0f} s  eta {eta:4.0f} s")
+        if done == total:
+            stream.write("\n")
+        stream.flush()
+
+    return show
+
+
+def run_study(todo: list[Trial], executor: Executor | None = None, workers: int | None = None,
+              progress: Callable[[int], None] | None = None) -> list[dict]:
+    """Run the trials on ``executor`` (default: a process pool over the machine's cores), in order."""
+    own = executor is None
+    executor = executor or ProcessPoolExecutor(max_workers=workers)
+    try:
+        results = []
+        for i, r in enumerate(executor.map(run_trial, todo), 1):
+            results.append(r)
+            if progress:
+                progress(i)
+        return results
+    finally:
+        if own:
+            executor.shutdown()
+
+
+def summarise(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
+    """Per (shape, size, method) cell: stable rate, lift-and-hold rate, time to stable, angle at lift."""
+    cells: dict[tuple, list[dict]] = {}
+    for r in results:
+        cells.setdefault((r["shape"], r["size_index"], r["method"]), []).append(r)
+    rows = []
+    for (shape, size, method), rs in cells.items():
+        angles = [r["mean_angle_at_lift_deg"] for r in rs if r["mean_angle_at_lift_deg"] is not None]
+        times = [r["time_to_stable_s"] for r in rs if r["stable"]]
+        rows.append({
+            "shape": shape, "size_index": size, "object": rs[0]["object"], "method": method, "trials": len(rs),
+            "stable_rate": sum(r["stable"] for r in rs) / len(rs),
+            "below_threshold_rate": sum(a < threshold_deg for a in angles) / len(rs),
+            "lift_hold_rate": sum(r["held"] for r in rs) / len(rs),
+            "median_time_to_stable_s": float(np.median(times)) if times else None,
+            "median_angle_at_lift_deg": float(np.median(angles)) if angles else None,
+        })
+    return rows
+
+
+def by_shape(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
+    """The same figures pooled over the five sizes (one row per shape and method)."""
+    pooled = [{**r, "size_index": -1, "object": r["shape"]} for r in results]
+    return summarise(pooled, threshold_deg)
+
+
+def format_table(rows: list[dict]) -> str:
+    head = f"{'object':32s} {'method':8s} {'n':>3s} {'stable':>7s} {'<thr':>6s} {'held':>6s} {'t_stable':>9s} {'angle':>7s}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        t = "-" if r["median_time_to_stable_s"] is None else f"{r['median_time_to_stable_s']:.2f} s"
+        a = "-" if r["median_angle_at_lift_deg"] is None else f"{r['median_angle_at_lift_deg']:.1f}°"
+        lines.append(f"{r['object']:32s} {r['method']:8s} {r['trials']:3d} {100 * r['stable_rate']:6.0f}% "
+                     f"{100 * r['below_threshold_rate']:5.0f}% {100 * r['lift_hold_rate']:5.0f}% {t:>9s} {a:>7s}")
+    return "\n".join(lines)
+
+
+def write_results(out: Path, config: dict, results: list[dict], threshold_deg: float = 10.0) -> dict[str, Path]:
+    """results.json (config, every trial, summaries), results.csv (one row per trial), fig9.png."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {"json": out / "results.json", "csv": out / "results.csv", "figure": out / "fig9.png"}
+    paths["json"].write_text(json.dumps({"config": config, "trials": results,
+                                         "cells": summarise(results, threshold_deg),
+                                         "shapes": by_shape(results, threshold_deg)}, indent=1))
+    with paths["csv"].open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(results[0]))
+        writer.writeheader()
+        for r in results:
+            writer.writerow({k: (";".join(map(str, v)) if isinstance(v, (tuple, list)) else v) for k, v in r.items()})
+    angle_figure(paths["figure"], results, threshold_deg)
+    return paths
+
+
+def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0) -> Path:
+    """Fig. 9: the distribution of the mean angle ½(φ₁+φ₂) at lift per shape and method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shapes = [s for s in SHAPES if any(r["shape"] == s for r in results)]
+    methods = [m for m in METHODS if any(r["method"] == m for r in results)]
+    colours = {"vanilla": "#8c8c8c", "pgd": "#e08a2c", "cfgd": "#2b7bba"}
+    fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.6), sharey=True, squeeze=False)
+    for ax, shape in zip(axes[0], shapes):
+        data, labels = [], []
+        for m in methods:
+            a = [r["mean_angle_at_lift_deg"] for r in results
+                 if r["shape"] == shape and r["method"] == m and r["mean_angle_at_lift_deg"] is not None]
+            data.append(a if a else [np.nan])
+            n = sum(r["shape"] == shape and r["method"] == m for r in results)
+            labels.append(f"{m}\n{len(a)}/{n} lifted")
+        parts = ax.violinplot([d if len(d) > 1 else d * 2 for d in data], showmedians=True)
+        for body, m in zip(parts["bodies"], methods):
+            body.set_facecolor(colours[m])
+            body.set_alpha(0.6)
+        rng = np.random.default_rng(0)
+        for i, d in enumerate(data, 1):
+            ax.scatter(i + rng.uniform(-0.08, 0.08, len(d)), d, s=6, color="k", alpha=0.5, zorder=3)
+        ax.axhline(threshold_deg, color="green", ls="--", lw=1, label="stable threshold")
+        ax.set_xticks(range(1, len(methods) + 1), labels)
+        ax.set_title(shape)
+    axes[0][0].set_ylabel("mean angle ½(φ₁+φ₂) at lift (deg)")
+    axes[0][0].legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
