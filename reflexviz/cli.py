@@ -159,7 +159,55 @@ class Study:
         return 0
 
 
+@dataclass
+class App:
+    """The web app on the simulated scene (the default verb): open the printed URL in a browser."""
+
+    port: int = 8080
+    """First port to try; the next free one is used if it is taken."""
+    host: str = "127.0.0.1"
+    """Interface to serve on; 0.0.0.0 exposes the app (and the robot) to the network."""
+    scene: Path | None = None
+    object: str = "box:0.05x0.07x0.10"
+    method: Literal["vanilla", "pgd", "cfgd"] = "cfgd"
+    preset: Path | None = None
+    """Controller and sensor parameters from a preset file (TOML)."""
+    record: Path = Path("out/app")
+    """Folder for the episode logs of the session."""
+    seed: int = 0
+    headless: bool = True
+    """Always on: the app is served to browsers, there is no desktop window."""
+
+    def run(self) -> int:
+        from reflexviz.app.server import serve
+
+        return serve(self)
+
+
+@dataclass
+class Script:
+    """Run a UI scenario (TOML: actions and expectations) against the app, headless; non-zero exit on failure."""
+
+    file: tyro.conf.Positional[Path]
+    scene: Path | None = None
+    port: int = 8080
+    """First port to try for the (unattended) viser server."""
+
+    def run(self) -> int:
+        from reflexviz.app.script import ScenarioError, run_scenario_file
+
+        try:
+            report = run_scenario_file(self.file, self.scene, self.port)
+        except ScenarioError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(report.text())
+        return 0 if report.ok else 1
+
+
 VERBS = {
+    "app": App,
+    "script": Script,
     "table1": Table1,
     "bench": Bench,
     "episode": Episode,
@@ -167,8 +215,15 @@ VERBS = {
 }
 
 
+def with_default_verb(args: list[str]) -> list[str]:
+    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app."""
+    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help")):
+        return ["app", *args]
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    args = with_default_verb(list(sys.argv[1:] if argv is None else argv))
     verb = tyro.extras.subcommand_cli_from_dict(VERBS, args=args, prog="reflexviz")
     return verb.run()
 

@@ -1,0 +1,346 @@
+"""The web app: a viser view on a :class:`~reflexviz.app.session.Session`.
+
+It owns no control state. GUI callbacks validate and forward requests to the session;
+a render thread reads the session's latest frame at ``fps`` and moves body frames,
+overlays, the mode banner, readouts and plots.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import viser
+import viser.uplot
+
+from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
+from reflexviz.app.overlays import Overlays
+from reflexviz.app.scene_view import MujocoSceneView
+from reflexviz.app.session import Frame, Session
+from reflexviz.config import ControllerParams, Preset, SensorParams
+from reflexviz.control.controller import Phase
+
+PHASE_COLOURS = {
+    Phase.IDLE: "#6c757d", Phase.REACHING: "#0d6efd", Phase.CLOSING: "#fd7e14", Phase.ADJUSTING: "#d63384",
+    Phase.STABLE: "#198754", Phase.LIFTING: "#20c997", Phase.HOLDING: "#198754", Phase.RELEASING: "#6f42c1",
+    Phase.FAULT: "#dc3545",
+}
+PLOT_EVERY = 3  # render frames per plot update
+
+# Parameters with a field in the GUI, labelled with the paper's symbols.
+LABELS = {
+    "stable_threshold_deg": "Stable threshold", "delta_deg": "δ sensing cap", "closing_speed": "V_c closing",
+    "adjust_speed": "V_a adjusting", "rotation_speed": "W rotation", "normal_speed": "V_n normal",
+    "grip_force": "Grip force", "horizon": "H horizon", "safety_margin": "ε_Γ margin",
+    "velocity_scale": "q̇ limit scale", "noise_m": "Noise", "latency_ms": "Latency", "dropout": "Dropout",
+    "min_force": "Min force",
+}
+CONTROLLER_SLIDERS = ("stable_threshold_deg", "delta_deg", "closing_speed", "adjust_speed", "rotation_speed",
+                      "normal_speed", "grip_force", "horizon", "safety_margin", "velocity_scale")
+SENSOR_SLIDERS = ("noise_m", "latency_ms", "dropout", "min_force")
+
+
+def _step(lo: float, hi: float) -> float:
+    """A slider step of about 1/200 of the range, rounded to a power of ten."""
+    return 10.0 ** math.floor(math.log10((hi - lo) / 200.0))
+
+
+def banner_html(phase: Phase, reason: str = "") -> str:
+    colour = PHASE_COLOURS[phase]
+    extra = f"<div style='font-size:0.8em;font-weight:normal'>{reason}</div>" if reason else ""
+    return (f"<div id='reflexviz-mode' data-mode='{phase.value}' style='background:{colour};color:white;"
+            f"padding:6px 10px;border-radius:6px;font-weight:bold;font-size:1.3em;text-align:center'>"
+            f"{phase.value.upper()}{extra}</div>")
+
+
+class App:
+    """One viser server showing one session."""
+
+    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080, fps: float = 30.0,
+                 presets_dir: Path = Path("out/presets")):
+        self.session = session
+        self.fps = fps
+        self.presets_dir = presets_dir
+        self.server = viser.ViserServer(host=host, port=port, label="reflexviz", verbose=False)
+        self.server.scene.set_up_direction("+z")
+        self.server.initial_camera.position = (1.05, -0.55, 0.55)
+        self.server.initial_camera.look_at = (0.5, 0.0, 0.12)
+        self._model = None
+        self.view: MujocoSceneView | None = None
+        robot = session.robot
+        self.overlays = Overlays(self.server, robot.num_fingers, robot.tip_radii, robot.reference_directions)
+        self._rendered = 0
+        self._render_times: list[float] = []
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._dragging_palm = False
+        self._reverting = False
+        self._dragging_object = False
+        self._build_gui()
+        self._build_gizmos()
+
+    # GUI -----------------------------------------------------------------------------------
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        s = self.session
+        self.banner = gui.add_html(banner_html(Phase.IDLE))
+        self.message = gui.add_markdown("")
+        with gui.add_folder("Grasp"):
+            self.method = gui.add_dropdown("Method", ("cfgd", "pgd", "vanilla"), initial_value=s.params.method,
+                                           hint="CFGD (eq. 11), PGD (eq. 4), or vanilla: lift on two contacts")
+            self.btn_reach = gui.add_button("Reach + grasp", icon=viser.Icon.TARGET,
+                                            hint="Reach the object (plus the perception error below), then grasp")
+            self.btn_grasp = gui.add_button("Reflexive grasp", color="green", icon=viser.Icon.HAND_GRAB,
+                                            hint="Close → adjust → stable → lift, from the current pose (g)")
+            self.btn_lift = gui.add_button("Lift", icon=viser.Icon.ARROW_UP)
+            self.btn_release = gui.add_button("Release", icon=viser.Icon.HAND_STOP)
+            self.btn_reset = gui.add_button("Reset", color="red", icon=viser.Icon.REFRESH, hint="(r)")
+            self.pause = gui.add_checkbox("Pause", False, hint="(p)")
+            self.btn_step = gui.add_button("Step one tick", icon=viser.Icon.PLAYER_TRACK_NEXT)
+            self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
+                                                    hint="Reach target minus object centre, as in Sec. IV-C")
+        with gui.add_folder("Object"):
+            self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, sphere:R, capsule:RxL, mesh:FILE[:SCALE]")
+            self.btn_object = gui.add_button("Apply object")
+            self.btn_randomise = gui.add_button("Randomise object", icon=viser.Icon.DICE)
+            self.object_yaw = gui.add_slider("Yaw (deg)", -90.0, 90.0, 1.0, 0.0)
+        with gui.add_folder("Controller"):
+            self.sliders: dict[str, viser.GuiInputHandle] = {}
+            for f in fields(ControllerParams):
+                if f.name in CONTROLLER_SLIDERS:
+                    self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
+        with gui.add_folder("Sensor", expand_by_default=False):
+            for f in fields(SensorParams):
+                if f.name in SENSOR_SLIDERS:
+                    self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
+        with gui.add_folder("Presets", expand_by_default=False):
+            self.preset_path = gui.add_text("File", str(self.presets_dir / "preset.toml"))
+            self.btn_save = gui.add_button("Save preset")
+            self.btn_load = gui.add_button("Load preset")
+        with gui.add_folder("Overlays", expand_by_default=False):
+            self.overlay_toggles = {n: gui.add_checkbox(n, True) for n in OVERLAY_NAMES}
+            self.show_collision = gui.add_checkbox("collision geoms", False)
+        with gui.add_folder("Readouts"):
+            self.readout = gui.add_markdown("")
+        with gui.add_folder("Plots"):
+            empty = (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan))
+            self.angle_plot = gui.add_uplot(
+                empty, (viser.uplot.Series(label="t (s)"),
+                        viser.uplot.Series(label="½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
+                        viser.uplot.Series(label="both in contact", stroke="#198754", width=0,
+                                           points={"show": True, "size": 3})),
+                title="Mean angle (Fig. 11)", aspect=1.6)
+            self.f_plot = gui.add_uplot(
+                empty, (viser.uplot.Series(label="t (s)"),
+                        viser.uplot.Series(label="f (deg)", stroke="#0d6efd", width=2),
+                        viser.uplot.Series(label="threshold 2·thr (deg)", stroke="#198754", dash=[6, 4])),
+                title="Stability f and threshold", aspect=1.6)
+            self.qp_plot = gui.add_uplot(
+                (np.zeros(1), np.zeros(1)),
+                (viser.uplot.Series(label="t (s)"), viser.uplot.Series(label="QP solve (µs)", stroke="#6f42c1")),
+                title="QP solve time", aspect=1.6)
+
+        self.method.on_update(lambda _: self._guard(lambda: s.set_param("method", self.method.value)))
+        self.btn_reach.on_click(lambda _: self._guard(lambda: s.reach(np.array(self.perception_error.value))))
+        self.btn_grasp.on_click(lambda _: self._guard(s.grasp))
+        self.btn_lift.on_click(lambda _: self._guard(s.lift))
+        self.btn_release.on_click(lambda _: self._guard(s.release))
+        self.btn_reset.on_click(lambda _: self._guard(s.reset))
+        self.pause.on_update(lambda _: s.set_paused(self.pause.value))
+        self.btn_step.on_click(lambda _: s.step_once())
+        self.btn_object.on_click(lambda _: self._guard(lambda: s.set_object_spec(self.object_spec.value)))
+        self.btn_randomise.on_click(lambda _: self._guard(self._randomise))
+        self.object_yaw.on_update(lambda _: self._guard(self._set_yaw))
+        self.btn_save.on_click(lambda _: self._guard(self._save_preset))
+        self.btn_load.on_click(lambda _: self._guard(self._load_preset))
+        for name, toggle in self.overlay_toggles.items():
+            toggle.on_update(lambda e, name=name: self.overlays.set_enabled(name, e.target.value))
+        self.show_collision.on_update(lambda _: self.view and self.view.show_collision(self.show_collision.value))
+        # Keyboard shortcuts (viser commands with hotkeys).
+        for label, key, fn in (("Reflexive grasp", "G", s.grasp), ("Reset", "R", s.reset),
+                               ("Pause / resume", "P", lambda: setattr(self.pause, "value", not self.pause.value))):
+            cmd = gui.add_command(label, hotkey=key)  # type: ignore[arg-type]
+            cmd.on_trigger(lambda _, fn=fn: self._guard(fn))
+
+    def _slider(self, f, value: float, group: str) -> viser.GuiInputHandle:
+        lo, hi = f.metadata["range"]
+        unit = f.metadata["unit"]
+        label = f"{LABELS[f.name]} ({unit})" if unit else LABELS[f.name]
+        handle = self.server.gui.add_number(label, float(value), min=float(lo), max=float(hi), step=_step(lo, hi),
+                                            hint=f"{f.metadata['doc']}; range [{lo}, {hi}] {unit}")
+        handle.on_update(lambda _, name=f.name, group=group, h=handle: self._set_value(group, name, h))
+        return handle
+
+    def _set_value(self, group: str, name: str, handle: viser.GuiInputHandle) -> None:
+        """Validate a typed or slid value; out of range is refused with a message and the field reverts."""
+        s = self.session
+        current = getattr(s.params if group == "controller" else s.sensor, name)
+        if self._reverting or handle.value == current:
+            return
+        try:
+            if group == "controller":
+                s.set_param(name, float(handle.value))
+            else:
+                s.set_sensor_param(name, float(handle.value))
+            self.message.content = ""
+        except (ValueError, TypeError) as e:
+            self.message.content = f"**Refused:** {e}"
+            self._reverting = True
+            try:
+                handle.value = current  # the field shows the value in force
+            finally:
+                self._reverting = False
+
+    def _guard(self, fn) -> None:
+        try:
+            fn()
+            self.message.content = ""
+        except (ValueError, OSError) as e:
+            self.message.content = f"**Refused:** {e}"
+
+    def _randomise(self) -> None:
+        spec = self.session.randomise(np.random.default_rng())
+        self.object_spec.value = spec
+
+    def _set_yaw(self) -> None:
+        s = self.session
+        s.set_object(s.frame.object_position, math.radians(float(self.object_yaw.value)))
+
+    def _save_preset(self) -> None:
+        path = Path(self.preset_path.value)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        Preset(self.session.params, self.session.sensor).save(path)
+        self.message.content = f"Saved {path}"
+
+    def _load_preset(self) -> None:
+        preset = Preset.load(Path(self.preset_path.value))
+        s = self.session
+        s.set_params(preset.controller)
+        for f in fields(SensorParams):
+            if f.name in SENSOR_SLIDERS:
+                s.set_sensor_param(f.name, getattr(preset.sensor, f.name))
+        for name, h in self.sliders.items():
+            src = preset.controller if name in CONTROLLER_SLIDERS else preset.sensor
+            h.value = getattr(src, name)
+        self.method.value = preset.controller.method
+
+    # Gizmos --------------------------------------------------------------------------------
+    def _build_gizmos(self) -> None:
+        f = self.session.frame
+        self.palm_gizmo = self.server.scene.add_transform_controls(
+            "/gizmos/pre_closure", scale=0.12, position=f.palm.translation, wxyz=pin.Quaternion(f.palm.rotation).coeffs()[[3, 0, 1, 2]])
+        self.object_gizmo = self.server.scene.add_transform_controls(
+            "/gizmos/object", scale=0.08, disable_rotations=True, position=f.object_position)
+
+        @self.palm_gizmo.on_update
+        def _(event) -> None:
+            self._dragging_palm = event.phase != "end"
+            g = self.palm_gizmo
+            w, x, y, z = g.wxyz
+            target = pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.array(g.position))
+            self._guard(lambda: self.session.move_palm(target))
+
+        @self.object_gizmo.on_update
+        def _(event) -> None:
+            s = self.session
+            if event.phase == "end":
+                self._dragging_object = False
+                s.release_object()  # the spring lets go when the drag ends
+                return
+            self._dragging_object = True
+            self._guard(lambda: s.set_object(np.array(self.object_gizmo.position), math.radians(float(self.object_yaw.value))))
+
+    # Rendering -------------------------------------------------------------------------------
+    def render(self, frame: Frame | None = None) -> None:
+        """Show one frame of the session (the render thread calls this at ``fps``)."""
+        frame = frame or self.session.frame
+        with self.server.atomic():
+            if frame.model is not self._model:
+                if self.view is not None:
+                    self.view.remove()
+                tips = {frame.model.geom(t.geom).id for t in self.session.robot.spec.fingertips}
+                self.view = MujocoSceneView(self.server, frame.model, always_show=tips)
+                self.view.show_collision(self.show_collision.value)
+                self._model = frame.model
+            assert self.view is not None
+            self.view.update(frame.body_xpos, frame.body_xquat)
+            p = self.session.params
+            self.overlays.update(frame, p.stable_threshold_deg, p.delta_deg)
+            reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
+            html = banner_html(frame.phase, reason)
+            if self.banner.content != html:
+                self.banner.content = html
+            if not self._dragging_palm and (frame.phase is not Phase.IDLE or frame.palm_target is None):
+                self.palm_gizmo.position = frame.palm.translation
+                self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
+            if not self._dragging_object:
+                self.object_gizmo.position = frame.object_position
+            if self._rendered % PLOT_EVERY == 0:
+                self._update_readouts(frame)
+                self._update_plots()
+        self._rendered += 1
+        self._render_times.append(time.perf_counter())
+        if frame.message and not self.message.content:
+            self.message.content = f"**{frame.message}**"
+
+    def _update_readouts(self, frame: Frame) -> None:
+        info = frame.info
+        tips = " · ".join(f"tip {i + 1}: p={frame.probabilities[i]:.2f}, F={frame.forces[i]:.1f} N"
+                          for i in range(len(frame.probabilities)))
+        mean = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.all(np.isfinite(info.angles)) else "–"
+        self.readout.content = (
+            f"t = {frame.time:.2f} s · episode {frame.episode} · {'paused' if frame.paused else 'running'}  \n"
+            f"control {frame.control_rate_hz:.0f} Hz · real time × {frame.realtime_factor:.2f} · "
+            f"render {self.render_rate_hz():.0f} Hz  \n"
+            f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs  \n"
+            f"½(φ₁+φ₂) = {mean}  \n{tips}")
+
+    def _update_plots(self) -> None:
+        t, mean, both, f, qp = self.session.history.arrays()
+        if t.size == 0:
+            return
+        marks = np.where(both > 0, mean, np.nan)
+        self.angle_plot.data = (t, mean, marks)
+        thr = np.full_like(t, 2 * self.session.params.stable_threshold_deg)
+        self.f_plot.data = (t, f, thr)
+        self.qp_plot.data = (t, qp)
+
+    def render_rate_hz(self) -> float:
+        times = self._render_times[-60:]
+        if len(times) < 2:
+            return 0.0
+        return (len(times) - 1) / max(times[-1] - times[0], 1e-9)
+
+    def _render_loop(self) -> None:
+        period = 1.0 / self.fps
+        while self._running.is_set():
+            t0 = time.perf_counter()
+            try:
+                self.render()
+            except Exception as e:  # a view error must not take the session down
+                self.message.content = f"**render error:** {e!r}"
+            if len(self._render_times) > 600:
+                del self._render_times[:300]
+            time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+
+    def start(self) -> None:
+        self.render()
+        self._running.set()
+        self._thread = threading.Thread(target=self._render_loop, name="reflexviz-render", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.server.stop()
+
+    @property
+    def url(self) -> str:
+        host = self.server.get_host()
+        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}"

@@ -1,0 +1,97 @@
+"""The MuJoCo model in viser: one frame per body, its geoms as meshes sent once; each
+update moves only the body frames."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import trimesh
+import viser
+
+COLLISION_GROUP = 3
+
+
+def geom_mesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
+    """The geom's surface in its own frame (every MuJoCo primitive, and meshes)."""
+    t, size = model.geom_type[g], model.geom_size[g]
+    T = mujoco.mjtGeom
+    if t == T.mjGEOM_BOX:
+        return trimesh.creation.box(extents=2 * size)
+    if t == T.mjGEOM_SPHERE:
+        return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
+    if t == T.mjGEOM_CAPSULE:
+        return trimesh.creation.capsule(height=2 * size[1], radius=size[0], count=[16, 16])
+    if t == T.mjGEOM_CYLINDER:
+        return trimesh.creation.cylinder(radius=size[0], height=2 * size[1], sections=24)
+    if t == T.mjGEOM_ELLIPSOID:
+        mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+        mesh.apply_scale(size)
+        return mesh
+    if t == T.mjGEOM_PLANE:
+        ext = [2 * size[0] if size[0] > 0 else 4.0, 2 * size[1] if size[1] > 0 else 4.0, 0.002]
+        mesh = trimesh.creation.box(extents=ext)
+        mesh.apply_translation([0, 0, -0.001])
+        return mesh
+    if t == T.mjGEOM_MESH:
+        mid = model.geom_dataid[g]
+        v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
+        f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
+        return trimesh.Trimesh(model.mesh_vert[v0:v0 + nv].copy(), model.mesh_face[f0:f0 + nf].copy(), process=False)
+    return None  # heightfields, SDFs: not drawn
+
+
+def _colour(model: mujoco.MjModel, g: int) -> tuple[tuple[int, int, int], float]:
+    mat = model.geom_matid[g]
+    rgba = model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[g]
+    return tuple(int(255 * c) for c in rgba[:3]), float(rgba[3])  # type: ignore[return-value]
+
+
+class MujocoSceneView:
+    """Bodies under ``/world``; geoms of the collision group only when asked (fingertips always)."""
+
+    def __init__(self, server: viser.ViserServer, model: mujoco.MjModel, always_show: set[int] = frozenset(),
+                 root: str = "/world"):
+        self.server, self.model, self.root = server, model, root
+        self.bodies: dict[int, viser.FrameHandle] = {}
+        self.collision_handles: list[viser.MeshHandle] = []
+        self.build(always_show)
+
+    def build(self, always_show: set[int] = frozenset()) -> None:
+        m = self.model
+        for b in range(m.nbody):
+            geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
+            if not geoms:
+                continue
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}"
+            frame = self.server.scene.add_frame(f"{self.root}/{name}", show_axes=False)
+            self.bodies[b] = frame
+            for g in geoms:
+                mesh = geom_mesh(m, g)
+                if mesh is None:
+                    continue
+                colour, alpha = _colour(m, g)
+                collision = m.geom_group[g] >= COLLISION_GROUP and g not in always_show
+                if collision:
+                    colour, alpha = (230, 120, 60), 0.35
+                handle = self.server.scene.add_mesh_simple(
+                    f"{self.root}/{name}/geom{g}", mesh.vertices, mesh.faces, color=colour,
+                    opacity=alpha if alpha < 1 else None, position=m.geom_pos[g], wxyz=m.geom_quat[g],
+                    visible=not collision, flat_shading=False)
+                if collision:
+                    self.collision_handles.append(handle)
+
+    def show_collision(self, show: bool) -> None:
+        for h in self.collision_handles:
+            h.visible = show
+
+    def update(self, xpos: np.ndarray, xquat: np.ndarray) -> None:
+        """Move the body frames (no geometry is re-sent)."""
+        for b, frame in self.bodies.items():
+            frame.position = xpos[b]
+            frame.wxyz = xquat[b]
+
+    def remove(self) -> None:
+        for frame in self.bodies.values():
+            frame.remove()
+        self.bodies.clear()
+        self.collision_handles.clear()

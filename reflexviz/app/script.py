@@ -1,0 +1,219 @@
+"""Scenario scripts: UI actions and expectations run against the app, headless.
+
+A scenario is a TOML file::
+
+    name = "CFGD lifts a rotated box"
+    object = "box:0.05x0.07x0.10"        # optional: the session's object
+    [[step]]
+    method = "cfgd"                       # the Method dropdown
+    [[step]]
+    set = "stable_threshold_deg"          # a parameter field, by name
+    value = 8.0
+    [[step]]
+    object_pose = [0.5, 0.0, 0.05]        # drag the object (teleport when idle)
+    yaw_deg = 20
+    [[step]]
+    press = "reach"                       # reach, grasp, lift, release, reset, step
+    [[step]]
+    wait_until = "holding"                # a mode; or wait_s = 1.5 (simulated time)
+    timeout_s = 15
+    [[step]]
+    expect_mode = "holding"
+    [[step]]
+    expect_angle_below_deg = 10           # ½(φ₁+φ₂) when the lift began
+    [[step]]
+    expect_lifted_m = 0.08                # object above its start by this much
+    [[step]]
+    expect_refused = "closing_speed"      # this value must be refused by the GUI
+    value = 5.0
+
+Each step changes the GUI exactly as a user would (the same handles and callbacks),
+then the session is ticked in simulated time, so a scenario is fast and deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from reflexviz.app.app import App
+from reflexviz.app.session import Session
+from reflexviz.control.controller import Phase
+
+RENDER_EVERY = 7  # ticks per rendered frame (about 30 Hz of simulated time)
+BUTTONS = ("reach", "grasp", "lift", "release", "reset", "step")
+PHASES = {p.value for p in Phase}
+KEYS = {"method", "set", "value", "object_pose", "yaw_deg", "press", "wait_until", "wait_s", "timeout_s",
+        "expect_mode", "expect_angle_below_deg", "expect_lifted_m", "expect_refused", "pause"}
+
+
+class ScenarioError(ValueError):
+    """A malformed scenario file (names the file and the step)."""
+
+
+@dataclass
+class Report:
+    name: str
+    results: list[tuple[bool, str]] = field(default_factory=list)
+
+    def check(self, ok: bool, text: str) -> None:
+        self.results.append((bool(ok), text))
+
+    @property
+    def failed(self) -> list[str]:
+        return [t for ok, t in self.results if not ok]
+
+    @property
+    def ok(self) -> bool:
+        return not self.failed
+
+    def text(self) -> str:
+        lines = [f"scenario: {self.name}"]
+        lines += [f"  {'ok  ' if ok else 'FAIL'}  {t}" for ok, t in self.results]
+        lines.append("passed" if self.ok else f"FAILED ({len(self.failed)} of {len(self.results)})")
+        return "\n".join(lines)
+
+
+def load_scenario(path: Path) -> dict:
+    try:
+        raw = tomllib.loads(Path(path).read_text())
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read scenario: {e}") from e
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from e
+    steps = raw.get("step")
+    if not isinstance(steps, list) or not steps:
+        raise ScenarioError(f"{path}: a scenario needs at least one [[step]]")
+    for k, step in enumerate(steps, 1):
+        unknown = set(step) - KEYS
+        if unknown:
+            raise ScenarioError(f"{path}: step {k} has unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
+        if "press" in step and step["press"] not in BUTTONS:
+            raise ScenarioError(f"{path}: step {k}: press must be one of {BUTTONS}, got {step['press']!r}")
+        for key in ("wait_until", "expect_mode"):
+            if key in step and step[key] not in PHASES:
+                raise ScenarioError(f"{path}: step {k}: {key} must be a mode {sorted(PHASES)}, got {step[key]!r}")
+        if ("set" in step or "expect_refused" in step) and "value" not in step:
+            raise ScenarioError(f"{path}: step {k}: 'set' and 'expect_refused' need a 'value'")
+    return raw
+
+
+class ScenarioRunner:
+    """Runs scenarios against an :class:`App` whose session is ticked by the runner."""
+
+    def __init__(self, app: App):
+        self.app = app
+        self.session: Session = app.session
+        self.start_z = float(self.session.frame.object_position[2])
+        self.angle_at_lift: float = math.nan
+
+    def _tick_for(self, seconds: float) -> None:
+        end = self.session.frame.time + seconds
+        while self.session.frame.time < end - 1e-9:
+            self._tick()
+
+    def _tick(self) -> None:
+        before = self.session.frame.phase
+        f = self.session.tick()
+        if f.phase is Phase.LIFTING and before is not Phase.LIFTING and f.info is not None:
+            self.angle_at_lift = math.degrees(f.info.mean_angle) if f.info.in_contact.all() else math.nan
+        if f.tick % RENDER_EVERY == 0:
+            self.app.render(f)
+
+    def run(self, scenario: dict) -> Report:
+        report = Report(scenario.get("name", "scenario"))
+        a = self.app
+        for k, step in enumerate(scenario["step"], 1):
+            where = f"step {k}"
+            if "method" in step:
+                a.method.value = step["method"]
+                self._tick()
+                ok = self.session.params.method == step["method"]
+                report.check(ok, f"{where}: method {step['method']}"
+                                                              + ("" if ok else f" (session has {self.session.params.method})"))
+            if "set" in step:
+                handle = a.sliders.get(step["set"])
+                if handle is None:
+                    report.check(False, f"{where}: no parameter field named {step['set']!r}")
+                    continue
+                handle.value = float(step["value"])
+                self._tick()
+                current = getattr(self.session.params if hasattr(self.session.params, step["set"]) else self.session.sensor, step["set"])
+                ok = math.isclose(current, float(step["value"]))
+                report.check(ok, 
+                    f"{where}: {step['set']} = {step['value']}" + ("" if ok else f" (session has {current}; {a.message.content})"))
+            if "expect_refused" in step:
+                name = step["expect_refused"]
+                handle = a.sliders.get(name)
+                if handle is None:
+                    report.check(False, f"{where}: no parameter field named {name!r}")
+                    continue
+                before = getattr(self.session.params if hasattr(self.session.params, name) else self.session.sensor, name)
+                handle.value = float(step["value"])
+                self._tick()
+                after = getattr(self.session.params if hasattr(self.session.params, name) else self.session.sensor, name)
+                ok = after == before and "Refused" in a.message.content and handle.value == before
+                report.check(ok, 
+                    f"{where}: {name} = {step['value']} refused" + ("" if ok else f" (session has {after}, field {handle.value})"))
+            if "object_pose" in step:
+                a.object_yaw.value = float(step.get("yaw_deg", a.object_yaw.value))
+                a.session.set_object(np.asarray(step["object_pose"], dtype=float), math.radians(float(a.object_yaw.value)))
+                self._tick()
+                if a.session.frame.phase in (Phase.IDLE, Phase.REACHING):
+                    self.start_z = float(self.session.frame.object_position[2])
+                report.check(True, f"{where}: object to {step['object_pose']}")
+            if "pause" in step:
+                a.pause.value = bool(step["pause"])
+                report.check(True, f"{where}: pause {bool(step['pause'])}")
+            if "press" in step:
+                button = {"reach": a.btn_reach, "grasp": a.btn_grasp, "lift": a.btn_lift, "release": a.btn_release,
+                          "reset": a.btn_reset, "step": a.btn_step}[step["press"]]
+                button.value = True  # what a click does: the button's callbacks run
+                self._tick()
+                if step["press"] == "reset":
+                    self.start_z = float(self.session.frame.object_position[2])
+                    self.angle_at_lift = math.nan
+                report.check(True, f"{where}: pressed {step['press']}")
+            if "wait_s" in step:
+                self._tick_for(float(step["wait_s"]))
+                report.check(True, f"{where}: waited {step['wait_s']} s")
+            if "wait_until" in step:
+                target = Phase(step["wait_until"])
+                timeout = float(step.get("timeout_s", 20.0))
+                end = self.session.frame.time + timeout
+                while self.session.frame.phase is not target and self.session.frame.time < end:
+                    self._tick()
+                ok = self.session.frame.phase is target
+                report.check(ok, 
+                    f"{where}: reached {target.value}" + ("" if ok else f" (still {self.session.frame.phase.value} after {timeout} s)"))
+            if "expect_mode" in step:
+                a.render(self.session.frame)
+                got = self.session.frame.phase.value
+                ok = got == step["expect_mode"] and a.banner.content.find(f"data-mode='{got}'") >= 0
+                report.check(ok, 
+                    f"{where}: mode is {step['expect_mode']}" + ("" if ok else f" (mode {got})"))
+            if "expect_angle_below_deg" in step:
+                limit = float(step["expect_angle_below_deg"])
+                ok = self.angle_at_lift < limit
+                report.check(ok, f"{where}: mean angle at lift {self.angle_at_lift:.1f}° < {limit}°")
+            if "expect_lifted_m" in step:
+                rise = float(self.session.frame.object_position[2]) - self.start_z
+                ok = rise >= float(step["expect_lifted_m"])
+                report.check(ok, 
+                    f"{where}: object rose {rise:.3f} m (≥ {step['expect_lifted_m']} m)")
+        return report
+
+
+def run_scenario_file(path: Path, scene: Path | None = None, port: int = 8080) -> Report:
+    scenario = load_scenario(path)
+    session = Session(scene=scene, object_spec=scenario.get("object", "box:0.05x0.07x0.10"), record_dir=None)
+    app = App(session, port=port)
+    try:
+        return ScenarioRunner(app).run(scenario)
+    finally:
+        app.close()
+        session.close()

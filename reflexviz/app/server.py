@@ -1,0 +1,56 @@
+"""``reflexviz`` / ``reflexviz app``: build the session, serve the app, run until Ctrl-C."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from dataclasses import replace
+
+from reflexviz.app.app import App
+from reflexviz.app.session import Session
+from reflexviz.config import ControllerParams, Preset, SensorParams
+
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def host_warning(host: str) -> str | None:
+    if host in LOCAL_HOSTS:
+        return None
+    return (f"WARNING: serving on {host}: anyone who can reach this machine can open the app and move the robot. "
+            "Use --host 127.0.0.1 (the default) unless you mean it.")
+
+
+def build_session(args) -> Session:
+    params, sensor = ControllerParams(), SensorParams()
+    if args.preset is not None:
+        preset = Preset.load(args.preset)
+        params, sensor = preset.controller, preset.sensor
+    params = replace(params, method=args.method)
+    return Session(scene=args.scene, object_spec=args.object, params=params, sensor=sensor, seed=args.seed,
+                   record_dir=args.record)
+
+
+def serve(args) -> int:
+    warning = host_warning(args.host)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+    try:
+        session = build_session(args)
+    except ValueError as e:  # bad scene, object spec or preset
+        raise SystemExit(f"error: {e}") from None
+    app = App(session, host=args.host, port=args.port)
+    session.start()
+    app.start()
+    print(f"reflexviz app: {app.url}  (scene {session.robot.spec.name}; Ctrl-C stops)", flush=True)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+        session.close()
+    return 0

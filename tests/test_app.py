@@ -1,0 +1,166 @@
+"""The session and the app's GUI wiring, headless (the browser layer is test_browser.py)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from reflexviz.app.app import App
+from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
+from reflexviz.app.script import ScenarioError, ScenarioRunner, load_scenario, run_scenario_file
+from reflexviz.app.server import host_warning
+from reflexviz.app.session import Session
+from reflexviz.cli import with_default_verb
+from reflexviz.control.controller import Phase
+
+SCENARIOS = __import__("pathlib").Path(__file__).parent / "scenarios"
+
+
+@pytest.fixture()
+def session():
+    s = Session(record_dir=None)
+    yield s
+    s.close()
+
+
+@pytest.fixture()
+def app(session):
+    a = App(session, port=8300)
+    yield a
+    a.close()
+
+
+def test_requests_apply_at_the_next_tick_and_bad_values_are_refused(session):
+    session.set_param("closing_speed", 0.05)
+    assert session.controller.params.closing_speed == 0.03  # not yet: the control thread applies it
+    session.tick()
+    assert session.controller.params.closing_speed == 0.05
+    with pytest.raises(ValueError, match="outside its range"):
+        session.set_param("closing_speed", 5.0)
+    with pytest.raises(ValueError, match="finite"):
+        session.set_param("horizon", float("nan"))
+    with pytest.raises(ValueError, match="finite"):
+        session.set_object(np.array([np.nan, 0, 0]))
+    with pytest.raises(ValueError):
+        session.set_object_spec("cylinder:0.03")
+    session.tick()
+    assert session.controller.params.closing_speed == 0.05
+
+
+def test_object_teleports_when_idle_and_is_pulled_by_a_spring_during_a_grasp(session):
+    session.set_object(np.array([0.52, 0.01, 0.05]), math.radians(10))
+    session.tick()
+    assert np.allclose(session.frame.object_position[:2], [0.52, 0.01], atol=1e-3)
+    session.grasp()
+    session.tick()
+    assert session.frame.phase is Phase.CLOSING
+    session.set_object(np.array([0.52, 0.2, 0.05]))
+    for _ in range(100):
+        session.tick()
+    y = session.frame.object_position[1]
+    assert 0.02 < y < 0.2  # pulled toward the target, not teleported
+    session.release_object()
+    session.tick()
+    assert np.all(session.backend.data.xfrc_applied == 0)
+
+
+def test_reset_rebuilds_and_pause_holds_the_physics(session):
+    session.reach()
+    for _ in range(20):
+        session.tick()
+    assert session.frame.phase is Phase.REACHING
+    session.reset()
+    session.tick()
+    assert session.frame.phase is Phase.IDLE and session.frame.time == pytest.approx(0.005)
+
+
+def test_the_gui_drives_the_session(app, session):
+    app.method.value = "pgd"
+    app.sliders["delta_deg"].value = 30.0
+    app.sliders["noise_m"].value = 0.001
+    session.tick()
+    assert session.params.method == "pgd" and session.params.delta_deg == 30.0 and session.sensor.noise_m == 0.001
+    app.sliders["stable_threshold_deg"].value = 500.0
+    assert "Refused" in app.message.content and app.sliders["stable_threshold_deg"].value == 10.0
+    session.tick()
+    assert session.params.stable_threshold_deg == 10.0
+    app.btn_grasp.value = True  # a click
+    session.tick()
+    app.render()
+    assert session.frame.phase is Phase.CLOSING and "data-mode='closing'" in app.banner.content
+    app.btn_reset.value = True
+    session.tick()
+    app.render()
+    assert "data-mode='idle'" in app.banner.content
+
+
+def test_presets_round_trip_through_the_gui(app, session, tmp_path):
+    app.sliders["adjust_speed"].value = 0.002
+    session.tick()
+    app.preset_path.value = str(tmp_path / "p.toml")
+    app.btn_save.value = True
+    app.sliders["adjust_speed"].value = 0.001
+    session.tick()
+    app.btn_load.value = True
+    session.tick()
+    assert session.params.adjust_speed == 0.002 and app.sliders["adjust_speed"].value == 0.002
+    (tmp_path / "bad.toml").write_text("[controller]\nclosing_speed = 9.0\n")
+    app.preset_path.value = str(tmp_path / "bad.toml")
+    app.btn_load.value = True
+    assert "Refused" in app.message.content and "closing_speed" in app.message.content
+
+
+def test_the_palm_gizmo_moves_the_arm_through_the_qp(app, session):
+    import pinocchio as pin
+
+    start = pin.SE3(session.frame.palm)
+    target = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.05, -0.05]))
+    session.move_palm(target)
+    for _ in range(400):
+        session.tick()
+    assert np.linalg.norm(session.frame.palm.translation - target.translation) < 0.005
+    # Bounded speed: the arm never jumped.
+    assert np.all(np.abs(session.frame.q - session.robot.spec.home) < 1.0)
+
+
+def test_scenario_file_passes_and_a_failing_one_says_why(tmp_path):
+    report = run_scenario_file(SCENARIOS / "cfgd_rotated_box.toml", port=8310)
+    assert report.ok, report.text()
+    bad = tmp_path / "fail.toml"
+    bad.write_text('name = "wrong"\n[[step]]\npress = "grasp"\n[[step]]\nexpect_mode = "holding"\n')
+    report = run_scenario_file(bad, port=8320)
+    assert not report.ok and "FAIL  step 2: mode is holding (mode closing)" in report.text()
+
+
+def test_malformed_scenarios_name_file_and_step(tmp_path):
+    f = tmp_path / "s.toml"
+    f.write_text("[[step]]\npress = 'jump'\n")
+    with pytest.raises(ScenarioError, match=r"s.toml: step 1: press must be one of"):
+        load_scenario(f)
+    f.write_text("[[step]]\nfly = 1\n")
+    with pytest.raises(ScenarioError, match="unknown keys"):
+        load_scenario(f)
+    f.write_text("name = 'x'\n")
+    with pytest.raises(ScenarioError, match="at least one"):
+        load_scenario(f)
+
+
+def test_overlay_geometry():
+    c = np.zeros(3)
+    a, b = np.array([1.0, 0, 0]), np.array([0, 1.0, 0])
+    pts = arc_points(c, a, b, radius=0.02)
+    np.testing.assert_allclose(pts[0], 0.02 * a, atol=1e-12)
+    np.testing.assert_allclose(pts[-1], 0.02 * b, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(pts, axis=1), 0.02)
+    circle = cap_circle(c, np.array([0, 0, 1.0]), 0.01, math.radians(45))
+    np.testing.assert_allclose(circle[:, 2], 0.01 * math.cos(math.radians(45)))
+    assert dashed_segments(c, np.ones(3)).shape == (12, 2, 3)
+    assert angle_colour(0.05, 0.2)[1] > angle_colour(0.5, 0.2)[1]  # greener below the threshold
+
+
+def test_cli_defaults_to_the_app_and_warns_for_open_hosts():
+    assert with_default_verb([]) == ["app"]
+    assert with_default_verb(["--port", "8081"]) == ["app", "--port", "8081"]
+    assert with_default_verb(["episode", "--json"]) == ["episode", "--json"]
+    assert host_warning("127.0.0.1") is None
+    assert "anyone who can reach this machine" in host_warning("0.0.0.0")

@@ -1,0 +1,104 @@
+"""The real page in Debian's Chromium, driven by Playwright: it renders the robot, and its
+buttons, dropdown and fields reach the server-side session."""
+
+import io
+import os
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+from reflexviz.app.app import App
+from reflexviz.app.session import Session
+from reflexviz.control.controller import Phase
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+if not os.path.exists(CHROMIUM):
+    if os.environ.get("CI"):
+        raise RuntimeError("CI needs Debian's chromium for the browser tests (apt-get install -y chromium)")
+    pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)", allow_module_level=True)
+
+playwright = pytest.importorskip("playwright.sync_api")
+
+
+def _image(png: bytes) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
+
+
+def _wait(predicate, timeout: float = 10.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory):
+    session = Session(record_dir=tmp_path_factory.mktemp("logs"))
+    app = App(session, port=8400)
+    session.start()
+    app.start()
+    with playwright.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, args=FLAGS, headless=True,
+            viewport={"width": 1280, "height": 800})
+        page = ctx.new_page()
+        page.goto(app.url)
+        page.wait_for_selector("#reflexviz-mode", timeout=60_000)
+        yield app, session, page
+        ctx.close()
+    app.close()
+    session.close()
+
+
+def test_the_scene_renders_the_robot(live):
+    app, session, page = live
+    canvas = page.locator("canvas").first
+    canvas.wait_for(timeout=30_000)
+    time.sleep(3.0)  # let the software renderer draw the meshes
+    with_robot = _image(canvas.screenshot())
+    assert with_robot.std() > 10, "the 3D view is blank"
+    model = session.frame.model
+    robot_root = model.body("base_link").id
+    robot = [f for b, f in app.view.bodies.items() if model.body_rootid[b] == robot_root]
+    assert len(robot) >= 10
+    for f in robot:
+        f.visible = False
+    time.sleep(1.5)
+    without = _image(canvas.screenshot())
+    for f in robot:
+        f.visible = True
+    changed = np.abs(with_robot - without).max(axis=2) > 30
+    assert changed.mean() > 0.01, "hiding the robot changed nothing on screen: it was not rendered"
+
+
+def test_method_and_a_field_set_in_the_page_reach_the_session(live):
+    app, session, page = live
+    page.get_by_role("textbox", name="Method").first.click() if page.get_by_role("textbox", name="Method").count() else \
+        page.get_by_label("Method").first.click()
+    page.get_by_role("option", name="pgd").click()
+    assert _wait(lambda: session.controller.params.method == "pgd"), "method did not reach the controller"
+    field = page.get_by_label("V_c closing (m/s)")
+    field.fill("0.05")
+    field.press("Enter")
+    assert _wait(lambda: session.controller.params.closing_speed == 0.05), "V_c did not reach the controller"
+
+
+def test_the_grasp_button_changes_the_mode_and_the_banner(live):
+    app, session, page = live
+    assert page.inner_text("#reflexviz-mode").strip() == "IDLE"
+    t0 = time.monotonic()
+    page.get_by_role("button", name="Reflexive grasp").click()
+    assert _wait(lambda: session.frame.phase is Phase.CLOSING), "the session did not start closing"
+    page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
+    assert time.monotonic() - t0 < 10
+    page.get_by_role("button", name="Reset").click()
+    page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", timeout=10_000)
