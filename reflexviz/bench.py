@@ -99,10 +99,68 @@ def _study() -> dict[str, float]:
     return {"wall_time_s": wall, "episodes": len(results), "target_s": 600.0}
 
 
+def _app() -> dict[str, float]:
+    """The app with one headless Chromium attached: render rate, real-time factor, click → mode delay."""
+    import shutil
+    import tempfile
+
+    from playwright.sync_api import sync_playwright
+
+    from reflexviz.app.app import App
+    from reflexviz.app.session import Session
+
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    flags = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
+             "--no-first-run", "--disable-background-networking", "--disable-sync"]
+    session = Session(record_dir=None)
+    app = App(session, port=8500)
+    session.start()
+    app.start()
+    delays = []
+    try:
+        with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
+            ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=flags, headless=True)
+            page = ctx.new_page()
+            page.goto(app.url)
+            page.wait_for_selector("#reflexviz-mode", timeout=60_000)
+            time.sleep(2.0)
+            n0, s0, w0 = app._rendered, session.frame.time, time.perf_counter()
+            time.sleep(10.0)
+            render_hz = (app._rendered - n0) / (time.perf_counter() - w0)
+            rtf = (session.frame.time - s0) / (time.perf_counter() - w0)
+            # Timed inside the page: from the click event to the banner's mode attribute changing
+            # (a MutationObserver), so the browser automation's own latency is not counted.
+            page.evaluate("""() => {
+                window.__clicks = []; window.__modes = [];
+                document.addEventListener('click', () => window.__clicks.push(performance.now()), true);
+                new MutationObserver(() => {
+                    const el = document.querySelector('#reflexviz-mode');
+                    if (el) window.__modes.push([performance.now(), el.dataset.mode]);
+                }).observe(document.body, {subtree: true, childList: true, attributes: true});
+            }""")
+            for _ in range(8):
+                page.get_by_role("button", name="Reflexive grasp").click()
+                page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'",
+                                       polling=5)
+                clicked = page.evaluate("window.__clicks[window.__clicks.length - 1]")
+                changed = page.evaluate(f"window.__modes.filter(m => m[1] === 'closing' && m[0] >= {clicked})[0][0]")
+                delays.append(changed - clicked)
+                page.get_by_role("button", name="Reset").click()
+                page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", polling=5)
+                time.sleep(0.3)
+            ctx.close()
+    finally:
+        app.close()
+        session.close()
+    return {"render_hz": render_hz, "realtime_factor": rtf, "click_to_mode_ms": {"median": float(np.median(delays)),
+            "max": float(np.max(delays))}, "targets": "≥ 30 Hz, ≥ 0.95, ≤ 100 ms"}
+
+
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step on a recorded CFGD grasp (µs; target median ≤ 200, p99 ≤ 500)", _control_step),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
+    "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
 }
 
@@ -118,9 +176,12 @@ def run_bench(only: list[str], as_json: bool) -> int:
         t0 = time.perf_counter()
         results[name] = fn()
         if not as_json:
-            figures = ", ".join(
-                f"{k} " + (" / ".join(f"{x:.4g}" for x in v.values()) if isinstance(v, dict) else f"{v:.4g}")
-                for k, v in results[name].items())
+            def show(v) -> str:
+                if isinstance(v, dict):
+                    return " / ".join(show(x) for x in v.values())
+                return v if isinstance(v, str) else f"{v:.4g}"
+
+            figures = ", ".join(f"{k} {show(v)}" for k, v in results[name].items())
             print(f"{label:60s} {figures}  ({time.perf_counter() - t0:.1f} s)", flush=True)
     if as_json:
         print(json.dumps(results))

@@ -275,6 +275,8 @@ class App:
             html = banner_html(frame.phase, reason)
             if self.banner.content != html:
                 self.banner.content = html
+            # The pre-closure gizmo is a tool for the idle robot; during a grasp it would hide the hand.
+            self.palm_gizmo.visible = frame.phase is Phase.IDLE or self._dragging_palm
             if not self._dragging_palm and (frame.phase is not Phase.IDLE or frame.palm_target is None):
                 self.palm_gizmo.position = frame.palm.translation
                 self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
@@ -318,15 +320,20 @@ class App:
 
     def _render_loop(self) -> None:
         period = 1.0 / self.fps
+        deadline = time.perf_counter()
         while self._running.is_set():
-            t0 = time.perf_counter()
             try:
                 self.render()
             except Exception as e:  # a view error must not take the session down
                 self.message.content = f"**render error:** {e!r}"
             if len(self._render_times) > 600:
                 del self._render_times[:300]
-            time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+            deadline += period
+            delay = deadline - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -period:  # fell behind: skip frames rather than burst
+                deadline = time.perf_counter()
 
     def start(self) -> None:
         self.render()

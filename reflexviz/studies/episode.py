@@ -77,7 +77,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
 
     log = EpisodeLog(cfg.log, {"config": asdict(cfg), "object": asdict(obj), "params": asdict(params),
                                "scene": str(sim.robot.spec.path), "object_start": start}) if cfg.log else None
-    outcome, stable_time, angle_at_lift, held = "", None, None, True
+    outcome, stable_time, angle_at_lift, held, last_angle = "", None, None, True, None
     phase_start, last_contact, qp_fail_since, had_contact = 0.0, 0.0, None, False
     steps, prev_phase = 0, Phase.IDLE
     hold_start = None
@@ -100,6 +100,8 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         prev_phase = info.phase
         if info.in_contact.any():
             had_contact, last_contact = True, t
+        if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE):
+            last_angle = float(np.degrees(info.mean_angle))
         if log:
             log.tick(tick_record(obs, command, info, backend.object_position()))
         qp_fail_since = None if info.qp_status in ("solved", "hold") else (qp_fail_since if qp_fail_since is not None else t)
@@ -137,6 +139,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         "stable": stable_time is not None and cfg.method != "vanilla",
         "time_to_stable_s": stable_time,
         "mean_angle_at_lift_deg": angle_at_lift,
+        "mean_angle_last_deg": angle_at_lift if angle_at_lift is not None else last_angle,
         "lifted": bool(lifted),
         "held": bool(held and lifted),
         "object_rise_m": rise,

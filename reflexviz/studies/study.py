@@ -101,7 +101,7 @@ def run_trial(trial: Trial) -> dict:
                         yaw_deg=trial.yaw_deg, seed=trial.seed)
     result = run_episode(cfg, sims[trial.scene])
     return {**asdict(trial), **{k: result[k] for k in (
-        "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "lifted", "held",
+        "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "mean_angle_last_deg", "lifted", "held",
         "object_rise_m", "steps", "sim_time_s", "wall_time_s")}}
 
 
@@ -202,23 +202,30 @@ def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0) -
     colours = {"vanilla": "#8c8c8c", "pgd": "#e08a2c", "cfgd": "#2b7bba"}
     fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.6), sharey=True, squeeze=False)
     for ax, shape in zip(axes[0], shapes):
-        data, labels = [], []
-        for m in methods:
-            a = [r["mean_angle_at_lift_deg"] for r in results
-                 if r["shape"] == shape and r["method"] == m and r["mean_angle_at_lift_deg"] is not None]
-            data.append(a if a else [np.nan])
-            n = sum(r["shape"] == shape and r["method"] == m for r in results)
-            labels.append(f"{m}\n{len(a)}/{n} lifted")
-        parts = ax.violinplot([d if len(d) > 1 else d * 2 for d in data], showmedians=True)
-        for body, m in zip(parts["bodies"], methods):
-            body.set_facecolor(colours[m])
-            body.set_alpha(0.6)
         rng = np.random.default_rng(0)
-        for i, d in enumerate(data, 1):
-            ax.scatter(i + rng.uniform(-0.08, 0.08, len(d)), d, s=6, color="k", alpha=0.5, zorder=3)
+        for i, m in enumerate(methods, 1):
+            cell = [r for r in results if r["shape"] == shape and r["method"] == m]
+            lifted = [r["mean_angle_at_lift_deg"] for r in cell if r["mean_angle_at_lift_deg"] is not None]
+            # Trials that never became stable did not lift: their last angle is shown (×).
+            stuck = [r["mean_angle_last_deg"] for r in cell
+                     if r["mean_angle_at_lift_deg"] is None and r.get("mean_angle_last_deg") is not None]
+            shown = lifted + stuck
+            if len(shown) > 1:
+                parts = ax.violinplot([shown], positions=[i], showmedians=True)
+                for body in parts["bodies"]:
+                    body.set_facecolor(colours[m])
+                    body.set_alpha(0.6)
+                for key in ("cbars", "cmins", "cmaxes", "cmedians"):
+                    parts[key].set_color(colours[m])
+            ax.scatter(i + rng.uniform(-0.08, 0.08, len(lifted)), lifted, s=6, color="k", alpha=0.5, zorder=3)
+            ax.scatter(i + rng.uniform(-0.08, 0.08, len(stuck)), stuck, s=14, marker="x", color="#a33", alpha=0.7, zorder=3)
+            held = sum(r["held"] for r in cell)
+            ax.text(i, -0.02, f"{held}/{len(cell)} held", transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=8)
         ax.axhline(threshold_deg, color="green", ls="--", lw=1, label="stable threshold")
-        ax.set_xticks(range(1, len(methods) + 1), labels)
+        ax.set_xticks(range(1, len(methods) + 1), methods)
+        ax.tick_params(axis="x", pad=14)
         ax.set_title(shape)
+    axes[0][0].scatter([], [], marker="x", color="#a33", label="not stable: last angle")
     axes[0][0].set_ylabel("mean angle ½(φ₁+φ₂) at lift (deg)")
     axes[0][0].legend(loc="upper right", fontsize=8)
     fig.tight_layout()
