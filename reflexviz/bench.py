@@ -156,11 +156,76 @@ def _app() -> dict[str, float]:
             "max": float(np.max(delays))}, "targets": "≥ 30 Hz, ≥ 0.95, ≤ 100 ms"}
 
 
+def _lcm() -> dict:
+    """LCM round trip on loopback (command out → state back, a responder echoing at once) and the
+    control-period jitter of a session driving ``reflexviz sim-server`` in another process."""
+    import subprocess
+    import sys
+    import threading
+
+    import lcm
+
+    from reflexviz.app.session import Session
+    from reflexviz.backends.lcm_bridge import COMMAND, STATE
+    from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t
+    from reflexviz.config import BridgeSettings
+
+    s = BridgeSettings(channel_prefix="BENCH_")
+    a, b = lcm.LCM(s.url), lcm.LCM(s.url)
+    state = joint_state_t()
+    state.num_joints, state.q, state.qdot, state.tau = 15, [0.0] * 15, [0.0] * 15, [0.0] * 15
+    b.subscribe(s.channel(COMMAND), lambda _c, _d: b.publish(s.channel(STATE), state.encode()))
+    got = threading.Event()
+    a.subscribe(s.channel(STATE), lambda _c, _d: got.set())
+    stop = threading.Event()
+    responder = threading.Thread(target=lambda: [b.handle_timeout(5) for _ in iter(stop.is_set, True)], daemon=True)
+    responder.start()
+    cmd = joint_command_t()
+    cmd.num_joints = 15
+    cmd.q_des = cmd.qdot_des = cmd.tau_ff = cmd.kp = cmd.kd = [0.0] * 15
+    data = cmd.encode()
+    rtt = []
+    for _ in range(2000):
+        got.clear()
+        t0 = time.perf_counter()
+        a.publish(s.channel(COMMAND), data)
+        while not got.is_set():
+            a.handle_timeout(5)
+        rtt.append((time.perf_counter() - t0) * 1e6)
+    stop.set()
+    responder.join()
+
+    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--channel-prefix", "BENCHSIM_"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    stamps: list[float] = []
+    try:
+        session = Session(record_dir=None, backend="lcm", bridge=BridgeSettings(channel_prefix="BENCHSIM_"))
+        session.on_frame(lambda f: stamps.append(time.perf_counter()))
+        session.start()
+        end = time.monotonic() + 30
+        while session.hardware.check_watchdog() is not None and time.monotonic() < end:
+            time.sleep(0.05)
+        session.arm()
+        session.reach(target=np.array([0.5, 0.0, 0.05]))
+        stamps.clear()
+        time.sleep(10.0)
+        session.close()
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+    dt = np.diff(stamps) * 1e3
+    return {"round_trip_us": {"median": float(np.median(rtt)), "p99": float(np.percentile(rtt, 99))},
+            "control_period_ms": {"median": float(np.median(dt)), "p99": float(np.percentile(dt, 99)),
+                                  "max": float(np.max(dt))},
+            "period_jitter_ms_std": float(np.std(dt)), "ticks": len(stamps)}
+
+
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step on a recorded CFGD grasp (µs; target median ≤ 200, p99 ≤ 500)", _control_step),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
+    "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
 }
 

@@ -177,11 +177,59 @@ class App:
     seed: int = 0
     headless: bool = True
     """Always on: the app is served to browsers, there is no desktop window."""
+    backend: Literal["sim", "lcm"] = "sim"
+    """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    channel_prefix: str = "REFLEXVIZ_"
 
     def run(self) -> int:
         from reflexviz.app.server import serve
 
         return serve(self)
+
+
+@dataclass
+class Hw(App):
+    """The app driving a robot over LCM (same as ``app --backend lcm``)."""
+
+    backend: Literal["sim", "lcm"] = "lcm"
+
+
+@dataclass
+class SimServer:
+    """A stand-in robot: the MuJoCo simulation behind the LCM protocol, as its own process."""
+
+    scene: Path | None = None
+    object: str = "box:0.05x0.07x0.10"
+    yaw: float = 0.0
+    """Object yaw about the vertical, degrees."""
+    latency_ms: float = 0.0
+    """Delay of every state and tactile message."""
+    jitter_ms: float = 0.0
+    """Extra random delay, uniform in [0, jitter]."""
+    loss: float = 0.0
+    """Probability that a message is lost."""
+    seed: int = 0
+    ideal_sensor: bool = False
+    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
+    channel_prefix: str = "REFLEXVIZ_"
+    duration: float | None = None
+    """Stop after this many seconds (default: run until Ctrl-C or SIGTERM)."""
+
+    def run(self) -> int:
+        from reflexviz.backends.sim_server import LinkQuality
+        from reflexviz.backends.sim_server import SimServer as Server
+        from reflexviz.backends.sim_server import serve
+        from reflexviz.config import BridgeSettings, SensorParams
+
+        try:
+            server = Server(BridgeSettings(url=self.lcm_url, channel_prefix=self.channel_prefix),
+                            str(self.scene) if self.scene else None, self.object, self.yaw,
+                            SensorParams.ideal() if self.ideal_sensor else SensorParams(),
+                            LinkQuality(self.latency_ms, self.jitter_ms, self.loss), self.seed)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        return serve(server, self.duration)
 
 
 @dataclass
@@ -207,6 +255,8 @@ class Script:
 
 VERBS = {
     "app": App,
+    "hw": Hw,
+    "sim-server": SimServer,
     "script": Script,
     "table1": Table1,
     "bench": Bench,

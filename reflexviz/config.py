@@ -57,6 +57,26 @@ class SensorParams:
         return SensorParams(noise_m=0.0, latency_ms=0.0, dropout=0.0, min_force=0.05, cap_enabled=False)
 
 
+@dataclass(frozen=True)
+class BridgeSettings:
+    """The hardware bridge over LCM (see static/lcm-protocol.md)."""
+
+    url: str = "udpm://239.255.76.67:7667?ttl=0"
+    """LCM URL; ttl=0 keeps the traffic on this host."""
+    channel_prefix: str = "REFLEXVIZ_"
+    """Channels are <prefix>JOINT_STATE, <prefix>JOINT_COMMAND, <prefix>TACTILE, <prefix>STATUS."""
+    watchdog_periods: float = _p(3.0, 1.0, 50.0, "periods", "state or tactile older than this ⇒ fault")
+    motion_max_age_periods: float = _p(2.0, 1.0, 50.0, "periods", "no motion command from a state older than this")
+    joint_margin: float = _p(0.05, 0.0, 0.5, "rad", "accepted overshoot of measured joints past their limits")
+    check_latency: bool = True
+    """Also judge age by the sender's utime (wall clock, µs); needs clocks synchronised (same host, PTP, chrony)."""
+    kp: float = _p(0.0, 0.0, 1000.0, "N·m/rad", "advisory position gain sent with each command")
+    kd: float = _p(0.0, 0.0, 100.0, "N·m·s/rad", "advisory velocity gain sent with each command")
+
+    def channel(self, name: str) -> str:
+        return f"{self.channel_prefix}{name}"
+
+
 def parameter_range(cls: type, name: str) -> tuple[float, float] | None:
     for f in fields(cls):
         if f.name == name:

@@ -90,6 +90,19 @@ class App:
         s = self.session
         self.banner = gui.add_html(banner_html(Phase.IDLE))
         self.message = gui.add_markdown("")
+        self.hardware = s.hardware is not None
+        if self.hardware:
+            with gui.add_folder("Safety"):
+                self.safety = gui.add_markdown("")
+                self.btn_arm = gui.add_button("Arm", color="green", icon=viser.Icon.PLAYER_PLAY,
+                                              hint="Allow motion commands (clears a fault)")
+                self.btn_disarm = gui.add_button("Disarm", icon=viser.Icon.PLAYER_PAUSE)
+                self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
+                                                hint="Zero velocity, held; disarms (E)")
+            self.btn_arm.on_click(lambda _: self._guard(s.arm))
+            self.btn_disarm.on_click(lambda _: s.disarm())
+            self.btn_estop.on_click(lambda _: s.estop())
+            gui.add_command("E-stop", hotkey="E").on_trigger(lambda _: s.estop())
         with gui.add_folder("Grasp"):
             self.method = gui.add_dropdown("Method", ("cfgd", "pgd", "vanilla"), initial_value=s.params.method,
                                            hint="CFGD (eq. 11), PGD (eq. 4), or vanilla: lift on two contacts")
@@ -104,7 +117,7 @@ class App:
             self.btn_step = gui.add_button("Step one tick", icon=viser.Icon.PLAYER_TRACK_NEXT)
             self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
                                                     hint="Reach target minus object centre, as in Sec. IV-C")
-        with gui.add_folder("Object"):
+        with gui.add_folder("Object", visible=not self.hardware):
             self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, sphere:R, capsule:RxL, mesh:FILE[:SCALE]")
             self.btn_object = gui.add_button("Apply object")
             self.btn_randomise = gui.add_button("Randomise object", icon=viser.Icon.DICE)
@@ -235,7 +248,8 @@ class App:
         self.palm_gizmo = self.server.scene.add_transform_controls(
             "/gizmos/pre_closure", scale=0.12, position=f.palm.translation, wxyz=pin.Quaternion(f.palm.rotation).coeffs()[[3, 0, 1, 2]])
         self.object_gizmo = self.server.scene.add_transform_controls(
-            "/gizmos/object", scale=0.08, disable_rotations=True, position=f.object_position)
+            "/gizmos/object", scale=0.08, disable_rotations=True,
+            position=np.nan_to_num(f.object_position), visible=not self.hardware)  # no object pose on hardware
 
         @self.palm_gizmo.on_update
         def _(event) -> None:
@@ -280,7 +294,7 @@ class App:
             if not self._dragging_palm and (frame.phase is not Phase.IDLE or frame.palm_target is None):
                 self.palm_gizmo.position = frame.palm.translation
                 self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
-            if not self._dragging_object:
+            if not self._dragging_object and not self.hardware:
                 self.object_gizmo.position = frame.object_position
             if self._rendered % PLOT_EVERY == 0:
                 self._update_readouts(frame)
@@ -301,6 +315,10 @@ class App:
             f"render {self.render_rate_hz():.0f} Hz  \n"
             f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs  \n"
             f"½(φ₁+φ₂) = {mean}  \n{tips}")
+        if self.hardware:
+            state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
+            self.safety.content = (f"**{state}** · dropped messages {frame.dropped} · clamped commands {frame.clamped}"
+                                   + (f"  \n{frame.message}" if frame.message else ""))
 
     def _update_plots(self) -> None:
         t, mean, both, f, qp = self.session.history.arrays()

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 from reflexviz.app.app import App
 from reflexviz.app.session import Session
-from reflexviz.config import ControllerParams, Preset, SensorParams
+from reflexviz.config import BridgeSettings, ControllerParams, Preset, SensorParams
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
@@ -27,8 +27,9 @@ def build_session(args) -> Session:
         preset = Preset.load(args.preset)
         params, sensor = preset.controller, preset.sensor
     params = replace(params, method=args.method)
+    bridge = BridgeSettings(url=args.lcm_url, channel_prefix=args.channel_prefix)
     return Session(scene=args.scene, object_spec=args.object, params=params, sensor=sensor, seed=args.seed,
-                   record_dir=args.record)
+                   record_dir=args.record, backend=args.backend, bridge=bridge)
 
 
 def serve(args) -> int:

@@ -24,7 +24,8 @@ import pinocchio as pin
 
 from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
 from reflexviz.backends.objects import ObjectSpec, parse_object
-from reflexviz.config import ControllerParams, SensorParams, validated, with_value
+from reflexviz.backends.lcm_bridge import HardwareBackend
+from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import Phase, ReflexController, StepInfo
 from reflexviz.control.signals import Command, Observation
 from reflexviz.log import EpisodeLog
@@ -59,7 +60,11 @@ class Frame:
     realtime_factor: float
     qp_time_us: float
     episode: int
-    model: mujoco.MjModel  # the simulated model (replaced when the object changes)
+    model: mujoco.MjModel  # the model shown (replaced when the simulated object changes)
+    armed: bool = True
+    estopped: bool = False
+    dropped: int = 0  # received messages that failed validation (hardware)
+    clamped: int = 0  # commands clamped into the limits (hardware)
     message: str = ""
 
 
@@ -82,7 +87,8 @@ class Session:
 
     def __init__(self, scene: Path | None = None, object_spec: str = "box:0.05x0.07x0.10",
                  params: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams(),
-                 seed: int = 0, record_dir: Path | None = Path("out/app")):
+                 seed: int = 0, record_dir: Path | None = Path("out/app"), backend: str = "sim",
+                 bridge: BridgeSettings = BridgeSettings()):
         self.robot = RobotModel(load_scene(scene))
         self.collision = CollisionModel(self.robot)
         self.object: ObjectSpec = parse_object(object_spec)
@@ -92,6 +98,11 @@ class Session:
         self.seed = seed
         self.record_dir = record_dir
         self.object_pose = ObjectPose(np.array([*OBJECT_XY, self.object.half_height()]), 0.0)
+        if backend not in ("sim", "lcm"):
+            raise ValueError(f"backend must be 'sim' or 'lcm', got {backend!r}")
+        self.bridge = bridge
+        self.hardware: HardwareBackend | None = (
+            HardwareBackend(self.robot.spec, self.robot, bridge, self.sensor.rate_hz) if backend == "lcm" else None)
         self._pending: deque[Callable[[], None]] = deque()
         self._lock = threading.Lock()  # guards _pending
         self._params_lock = threading.RLock()
@@ -113,12 +124,15 @@ class Session:
 
     # Construction and reset (control thread, or before it starts) --------------------------
     def _build(self) -> None:
-        self.backend = MujocoSim(self.robot.spec, self.robot, self.object, self.sensor, self.seed)
-        self.backend.reset(self.robot.spec.home, self.object_pose)
+        if self.hardware is not None:
+            self.backend = self.hardware  # a reset cannot move a real robot home: it stops and disarms
+            self.hardware.disarm()
+        else:
+            self.backend = MujocoSim(self.robot.spec, self.robot, self.object, self.sensor, self.seed)
+            self.backend.reset(self.robot.spec.home, self.object_pose)
         self.controller = ReflexController(self.robot, self.collision, self.params)
         self.history = History()
         self._spring = None
-        self._hold_started: float | None = None
         self._last_obs: Observation | None = None
         self._close_log()
 
@@ -140,7 +154,7 @@ class Session:
                        "yaw_deg": math.degrees(self.object_pose.yaw), "source": "app"},
             "object": asdict(self.object), "params": asdict(self.params), "sensor": asdict(self.sensor),
             "scene": str(self.robot.spec.path), "object_start": self.object_pose.position,
-            "q_start": self.backend.observe().q})
+            "q_start": self.frame.q, "backend": "lcm" if self.hardware else "sim"})
         self.logs.append(path)
 
     # Requests (any thread): applied at the next tick --------------------------------------
@@ -155,14 +169,20 @@ class Session:
             self.controller.request("grasp")
         self._queue(act)
 
-    def reach(self, offset: np.ndarray = np.zeros(3), then_grasp: bool = True) -> None:
-        """Reach the fingertip centre to the object (plus a perception error), Sec. IV-C."""
+    def reach(self, offset: np.ndarray = np.zeros(3), then_grasp: bool = True, target: np.ndarray | None = None) -> None:
+        """Reach the fingertip centre to ``target``, or to the object plus a perception error
+        (simulation only: hardware does not know where the object is), Sec. IV-C."""
         offset = np.asarray(offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f"offset must be 3 finite numbers, got {offset!r}")
+        if target is None and self.hardware is not None:
+            raise ValueError("on hardware the object's position is unknown: give a target, or move the pre-closure pose")
+        fixed = None if target is None else np.asarray(target, dtype=float)
+        if fixed is not None and (fixed.shape != (3,) or not np.all(np.isfinite(fixed))):
+            raise ValueError(f"target must be 3 finite numbers, got {target!r}")
 
         def act() -> None:
-            target = self.backend.object_position() + offset
+            target = (self.backend.object_position() if fixed is None else fixed.copy()) + offset
             target[2] = max(target[2], 0.03)
             if then_grasp:
                 self._open_log()
@@ -214,6 +234,8 @@ class Session:
             self.sensor = sensor
 
         def act() -> None:
+            if self.hardware is not None:
+                return  # the real sensor is not emulated
             self.backend.sensor_params = sensor
             self.backend.sensor.params = sensor
             if self._log is not None:
@@ -227,6 +249,7 @@ class Session:
 
     def set_object(self, position: np.ndarray, yaw: float = 0.0) -> None:
         """Teleport the object when the controller is idle; during a grasp pull it with a spring."""
+        self._simulation_only("the object")
         position = np.asarray(position, dtype=float)
         if position.shape != (3,) or not np.all(np.isfinite(position)) or not math.isfinite(yaw):
             raise ValueError("object position must be 3 finite numbers and yaw finite")
@@ -248,6 +271,7 @@ class Session:
 
     def set_object_spec(self, spec: str) -> None:
         """Another object (validated now); rebuilds the simulation."""
+        self._simulation_only("the object")
         obj = parse_object(spec)
 
         def act() -> None:
@@ -258,6 +282,7 @@ class Session:
 
     def randomise(self, rng: np.random.Generator) -> str:
         """A random object of the study's shapes and a random pose near the default place."""
+        self._simulation_only("the object")
         kind = rng.choice(["box", "cylinder", "ellipsoid"])
         if kind == "box":
             spec = f"box:{rng.uniform(0.04, 0.08):.3f}x{rng.uniform(0.04, 0.06):.3f}x{rng.uniform(0.08, 0.12):.3f}"
@@ -277,6 +302,28 @@ class Session:
         self._queue(act)
         return spec
 
+    def _simulation_only(self, what: str) -> None:
+        if self.hardware is not None:
+            raise ValueError(f"{what} cannot be moved or changed on hardware")
+
+    # Safety (hardware) ----------------------------------------------------------------------------
+    def arm(self) -> None:
+        """Allow motion commands; clears a fault (raises ValueError while the link is stale)."""
+        if self.hardware is None:
+            return
+        self.hardware.arm()
+        self._queue(lambda: self.controller.request("stop"))  # from fault to idle
+
+    def disarm(self) -> None:
+        if self.hardware is not None:
+            self.hardware.disarm()
+
+    def estop(self) -> None:
+        """Immediately: zero velocity published and held, disarmed; the controller stops."""
+        if self.hardware is not None:
+            self.hardware.estop()
+        self._queue(lambda: self.controller.request("stop"))
+
     def on_frame(self, callback: Callable[[Frame], None]) -> None:
         """Called from the control thread after every tick (keep it short)."""
         self._listeners.append(callback)
@@ -293,7 +340,20 @@ class Session:
             except ValueError as e:  # a request that became invalid is reported, not fatal
                 self._message = str(e)
         t0 = time.perf_counter()
+        hw = self.hardware
+        if hw is not None:
+            reason = hw.check_watchdog()
+            if reason is not None and (hw.armed or hw.fault_reason is not None):
+                if hw.fault_reason is None:
+                    hw.fault(reason)
+                    self.controller.fault(f"watchdog: {reason}")
+            elif reason is not None:
+                self._message = f"waiting for the robot: {reason}"
         obs = self.backend.observe()
+        if obs is None:  # the robot has not spoken yet
+            self._tick += 1
+            self.frame = self._snapshot(None, 0.0)
+            return self.frame
         try:
             command, info = self.controller.step(obs)
         except ValueError as e:
@@ -304,29 +364,21 @@ class Session:
             info = StepInfo.empty(Phase.FAULT, self.robot.num_fingers, reason=self._message)
         self._last_obs = obs
         self.backend.apply(command)
-        self._apply_spring()
+        if hw is None:
+            self._apply_spring()
+        else:
+            hw.publish_status(info.phase.value, info.reason, info.mean_angle)
         self.backend.advance()
         step_s = time.perf_counter() - t0
         self._tick += 1
         if self._log is not None:
             self._log.tick(tick_record(obs, command, info, self.backend.object_position()))
-            if info.phase is Phase.HOLDING and self.controller.state.phase is Phase.HOLDING and self._hold_done(obs.stamp):
-                self._close_log()
         self._record_history(obs.stamp, info, step_s)
         frame = self._snapshot(info, step_s)
         self.frame = frame
         for cb in list(self._listeners):
             cb(frame)
         return frame
-
-    def _hold_done(self, t: float) -> bool:
-        """An app episode ends 2 s into the hold (as in ``reflexviz episode``); the robot keeps holding."""
-        if self._hold_started is None:
-            self._hold_started = t
-        if t - self._hold_started >= 2.0:
-            self._hold_started = None
-            return True
-        return False
 
     def _apply_spring(self) -> None:
         b = self.backend
@@ -352,7 +404,7 @@ class Session:
 
     def _snapshot(self, info: StepInfo | None, step_s: float) -> Frame:
         b, r = self.backend, self.robot
-        q = b.data.qpos[b.qpos_adr].copy()
+        model, q, xpos, xquat = b.display()
         r.update(q)  # the pose after this tick's physics (the controller's update saw the one before)
         kin = r.fingertips()
         now = time.perf_counter()
@@ -366,7 +418,7 @@ class Session:
         tactile = self._last_obs.tactile if self._last_obs is not None else ()
         return Frame(
             tick=self._tick, time=b.time, phase=self.controller.state.phase, info=info,
-            q=q, body_xpos=b.data.xpos.copy(), body_xquat=b.data.xquat.copy(),
+            q=q, body_xpos=xpos, body_xquat=xquat,
             palm=pin.SE3(r.palm_pose()),
             palm_target=(pin.SE3(self.controller.state.palm_target) if self.controller.state.palm_target is not None else None),
             tip_x=kin.x.copy(), tip_R=kin.R.copy(),
@@ -374,7 +426,11 @@ class Session:
             probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
             paused=self._paused, control_rate_hz=rate, realtime_factor=rtf,
-            qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self._episode, model=b.model,
+            qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self._episode, model=model,
+            armed=(self.hardware.armed if self.hardware else True),
+            estopped=(self.hardware.estopped if self.hardware else False),
+            dropped=(self.hardware.dropped_total if self.hardware else 0),
+            clamped=(self.hardware.clamped if self.hardware else 0),
             message=self._message,
         )
 
@@ -416,11 +472,17 @@ class Session:
             self._thread.join(timeout=2.0)
             self._thread = None
         self._close_log()
+        if self.hardware is not None:
+            self.hardware.close()
 
     def run_until(self, predicate: Callable[[Frame], bool], timeout_s: float) -> bool:
         """Without the loop thread: tick (in simulated time) until ``predicate`` or ``timeout_s`` of sim time."""
         end = self.backend.time + timeout_s
+        period = self.backend.control_period
         while self.backend.time < end:
+            t0 = time.perf_counter()
             if predicate(self.tick()):
                 return True
+            if self.backend.realtime:
+                time.sleep(max(0.0, period - (time.perf_counter() - t0)))
         return False

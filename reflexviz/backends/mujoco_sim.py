@@ -55,6 +55,8 @@ class ObjectPose:
 class MujocoSim:
     """A simulated robot behind the backend interface."""
 
+    realtime = False  # simulated time: it advances only when asked
+
     def __init__(self, scene: SceneSpec, robot: RobotModel, obj: ObjectSpec | None, sensor: SensorParams = SensorParams(), seed: int = 0):
         self.scene, self.robot, self.obj = scene, robot, obj
         self.model = build_model(scene, obj)
@@ -101,7 +103,12 @@ class MujocoSim:
         mujoco.mj_forward(self.model, self.data)
 
     def object_position(self) -> np.ndarray:
-        return self.data.xpos[self.object_body].copy()
+        return self.data.xpos[self.object_body].copy() if self.object_body >= 0 else np.full(3, np.nan)
+
+    def display(self) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, np.ndarray]:
+        """(model, q, body positions, body quaternions) for a view."""
+        d = self.data
+        return self.model, d.qpos[self.qpos_adr].copy(), d.xpos.copy(), d.xquat.copy()
 
     @property
     def time(self) -> float:
