@@ -233,6 +233,101 @@ class SimServer:
 
 
 @dataclass
+class Replay:
+    """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
+
+    file: tyro.conf.Positional[Path]
+    port: int = 8080
+    host: str = "127.0.0.1"
+    ghost: tuple[Path, ...] = ()
+    """Logs to show as translucent ghosts beside it (e.g. the other methods of a compare run)."""
+    verify: bool = False
+    """Re-run a simulated episode log from its header and compare every joint position bit for bit."""
+
+    def run(self) -> int:
+        from reflexviz.app.replay import Recording, verify_replay
+        from reflexviz.log import LogError
+
+        try:
+            if self.verify:
+                same, report = verify_replay(self.file)
+                print(f"{self.file}: {report}")
+                return 0 if same else 1
+            rec = Recording.load(self.file)
+            for g in self.ghost:
+                Recording.load(g)
+        except LogError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        from reflexviz.app.server import serve_replay
+
+        return serve_replay(self, rec)
+
+
+@dataclass
+class Export:
+    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it)."""
+
+    file: tyro.conf.Positional[Path]
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/export")
+    ghost: tuple[Path, ...] = ()
+    """Logs to draw as translucent ghosts beside it."""
+
+    def run(self) -> int:
+        from reflexviz.app.export import export_replay
+        from reflexviz.app.replay import Recording
+        from reflexviz.log import LogError
+
+        try:
+            path = export_replay(Recording.load(self.file), self.out, tuple(Recording.load(g) for g in self.ghost))
+        except LogError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+        print(f"wrote {path}")
+        return 0
+
+
+@dataclass
+class Compare:
+    """Vanilla, PGD and CFGD from one initial state: logs, a replay with ghosts, and their angle curves."""
+
+    object: str = "box:0.05x0.07x0.10"
+    method: Literal["vanilla", "pgd", "cfgd"] = "cfgd"
+    """The run shown solid; the other two are ghosts."""
+    offset: str = "0,0,0"
+    """Perception error x* − object centre, metres, as x,y,z."""
+    yaw: float = 0.0
+    seed: int = 0
+    scene: Path | None = None
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/compare")
+    json: bool = False
+
+    def run(self) -> int:
+        from reflexviz.app.compare import compare
+        from reflexviz.studies.episode import EpisodeConfig
+
+        try:
+            offset = tuple(float(v) for v in self.offset.split(","))
+            if len(offset) != 3:
+                raise ValueError
+        except ValueError:
+            raise SystemExit(f"--offset must be three numbers x,y,z, got {self.offset!r}") from None
+        try:
+            result = compare(EpisodeConfig(object=self.object, method=self.method, offset=offset, yaw_deg=self.yaw,
+                                           seed=self.seed, scene=self.scene), self.out)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+        if self.json:
+            print(json.dumps(result))
+        else:
+            for m, r in result["results"].items():
+                angle = r["mean_angle_at_lift_deg"]
+                print(f"{m:8s} {r['outcome']:12s} angle at lift {'–' if angle is None else f'{angle:.1f}°'}")
+            print(f"wrote {result['replay']} and {result['angles_png']}")
+        return 0
+
+
+@dataclass
 class Script:
     """Run a UI scenario (TOML: actions and expectations) against the app, headless; non-zero exit on failure."""
 
@@ -258,6 +353,9 @@ VERBS = {
     "hw": Hw,
     "sim-server": SimServer,
     "script": Script,
+    "replay": Replay,
+    "export": Export,
+    "compare": Compare,
     "table1": Table1,
     "bench": Bench,
     "episode": Episode,

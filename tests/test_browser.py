@@ -41,20 +41,25 @@ def _wait(predicate, timeout: float = 10.0) -> bool:
 
 
 @pytest.fixture(scope="module")
-def live(tmp_path_factory):
+def pw():
+    with playwright.sync_playwright() as p:  # one per module: the sync API allows only one at a time
+        yield p
+
+
+@pytest.fixture(scope="module")
+def live(pw, tmp_path_factory):
     session = Session(record_dir=tmp_path_factory.mktemp("logs"))
     app = App(session, port=8400)
     session.start()
     app.start()
-    with playwright.sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, args=FLAGS, headless=True,
-            viewport={"width": 1280, "height": 800})
-        page = ctx.new_page()
-        page.goto(app.url)
-        page.wait_for_selector("#reflexviz-mode", timeout=60_000)
-        yield app, session, page
-        ctx.close()
+    ctx = pw.chromium.launch_persistent_context(
+        str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, args=FLAGS, headless=True,
+        viewport={"width": 1280, "height": 800})
+    page = ctx.new_page()
+    page.goto(app.url)
+    page.wait_for_selector("#reflexviz-mode", timeout=60_000)
+    yield app, session, page
+    ctx.close()
     app.close()
     session.close()
 
@@ -82,8 +87,7 @@ def test_the_scene_renders_the_robot(live):
 
 def test_method_and_a_field_set_in_the_page_reach_the_session(live):
     app, session, page = live
-    page.get_by_role("textbox", name="Method").first.click() if page.get_by_role("textbox", name="Method").count() else \
-        page.get_by_label("Method").first.click()
+    page.get_by_label("Method").first.click()
     page.get_by_role("option", name="pgd").click()
     assert _wait(lambda: session.controller.params.method == "pgd"), "method did not reach the controller"
     field = page.get_by_label("V_c closing (m/s)")
@@ -102,3 +106,28 @@ def test_the_grasp_button_changes_the_mode_and_the_banner(live):
     assert time.monotonic() - t0 < 10
     page.get_by_role("button", name="Reset").click()
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", timeout=10_000)
+
+
+def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):
+    from reflexviz.app.export import export_replay
+    from reflexviz.app.replay import Recording
+    from reflexviz.studies.episode import EpisodeConfig, run_episode
+
+    log = tmp_path / "e.jsonl"
+    run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20, log=log))
+    html = export_replay(Recording.load(log), tmp_path / "export")
+    ctx = pw.chromium.launch_persistent_context(
+        str(tmp_path / "profile"), executable_path=CHROMIUM, args=FLAGS, headless=True,
+        viewport={"width": 1000, "height": 700})
+    page = ctx.new_page()
+    page.goto(html.as_uri())  # from disk: no server, no Python
+    assert "cfgd" in page.inner_text("#reflexviz-export")
+    canvas = page.locator("canvas").first
+    canvas.wait_for(timeout=30_000)
+    time.sleep(3.0)
+    shot = _image(canvas.screenshot())
+    ctx.close()
+    assert shot.std() > 10, "the exported replay shows a blank scene"
+    # The robot (light grey links) is in the picture, not only the table.
+    grey = (np.abs(shot - np.array([191, 191, 199])).max(axis=2) < 40).mean()
+    assert grey > 0.003

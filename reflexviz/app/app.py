@@ -22,6 +22,7 @@ from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.session import Frame, Session
+from reflexviz.app.timeline import Timeline
 from reflexviz.config import ControllerParams, Preset, SensorParams
 from reflexviz.control.controller import Phase
 
@@ -50,12 +51,14 @@ def _step(lo: float, hi: float) -> float:
     return 10.0 ** math.floor(math.log10((hi - lo) / 200.0))
 
 
-def banner_html(phase: Phase, reason: str = "") -> str:
+def banner_html(phase: Phase, reason: str = "", replay: bool = False) -> str:
     colour = PHASE_COLOURS[phase]
     extra = f"<div style='font-size:0.8em;font-weight:normal'>{reason}</div>" if reason else ""
-    return (f"<div id='reflexviz-mode' data-mode='{phase.value}' style='background:{colour};color:white;"
+    border = "border:4px dashed #212529;" if replay else ""
+    return (f"<div id='reflexviz-mode' data-mode='{phase.value}' data-replay='{str(replay).lower()}' "
+            f"style='background:{colour};color:white;{border}"
             f"padding:6px 10px;border-radius:6px;font-weight:bold;font-size:1.3em;text-align:center'>"
-            f"{phase.value.upper()}{extra}</div>")
+            f"{'REPLAY · ' if replay else ''}{phase.value.upper()}{extra}</div>")
 
 
 class App:
@@ -83,6 +86,9 @@ class App:
         self._dragging_object = False
         self._build_gui()
         self._build_gizmos()
+        self.timeline = Timeline(self, out_dir=presets_dir.parent)
+        self.btn_compare.on_click(lambda _: self._guard(
+            lambda: self.timeline.start_compare(np.array(self.perception_error.value))))
 
     # GUI -----------------------------------------------------------------------------------
     def _build_gui(self) -> None:
@@ -115,6 +121,9 @@ class App:
             self.btn_reset = gui.add_button("Reset", color="red", icon=viser.Icon.REFRESH, hint="(r)")
             self.pause = gui.add_checkbox("Pause", False, hint="(p)")
             self.btn_step = gui.add_button("Step one tick", icon=viser.Icon.PLAYER_TRACK_NEXT)
+            self.btn_compare = gui.add_button("Compare methods", icon=viser.Icon.LAYERS_SUBTRACT,
+                                              hint="Simulate the other two methods from this initial state and "
+                                                   "show them as ghosts beside the live one")
             self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
                                                     hint="Reach target minus object centre, as in Sec. IV-C")
         with gui.add_folder("Object", visible=not self.hardware):
@@ -237,10 +246,7 @@ class App:
         for f in fields(SensorParams):
             if f.name in SENSOR_SLIDERS:
                 s.set_sensor_param(f.name, getattr(preset.sensor, f.name))
-        for name, h in self.sliders.items():
-            src = preset.controller if name in CONTROLLER_SLIDERS else preset.sensor
-            h.value = getattr(src, name)
-        self.method.value = preset.controller.method
+        self.sync_fields()
 
     # Gizmos --------------------------------------------------------------------------------
     def _build_gizmos(self) -> None:
@@ -270,9 +276,23 @@ class App:
             self._guard(lambda: s.set_object(np.array(self.object_gizmo.position), math.radians(float(self.object_yaw.value))))
 
     # Rendering -------------------------------------------------------------------------------
+    def sync_fields(self) -> None:
+        """Show the session's parameters in the fields (after a preset or a restored mark)."""
+        s = self.session
+        for name, h in self.sliders.items():
+            h.value = getattr(s.params if name in CONTROLLER_SLIDERS else s.sensor, name)
+        self.method.value = s.params.method
+
     def render(self, frame: Frame | None = None) -> None:
-        """Show one frame of the session (the render thread calls this at ``fps``)."""
-        frame = frame or self.session.frame
+        """Show one frame: the replayed one if the timeline is replaying, else the session's
+        (the render thread calls this at ``fps``)."""
+        replaying = False
+        if frame is None:
+            replayed = self.timeline.current()
+            replaying = replayed is not None
+            frame = replayed or self.session.frame
+        if not replaying:
+            self.timeline.follow_live(frame)
         with self.server.atomic():
             if frame.model is not self._model:
                 if self.view is not None:
@@ -286,7 +306,7 @@ class App:
             p = self.session.params
             self.overlays.update(frame, p.stable_threshold_deg, p.delta_deg)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
-            html = banner_html(frame.phase, reason)
+            html = banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
                 self.banner.content = html
             # The pre-closure gizmo is a tool for the idle robot; during a grasp it would hide the hand.
@@ -299,6 +319,7 @@ class App:
             if self._rendered % PLOT_EVERY == 0:
                 self._update_readouts(frame)
                 self._update_plots()
+                self.timeline.poll_new_logs()
         self._rendered += 1
         self._render_times.append(time.perf_counter())
         if frame.message and not self.message.content:
@@ -321,6 +342,12 @@ class App:
                                    + (f"  \n{frame.message}" if frame.message else ""))
 
     def _update_plots(self) -> None:
+        replay = self.timeline.plot_series()
+        if replay is not None:
+            t, mean, marks, f = replay
+            self.angle_plot.data = (t, mean, marks)
+            self.f_plot.data = (t, f, np.full_like(t, 2 * self.session.params.stable_threshold_deg))
+            return
         t, mean, both, f, qp = self.session.history.arrays()
         if t.size == 0:
             return

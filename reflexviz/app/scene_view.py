@@ -50,8 +50,12 @@ class MujocoSceneView:
     """Bodies under ``/world``; geoms of the collision group only when asked (fingertips always)."""
 
     def __init__(self, server: viser.ViserServer, model: mujoco.MjModel, always_show: set[int] = frozenset(),
-                 root: str = "/world"):
-        self.server, self.model, self.root = server, model, root
+                 root: str = "/world", ghost: tuple[int, int, int] | None = None,
+                 offset: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+        """``ghost``: draw every visible geom translucent in this colour (a compared run),
+        the whole scene shifted by ``offset`` so that it stands beside the main one."""
+        self.server, self.model, self.root, self.ghost = server, model, root, ghost
+        self.root_frame = server.scene.add_frame(root, show_axes=False, position=offset)
         self.bodies: dict[int, viser.FrameHandle] = {}
         self.collision_handles: list[viser.MeshHandle] = []
         self.build(always_show)
@@ -59,6 +63,8 @@ class MujocoSceneView:
     def build(self, always_show: set[int] = frozenset()) -> None:
         m = self.model
         for b in range(m.nbody):
+            if b == 0 and self.ghost is not None:
+                continue  # a ghost is the robot and its object; the table is the main scene's
             geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
             if not geoms:
                 continue
@@ -73,6 +79,8 @@ class MujocoSceneView:
                 collision = m.geom_group[g] >= COLLISION_GROUP and g not in always_show
                 if collision:
                     colour, alpha = (230, 120, 60), 0.35
+                elif self.ghost is not None:
+                    colour, alpha = self.ghost, 0.3
                 handle = self.server.scene.add_mesh_simple(
                     f"{self.root}/{name}/geom{g}", mesh.vertices, mesh.faces, color=colour,
                     opacity=alpha if alpha < 1 else None, position=m.geom_pos[g], wxyz=m.geom_quat[g],
@@ -93,5 +101,6 @@ class MujocoSceneView:
     def remove(self) -> None:
         for frame in self.bodies.values():
             frame.remove()
+        self.root_frame.remove()
         self.bodies.clear()
         self.collision_handles.clear()

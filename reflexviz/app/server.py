@@ -32,6 +32,38 @@ def build_session(args) -> Session:
                    record_dir=args.record, backend=args.backend, bridge=bridge)
 
 
+def _run_until_stopped(app: App, session: Session) -> int:
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        app.close()
+        session.close()
+    return 0
+
+
+def serve_replay(args, rec) -> int:
+    """The app on the log's scene and object, paused, with the log open in the timeline."""
+    warning = host_warning(args.host)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+    config = rec.header.get("config", {})
+    scene = rec.header.get("scene")
+    session = Session(scene=scene, object_spec=config.get("object", "box:0.05x0.07x0.10"), record_dir=None)
+    session.set_paused(True)
+    app = App(session, host=args.host, port=args.port)
+    app.timeline.open(rec.path, tuple(args.ghost))
+    app.timeline.play.value = True
+    session.start()
+    app.start()
+    print(f"reflexviz replay of {rec.path}: {app.url}  (Ctrl-C stops)", flush=True)
+    return _run_until_stopped(app, session)
+
+
 def serve(args) -> int:
     warning = host_warning(args.host)
     if warning:
@@ -44,14 +76,4 @@ def serve(args) -> int:
     session.start()
     app.start()
     print(f"reflexviz app: {app.url}  (scene {session.robot.spec.name}; Ctrl-C stops)", flush=True)
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        while not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.close()
-        session.close()
-    return 0
+    return _run_until_stopped(app, session)

@@ -372,7 +372,7 @@ class Session:
         step_s = time.perf_counter() - t0
         self._tick += 1
         if self._log is not None:
-            self._log.tick(tick_record(obs, command, info, self.backend.object_position()))
+            self._log.tick(tick_record(obs, command, info, self.backend.object_position(), self.backend.object_quat()))
         self._record_history(obs.stamp, info, step_s)
         frame = self._snapshot(info, step_s)
         self.frame = frame

@@ -314,5 +314,8 @@ class HardwareBackend:
     def object_position(self) -> np.ndarray:
         return np.full(3, np.nan)  # the robot does not know where the object is
 
+    def object_quat(self) -> np.ndarray:
+        return np.full(4, np.nan)
+
     def close(self) -> None:
         self.link.close()

@@ -105,6 +105,9 @@ class MujocoSim:
     def object_position(self) -> np.ndarray:
         return self.data.xpos[self.object_body].copy() if self.object_body >= 0 else np.full(3, np.nan)
 
+    def object_quat(self) -> np.ndarray:
+        return self.data.xquat[self.object_body].copy() if self.object_body >= 0 else np.full(4, np.nan)
+
     def display(self) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, np.ndarray]:
         """(model, q, body positions, body quaternions) for a view."""
         d = self.data

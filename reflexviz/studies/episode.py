@@ -41,11 +41,26 @@ class EpisodeConfig:
     friction: float = 1.0
 
 
-def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray) -> dict:
-    """One line of the episode log: what the controller saw, decided and commanded."""
+def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray,
+                object_quat: np.ndarray) -> dict:
+    """One line of the episode log: what the controller saw, decided and commanded, and where
+    the object was (for replay; the controller never sees it)."""
     return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
             "tactile": [[r.stamp, r.probability, *r.point_tip, r.force] for r in obs.tactile],
-            "contacts": info.contacts, "angles": info.angles, "qp": info.qp_status, "object": object_position}
+            "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
+            "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
+            "object": object_position, "object_quat": object_quat}
+
+
+def config_from_header(header: dict) -> EpisodeConfig:
+    """The EpisodeConfig a ``run_episode`` log was written with (its header's "config")."""
+    c = dict(header["config"])
+    c["controller"] = ControllerParams(**c["controller"])
+    c["sensor"] = SensorParams(**c["sensor"])
+    c["offset"] = tuple(c["offset"])
+    c["scene"] = Path(c["scene"]) if c.get("scene") else None
+    c["log"] = None
+    return EpisodeConfig(**c)
 
 
 @dataclass
@@ -103,7 +118,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE):
             last_angle = float(np.degrees(info.mean_angle))
         if log:
-            log.tick(tick_record(obs, command, info, backend.object_position()))
+            log.tick(tick_record(obs, command, info, backend.object_position(), backend.object_quat()))
         qp_fail_since = None if info.qp_status in ("solved", "hold") else (qp_fail_since if qp_fail_since is not None else t)
         if qp_fail_since is not None and t - qp_fail_since > QP_FAIL_TIMEOUT:
             outcome = "qp_infeasible"

@@ -1,0 +1,122 @@
+"""Export a replay as a self-contained static viewer: viser's scene serializer and its static
+client in one HTML file that opens from disk or any static web host, with no Python."""
+
+from __future__ import annotations
+
+import math
+import socket
+from pathlib import Path
+from string import Template
+
+import numpy as np
+import viser
+
+from reflexviz._data import static_dir
+from reflexviz.app.overlays import Overlays
+from reflexviz.app.replay import Recording, ReplayScene
+from reflexviz.app.scene_view import MujocoSceneView
+
+GHOST_COLOURS = {"vanilla": (140, 140, 140), "pgd": (224, 138, 44), "cfgd": (43, 123, 186)}
+GHOST_SPACING = 0.75  # m along y between the main scene and each ghost scene
+
+
+def ghost_offset(k: int) -> tuple[float, float, float]:
+    """Ghost k stands beside the main scene: +y, −y, +2y, …"""
+    side = 1 if k % 2 == 0 else -1
+    return (0.0, side * GHOST_SPACING * (k // 2 + 1), 0.0)
+FPS = 30.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def summary(rec: Recording) -> str:
+    mean = rec.mean_angle_deg()
+    lift = next((i for i, p in enumerate(rec.phase) if p == "lifting"), None)
+    at_lift = f"{mean[lift]:.1f}°" if lift is not None and math.isfinite(mean[lift]) else "–"
+    return (f"{rec.method} · {rec.header.get('config', {}).get('object', '')} · {rec.duration:.1f} s · "
+            f"½(φ₁+φ₂) at lift {at_lift} · last mode {rec.phase[-1]}")
+
+
+def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = (), fps: float = FPS,
+                  title: str | None = None) -> Path:
+    """Write ``out/index.html``; ``ghosts`` are drawn translucent beside ``main``, in sync."""
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        server.scene.set_up_direction("+z")
+        server.initial_camera.position = (1.05, -0.55, 0.55)
+        server.initial_camera.look_at = (0.5, 0.0, 0.12)
+        scene = ReplayScene(main)
+        tips = {scene.model.geom(t.geom).id for t in scene.spec.fingertips}
+        view = MujocoSceneView(server, scene.model, always_show=tips)
+        robot = scene.robot
+        overlays = Overlays(server, robot.num_fingers, robot.tip_radii, robot.reference_directions)
+        others = []
+        for k, g in enumerate(ghosts):
+            gs = ReplayScene(g)
+            colour = GHOST_COLOURS.get(g.method, (150, 150, 150))
+            others.append((g, gs, MujocoSceneView(server, gs.model, root=f"/ghost{k}_{g.method}", ghost=colour,
+                                                  offset=ghost_offset(k))))
+            server.scene.add_label(f"/ghost{k}_{g.method}/label", g.method, position=(0.5, 0.0, 0.45))
+        server.scene.add_label("/world/label", main.method, position=(0.5, 0.0, 0.45))
+        if ghosts:
+            server.initial_camera.position = (2.3, -0.3, 1.1)
+            server.initial_camera.look_at = (0.45, 0.0, 0.1)
+        params = main.header.get("params", {})
+        threshold, delta = float(params.get("stable_threshold_deg", 10.0)), float(params.get("delta_deg", 45.0))
+        serializer = server.get_scene_serializer()
+        duration = max([main.duration, *(g.duration for g in ghosts)])
+        for k in range(int(duration * fps) + 1):
+            t = k / fps
+            frame = scene.frame(main.index_at(t))
+            view.update(frame.body_xpos, frame.body_xquat)
+            overlays.update(frame, threshold, delta)
+            for g, gs, gv in others:
+                gf = gs.frame(g.index_at(t))
+                gv.update(gf.body_xpos, gf.body_xquat)
+            serializer.insert_sleep(1.0 / fps)
+        html = serializer.as_html()
+    finally:
+        server.stop()
+    banner = Template((static_dir() / "export_banner.html").read_text()).safe_substitute(
+        title=title or f"{main.path.name}", summary=summary(main) + "".join(
+            f"<br><span style='color:rgb{GHOST_COLOURS.get(g.method, (150, 150, 150))}'>ghost</span> {summary(g)}"
+            for g in ghosts))
+    i = html.index("<body")
+    i = html.index(">", i) + 1
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "index.html"
+    path.write_text(html[:i] + banner + html[i:])
+    return path
+
+
+def angle_curves_png(recordings: list[Recording], path: Path, threshold_deg: float = 10.0) -> Path:
+    """The mean angle ½(φ₁+φ₂) over time of several runs in one plot (Fig. 11-like)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    for r in recordings:
+        colour = np.array(GHOST_COLOURS.get(r.method, (100, 100, 100))) / 255
+        t, mean = r.t - r.t[0], r.mean_angle_deg()
+        ax.plot(t, mean, color=colour, lw=1.0, label=r.method)
+        lift = next((i for i, p in enumerate(r.phase) if p == "lifting"), None)
+        if lift is not None:
+            ax.plot(t[lift], mean[lift], "o", color=colour, ms=7, mec="k")
+    ax.axhline(threshold_deg, color="green", ls="--", lw=1, label="stable threshold")
+    ax.plot([], [], "o", color="w", mec="k", label="lift starts")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("½(φ₁+φ₂) (deg), both tips in contact")
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
