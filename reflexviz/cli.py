@@ -126,12 +126,15 @@ class Study:
     progress: bool = True
     scene: Path | None = None
     """Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack."""
+    logs: bool = False
+    """Also write every trial's episode log to OUT/logs (replayable with reflexviz replay)."""
 
     def run(self) -> int:
         from reflexviz.studies.study import by_shape, format_table, progress_bar, run_study, summarise, trials, write_results
 
         try:
-            todo = trials(self.trials, self.seed, self.shapes, self.methods, str(self.scene) if self.scene else None)
+            todo = trials(self.trials, self.seed, self.shapes, self.methods, str(self.scene) if self.scene else None,
+                          str(self.out / "logs") if self.logs else None)
         except ValueError as e:
             raise SystemExit(f"error: {e}") from None
         if self.workers is not None and self.workers < 1:

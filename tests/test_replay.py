@@ -77,6 +77,16 @@ def test_bad_logs_are_rejected_with_the_file_and_the_reason(episode_log, tmp_pat
     assert run.returncode == 2 and "broken.jsonl: a tick record is malformed" in run.stderr
 
 
+def test_study_logs_open_like_episode_logs(tmp_path):
+    from reflexviz.studies.study import run_trial, trials
+
+    t = trials(1, shapes=("box",), methods=("cfgd",), log_dir=str(tmp_path))[0]
+    r = run_trial(t)
+    rec = Recording.load(Path(r["log"]))
+    assert rec.method == "cfgd" and Path(r["log"]).name == "box-0-000-cfgd.jsonl"
+    assert verify_replay(Path(r["log"]))[0]
+
+
 def test_compare_runs_three_methods_from_one_initial_state(tmp_path):
     result = compare(EpisodeConfig(object="cylinder:0.03x0.12", offset=(0.015, 0.0, 0.0), seed=3), tmp_path)
     assert set(result["results"]) == {"vanilla", "pgd", "cfgd"}
@@ -140,6 +150,7 @@ def test_live_compare_shows_the_other_methods_as_ghosts(tmp_path):
         session.tick()
         assert session.frame.phase is Phase.REACHING
         app.render()
+        assert app._angle_ghosts == ("vanilla", "pgd")  # their curves overlaid in the angle plot
     finally:
         app.close()
         session.close()

@@ -149,14 +149,10 @@ class App:
             self.show_collision = gui.add_checkbox("collision geoms", False)
         with gui.add_folder("Readouts"):
             self.readout = gui.add_markdown("")
-        with gui.add_folder("Plots"):
+        with gui.add_folder("Plots") as self.plots_folder:
             empty = (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan))
-            self.angle_plot = gui.add_uplot(
-                empty, (viser.uplot.Series(label="t (s)"),
-                        viser.uplot.Series(label="½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
-                        viser.uplot.Series(label="both in contact", stroke="#198754", width=0,
-                                           points={"show": True, "size": 3})),
-                title="Mean angle (Fig. 11)", aspect=1.6)
+            self._angle_ghosts: tuple[str, ...] | None = None
+            self.angle_plot = self._angle_plot(())
             self.f_plot = gui.add_uplot(
                 empty, (viser.uplot.Series(label="t (s)"),
                         viser.uplot.Series(label="f (deg)", stroke="#0d6efd", width=2),
@@ -341,18 +337,51 @@ class App:
             self.safety.content = (f"**{state}** · dropped messages {frame.dropped} · clamped commands {frame.clamped}"
                                    + (f"  \n{frame.message}" if frame.message else ""))
 
+    def _angle_plot(self, ghosts: tuple[str, ...]) -> viser.GuiUplotHandle:
+        """The mean-angle plot (Fig. 11): the run, its both-contact marks, tuning marks, and one
+        curve per compared method (rebuilt when that set changes)."""
+        from reflexviz.app.export import GHOST_COLOURS
+
+        first = self._angle_ghosts is None  # built inside the Plots folder's own with-block
+        order = None if first else self.angle_plot.order
+        if not first:
+            self.angle_plot.remove()
+        self._angle_ghosts = ghosts
+        series = [viser.uplot.Series(label="t (s)"),
+                  viser.uplot.Series(label="½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
+                  viser.uplot.Series(label="both in contact", stroke="#198754", width=0, points={"show": True, "size": 3}),
+                  viser.uplot.Series(label="tuning mark", stroke="#000000", width=0, points={"show": True, "size": 9})]
+        series += [viser.uplot.Series(label=f"{m} (ghost)", stroke="#%02x%02x%02x" % GHOST_COLOURS.get(m, (120, 120, 120)),
+                                      width=1.5) for m in ghosts]
+        data = tuple(np.full(1, np.nan) if k else np.zeros(1) for k in range(len(series)))
+        if first:
+            return self.server.gui.add_uplot(data, tuple(series), title="Mean angle (Fig. 11)", aspect=1.6)
+        with self.plots_folder:
+            return self.server.gui.add_uplot(data, tuple(series), title="Mean angle (Fig. 11)", aspect=1.6, order=order)
+
     def _update_plots(self) -> None:
+        r = self.timeline.replay
+        ghosts = r.ghosts if r is not None else self.timeline.live_ghosts
+        methods = tuple(g.rec.method for g in ghosts)
+        if methods != self._angle_ghosts:
+            self.angle_plot = self._angle_plot(methods)
         replay = self.timeline.plot_series()
         if replay is not None:
             t, mean, marks, f = replay
-            self.angle_plot.data = (t, mean, marks)
+            tuning = np.full_like(t, np.nan)
+            for tm, _ in r.rec.param_marks:
+                k = int(np.clip(np.searchsorted(t, tm), 0, t.size - 1))
+                tuning[k] = mean[k] if np.isfinite(mean[k]) else self.session.params.stable_threshold_deg
+            curves = [np.interp(t, g.rec.t - g.rec.t[0], g.rec.mean_angle_deg(), left=np.nan, right=np.nan) for g in ghosts]
+            self.angle_plot.data = (t, mean, marks, tuning, *curves)
             self.f_plot.data = (t, f, np.full_like(t, 2 * self.session.params.stable_threshold_deg))
             return
         t, mean, both, f, qp = self.session.history.arrays()
         if t.size == 0:
             return
         marks = np.where(both > 0, mean, np.nan)
-        self.angle_plot.data = (t, mean, marks)
+        curves = [np.interp(t, g.rec.t, g.rec.mean_angle_deg(), left=np.nan, right=np.nan) for g in ghosts]
+        self.angle_plot.data = (t, mean, marks, np.full_like(t, np.nan), *curves)
         thr = np.full_like(t, 2 * self.session.params.stable_threshold_deg)
         self.f_plot.data = (t, f, thr)
         self.qp_plot.data = (t, qp)

@@ -52,6 +52,8 @@ class Trial:
     seed: int
     scene: str | None = None
     """Scene TOML (None: the built-in table scene; e.g. the rack scene)."""
+    log_dir: str | None = None
+    """Write the episode log here (replayable with ``reflexviz replay``)."""
 
 
 def perturbation(shape: str, spec: str, rng: np.random.Generator) -> tuple[tuple[float, float, float], float]:
@@ -71,7 +73,7 @@ def perturbation(shape: str, spec: str, rng: np.random.Generator) -> tuple[tuple
 
 
 def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Iterable[str] = METHODS,
-           scene: str | None = None) -> list[Trial]:
+           scene: str | None = None, log_dir: str | None = None) -> list[Trial]:
     """Every (shape, size, trial, method), the perturbation shared by the methods of a trial."""
     if n < 1:
         raise ValueError(f"trials per cell must be at least 1, got {n}")
@@ -85,7 +87,7 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
                 rng = np.random.default_rng([seed, key])
                 offset, yaw = perturbation(shape, spec, rng)
                 episode_seed = int(rng.integers(2**31))
-                out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene) for m in methods]
+                out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene, log_dir) for m in methods]
     return out
 
 
@@ -97,12 +99,16 @@ def run_trial(trial: Trial) -> dict:
     sims = _WORKER.__dict__.setdefault("sims", {})
     if trial.scene not in sims:
         sims[trial.scene] = Simulation.for_scene(Path(trial.scene) if trial.scene else None)
+    log = None
+    if trial.log_dir is not None:
+        log = Path(trial.log_dir) / f"{trial.shape}-{trial.size_index}-{trial.trial:03d}-{trial.method}.jsonl"
     cfg = EpisodeConfig(object=trial.object, method=trial.method, offset=trial.offset,  # type: ignore[arg-type]
-                        yaw_deg=trial.yaw_deg, seed=trial.seed)
+                        yaw_deg=trial.yaw_deg, seed=trial.seed, log=log,
+                        scene=Path(trial.scene) if trial.scene else None)
     result = run_episode(cfg, sims[trial.scene])
     return {**asdict(trial), **{k: result[k] for k in (
         "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "mean_angle_last_deg", "lifted", "held",
-        "object_rise_m", "steps", "sim_time_s", "wall_time_s")}}
+        "object_rise_m", "steps", "sim_time_s", "wall_time_s")}, "log": result.get("log")}
 
 
 def progress_bar(total: int, stream=sys.stderr) -> Callable[[int], None]:
