@@ -25,8 +25,8 @@ from reflexviz.grasp import (
     closing_velocities,
     orientation_field,
     pgd_velocities,
-    sensing_angles_and_gradients,
-    stability_angles,
+    ANTIPODAL,
+    angles_and_gradients_from_directions,
     with_normal_bias,
 )
 from reflexviz.robot.collision import CollisionModel
@@ -196,9 +196,10 @@ class ReflexController:
                         np.zeros((m, 3)), np.zeros((m, 3)), reason=self.state.reason)
         theta_gradients = None
         if touch.all():
-            info.angles = stability_angles(c, n)
-            info.sensing_angles, theta_gradients = sensing_angles_and_gradients(
-                kin.x, kin.R, c, self.robot.reference_directions)
+            # c and n are finite and n unit by construction (_tactile): the unchecked forms.
+            info.angles = ANTIPODAL.angles(c, n)
+            info.sensing_angles, theta_gradients = angles_and_gradients_from_directions(
+                (kin.R @ self.robot.reference_directions[..., None])[..., 0], c - kin.x)
         tasks = self._tasks(kin, touch, c, n, info, theta_gradients)
         info.phase = self.state.phase
         if tasks is None:

@@ -15,6 +15,8 @@ class Rows:
     A: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    constant: bool = False
+    """A is the same (unmodified) array every time: the QP copies it once."""
 
 
 class VelocityLimit:
@@ -27,7 +29,7 @@ class VelocityLimit:
 
     def rows(self, scale: float) -> Rows:
         v = scale * self.vmax
-        return Rows(self._A, -v, v)
+        return Rows(self._A, -v, v, constant=True)
 
 
 class PositionLimit:
@@ -45,7 +47,7 @@ class PositionLimit:
         # np.minimum/np.maximum rather than np.clip: the same here, several times cheaper.
         lo = np.minimum((self.q_min - q) / horizon, v)
         hi = np.maximum((self.q_max - q) / horizon, -v)
-        return Rows(self._A, lo, hi)
+        return Rows(self._A, lo, hi, constant=True)
 
 
 class CollisionLimit:

@@ -43,6 +43,7 @@ class JointVelocityQP:
         P.sort_indices()
         self._p_rows, self._p_cols = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
         self._A, self._lower, self._upper = np.zeros((self.m, n)), np.zeros(self.m), np.zeros(self.m)
+        self._blocks: list[np.ndarray | None] = [None] * len(patterns)
         self.solver = osqp.OSQP()
         self.solver.setup(
             P, np.zeros(n), A, -np.full(self.m, BIG), np.full(self.m, BIG),
@@ -62,7 +63,7 @@ class JointVelocityQP:
         if tasks:
             J = np.concatenate([t.jacobian for t in tasks])
             v = np.concatenate([t.target for t in tasks])
-            w = np.concatenate([np.full(t.target.size, t.weight) for t in tasks])
+            w = np.repeat([t.weight for t in tasks], [t.target.size for t in tasks])
             JtW = J.T * w
             H += JtW @ J
             g -= JtW @ v
@@ -72,9 +73,12 @@ class JointVelocityQP:
             raise ValueError(f"limit rows have shape {shape}, the QP was set up for {(self.m, n)}")
         A, lower, upper = self._A, self._lower, self._upper
         k = 0
-        for r in limits:
+        for j, r in enumerate(limits):
             e = k + r.A.shape[0]
-            A[k:e], lower[k:e], upper[k:e] = r.A, r.lower, r.upper
+            if r.A is not self._blocks[j]:  # constant blocks (the identities) are copied once
+                A[k:e] = r.A
+                self._blocks[j] = r.A if r.constant else None
+            lower[k:e], upper[k:e] = r.lower, r.upper
             k = e
         if not (np.isfinite(A).all() and np.isfinite(H).all() and np.isfinite(g).all()):
             raise ValueError("QP data contains NaN or infinite values")

@@ -8,6 +8,7 @@ from reflexviz.grasp.adjustment import cfgd_velocities, pgd_velocities, with_nor
 from reflexviz.grasp.closing import closing_velocities
 from reflexviz.grasp.modes import GraspMode, ReflexState, next_mode
 from reflexviz.grasp.orientation import (
+    angles_and_gradients_from_directions,
     orientation_field,
     orientation_velocities,
     sensing_angle_gradients,
@@ -25,6 +26,7 @@ from reflexviz.grasp.stability import (
 
 __all__ = [
     "ANTIPODAL",
+    "angles_and_gradients_from_directions",
     "AntipodalStability",
     "GraspMode",
     "ReflexState",

@@ -9,7 +9,8 @@ EPS = 1e-12
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a × b over the last axis; np.cross costs several times more on the small arrays used here."""
-    a, b = np.broadcast_arrays(a, b)
+    if a.shape != b.shape:
+        a, b = np.broadcast_arrays(a, b)
     out = np.empty(a.shape)
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]

@@ -51,11 +51,13 @@ def sensing_angle_gradients(x: object, R: object, c: object, ref_dir: object) ->
 
 def sensing_angles_and_gradients(x: object, R: object, c: object, ref_dir: object) -> tuple[np.ndarray, np.ndarray]:
     """θ_i and ∇_ω θ_i together, from one evaluation of the contact geometry."""
-    return _angles_and_gradients(*_reference_world(x, R, c, ref_dir))
+    return angles_and_gradients_from_directions(*_reference_world(x, R, c, ref_dir))
 
 
-def _angles_and_gradients(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """θ and ∇_ω θ from the unit reference directions â and the contact directions b."""
+def angles_and_gradients_from_directions(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """θ_i and ∇_ω θ_i from world-frame unit reference directions â (m, 3) and contact
+    offsets b = c_i − x_i (m, 3). Unchecked: for callers whose arrays are finite by
+    construction (the controller's own kinematics); others use the functions above."""
     axis = cross(a, b)
     s = np.linalg.norm(axis, axis=-1, keepdims=True)
     theta = np.arctan2(s[..., 0], np.sum(a * b, axis=-1))

@@ -132,8 +132,10 @@ class CollisionModel:
             normal[a] = results[near[a]].normal
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
         # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J.
-        Jv, Jw = data.J[:3], data.J[3:]
-        nJv = normal @ Jv
+        J = data.J
+        nJv = normal @ J[:3]
         mask = self._mask[near]
-        jacobian[near] = mask[:, 1] * (nJv + cross(p2, normal) @ Jw) - mask[:, 0] * (nJv + cross(p1, normal) @ Jw)
+        k = near.size
+        both = cross(np.concatenate([p1, p2]), np.concatenate([normal, normal])) @ J[3:]  # (2k, n)
+        jacobian[near] = mask[:, 1] * (nJv + both[k:]) - mask[:, 0] * (nJv + both[:k])
         return Distances(values, jacobian, witness)
