@@ -164,3 +164,21 @@ def test_cli_defaults_to_the_app_and_warns_for_open_hosts():
     assert with_default_verb(["episode", "--json"]) == ["episode", "--json"]
     assert host_warning("127.0.0.1") is None
     assert "anyone who can reach this machine" in host_warning("0.0.0.0")
+
+
+def test_a_nan_reading_is_a_safe_stop_not_a_crash(session):
+    from dataclasses import replace
+
+    session.reach()
+    for _ in range(5):
+        session.tick()
+    real = session.backend.observe
+    session.backend.observe = lambda: replace(real(), q=np.full(session.robot.nv, np.nan))
+    frame = session.tick()
+    assert "bad observation" in frame.message
+    session.backend.observe = real
+    frame = session.tick()
+    assert frame.phase is Phase.FAULT and "bad observation" in frame.info.reason
+    assert np.all(session.backend.qdot_des == 0)  # the command in force is zero velocity
+    session.reset()
+    assert session.tick().phase is Phase.IDLE  # and the session carries on

@@ -31,6 +31,17 @@ def _image(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=float)
 
 
+def _scene_canvas(page):
+    """The 3D view: the largest canvas on the page (uPlot draws on small ones)."""
+    page.locator("canvas").first.wait_for(state="attached", timeout=30_000)
+
+    def area(c):
+        box = c.bounding_box()
+        return 0 if box is None else box["width"] * box["height"]
+
+    return max(page.locator("canvas").all(), key=area)
+
+
 def _wait(predicate, timeout: float = 10.0) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -66,9 +77,8 @@ def live(pw, tmp_path_factory):
 
 def test_the_scene_renders_the_robot(live):
     app, session, page = live
-    canvas = page.locator("canvas").first
-    canvas.wait_for(timeout=30_000)
     time.sleep(3.0)  # let the software renderer draw the meshes
+    canvas = _scene_canvas(page)
     with_robot = _image(canvas.screenshot())
     assert with_robot.std() > 10, "the 3D view is blank"
     model = session.frame.model
@@ -108,6 +118,28 @@ def test_the_grasp_button_changes_the_mode_and_the_banner(live):
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", timeout=10_000)
 
 
+def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
+    app, session, page = live
+    page.mouse.click(300, 650)  # focus the 3D view, not a field
+    page.keyboard.press("g")
+    assert _wait(lambda: session.frame.phase is Phase.CLOSING), "the G hotkey did not start a grasp"
+    page.get_by_role("button", name="Reset").click()
+    assert _wait(lambda: session.frame.phase is Phase.IDLE)
+    ctx = pw.chromium.launch_persistent_context(str(tmp_path / "second"), executable_path=CHROMIUM, args=FLAGS,
+                                                headless=True)
+    second = ctx.new_page()
+    second.goto(app.url)
+    second.wait_for_selector("#reflexviz-mode", timeout=60_000)
+    assert _wait(lambda: len(app.server.get_clients()) == 2)
+    ctx.close()  # one viewer leaves
+    assert _wait(lambda: len(app.server.get_clients()) == 1)
+    tick = session.frame.tick
+    assert _wait(lambda: session.frame.tick > tick + 20), "the session stopped when a viewer left"
+    page.get_by_role("button", name="Reflexive grasp").click()
+    page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
+    page.get_by_role("button", name="Reset").click()
+
+
 def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):
     from reflexviz.app.export import export_replay
     from reflexviz.app.replay import Recording
@@ -122,10 +154,8 @@ def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):
     page = ctx.new_page()
     page.goto(html.as_uri())  # from disk: no server, no Python
     assert "cfgd" in page.inner_text("#reflexviz-export")
-    canvas = page.locator("canvas").first
-    canvas.wait_for(timeout=30_000)
     time.sleep(3.0)
-    shot = _image(canvas.screenshot())
+    shot = _image(_scene_canvas(page).screenshot())
     ctx.close()
     assert shot.std() > 10, "the exported replay shows a blank scene"
     # The robot (light grey links) is in the picture, not only the table.
