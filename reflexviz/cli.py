@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -10,6 +11,17 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import tyro
+
+
+def parse_offset(text: str) -> tuple[float, float, float]:
+    """--offset x,y,z in metres; anything else exits with a message."""
+    try:
+        offset = tuple(float(v) for v in text.split(","))
+        if len(offset) != 3 or not all(map(math.isfinite, offset)):
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"--offset must be three finite numbers x,y,z, got {text!r}") from None
+    return offset  # type: ignore[return-value]
 
 
 @dataclass
@@ -88,12 +100,7 @@ class Episode:
         from reflexviz.config import SensorParams
         from reflexviz.studies.episode import EpisodeConfig, run_episode
 
-        try:
-            offset = tuple(float(v) for v in self.offset.split(","))
-            if len(offset) != 3:
-                raise ValueError
-        except ValueError:
-            raise SystemExit(f"--offset must be three numbers x,y,z, got {self.offset!r}") from None
+        offset = parse_offset(self.offset)
         cfg = EpisodeConfig(object=self.object, method=self.method, offset=offset, yaw_deg=self.yaw, seed=self.seed,
                             sensor=SensorParams.ideal() if self.ideal_sensor else SensorParams(), scene=self.scene, log=self.log)
         try:
@@ -309,12 +316,7 @@ class Compare:
         from reflexviz.app.compare import compare
         from reflexviz.studies.episode import EpisodeConfig
 
-        try:
-            offset = tuple(float(v) for v in self.offset.split(","))
-            if len(offset) != 3:
-                raise ValueError
-        except ValueError:
-            raise SystemExit(f"--offset must be three numbers x,y,z, got {self.offset!r}") from None
+        offset = parse_offset(self.offset)
         try:
             result = compare(EpisodeConfig(object=self.object, method=self.method, offset=offset, yaw_deg=self.yaw,
                                            seed=self.seed, scene=self.scene), self.out)

@@ -27,28 +27,21 @@ def test_known_angles_and_sign_convention():
 def test_gradients_match_finite_differences():
     rng = np.random.default_rng(3)
     for _ in range(50):
-        c = rng.normal(size=(2, 3))
-        n = _unit(rng.normal(size=(2, 3)))
-        g = stability_gradients(c, n)  # g[j, i] = ∇_{c_i} φ_j
-        h = 1e-6
-        for i in range(2):
-            for k in range(3):
-                dc = np.zeros((2, 3))
-                dc[i, k] = h
-                fd = (stability_angles(c + dc, n) - stability_angles(c - dc, n)) / (2 * h)
-                np.testing.assert_allclose(g[:, i, k], fd, atol=1e-6)
+        _assert_gradients_match_finite_differences(rng.normal(size=(2, 3)), _unit(rng.normal(size=(2, 3))))
 
 
 def test_gradients_for_three_fingers_match_finite_differences():
     rng = np.random.default_rng(4)
-    c = rng.normal(size=(3, 3))
-    n = _unit(rng.normal(size=(3, 3)))
-    g = stability_gradients(c, n)
-    assert g.shape == (3, 3, 3)
-    h = 1e-6
-    for i in range(3):
+    _assert_gradients_match_finite_differences(rng.normal(size=(3, 3)), _unit(rng.normal(size=(3, 3))))
+
+
+def _assert_gradients_match_finite_differences(c: np.ndarray, n: np.ndarray, h: float = 1e-6) -> None:
+    m = c.shape[0]
+    g = stability_gradients(c, n)  # g[j, i] = ∇_{c_i} φ_j
+    assert g.shape == (m, m, 3)
+    for i in range(m):
         for k in range(3):
-            dc = np.zeros((3, 3))
+            dc = np.zeros((m, 3))
             dc[i, k] = h
             fd = (stability_angles(c + dc, n) - stability_angles(c - dc, n)) / (2 * h)
             np.testing.assert_allclose(g[:, i, k], fd, atol=1e-6)
