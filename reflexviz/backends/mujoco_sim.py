@@ -140,11 +140,14 @@ class MujocoSim:
         m, d = self.model, self.data
         step = self.qdot_des * m.opt.timestep
         q_min, q_max, windup = self.robot.q_min, self.robot.q_max, self.windup
-        target = self.target
+        target, bound = self.target, np.empty_like(self.target)
+        qpos, adr, ctrl, act = d.qpos, self.qpos_adr, d.ctrl, self.act
         for _ in range(self.substeps):
-            q = d.qpos[self.qpos_adr]
-            target = np.maximum(np.minimum(target + step, q + windup), q - windup)
-            target = np.maximum(np.minimum(target, q_max), q_min)
-            d.ctrl[self.act] = target
+            q = qpos[adr]
+            target += step
+            np.minimum(target, np.add(q, windup, out=bound), out=target)
+            np.maximum(target, np.subtract(q, windup, out=bound), out=target)
+            np.minimum(target, q_max, out=target)
+            np.maximum(target, q_min, out=target)
+            ctrl[act] = target
             mujoco.mj_step(m, d)
-        self.target = target

@@ -7,6 +7,7 @@ valid sensing cap outside of which nothing is reported.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import mujoco
@@ -22,14 +23,16 @@ CAP_ELEVATION_DEG = 45.0
 
 def in_sensing_cap(point_tip: np.ndarray) -> bool:
     """The real sensor's valid area: ±45° in elevation and -135°..+45° in azimuth around x."""
-    u = point_tip / np.linalg.norm(point_tip)
-    azimuth = np.degrees(np.arctan2(u[1], u[0]))
-    elevation = np.degrees(np.arcsin(np.clip(u[2], -1, 1)))
+    x, y, z = (float(v) for v in point_tip)  # scalar math: this runs twice per control tick
+    r = math.sqrt(x * x + y * y + z * z)
+    azimuth = math.degrees(math.atan2(y, x))
+    elevation = math.degrees(math.asin(max(-1.0, min(1.0, z / r))))
     return CAP_AZIMUTH_DEG[0] <= azimuth <= CAP_AZIMUTH_DEG[1] and abs(elevation) <= CAP_ELEVATION_DEG
 
 
 def contact_probability(force: float, min_force: float) -> float:
-    return float(1.0 / (1.0 + np.exp(-(force - min_force) / PROBABILITY_WIDTH)))
+    e = -(force - min_force) / PROBABILITY_WIDTH
+    return 0.0 if e > 700 else 1.0 / (1.0 + math.exp(e))
 
 
 def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, robot_geoms: set[int]) -> tuple[float, np.ndarray]:
@@ -61,13 +64,14 @@ class TactileEmulator:
 
     def reading(self, stamp: float, force: float, point_world: np.ndarray, x: np.ndarray, R: np.ndarray, radius: float) -> TactileReading:
         p = self.params
-        if force < p.min_force or not np.all(np.isfinite(point_world)):
+        if force < p.min_force or not np.isfinite(point_world).all():
             return TactileReading(stamp, contact_probability(force, p.min_force) if force > 0 else 0.0, np.full(3, np.nan), force)
         world = point_world + self.rng.normal(scale=p.noise_m, size=3) if p.noise_m > 0 else point_world
         local = R.T @ (world - x)
-        if np.linalg.norm(local) < 1e-9:
+        norm = math.sqrt(float(local @ local))
+        if norm < 1e-9:
             return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
-        local = radius * local / np.linalg.norm(local)  # on the sphere
+        local = (radius / norm) * local  # on the sphere
         if p.cap_enabled and not in_sensing_cap(local):
             return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
         return TactileReading(stamp, contact_probability(force, p.min_force), local, force)
