@@ -49,6 +49,9 @@ class Timeline:
         self.colours = GHOST_COLOURS
         self.replay: ReplayState | None = None
         self.live_ghosts: list[Ghost] = []
+        # GUI callbacks (viser's thread pool), the compare worker and the render thread all
+        # touch the replay state and the ghosts.
+        self._lock = threading.RLock()
         self._known: list[Path] = []
         self._last_wall = time.perf_counter()
         gui = self.server.gui
@@ -79,25 +82,27 @@ class Timeline:
     # Loading ----------------------------------------------------------------------------------
     def open(self, path: Path, ghosts: tuple[Path, ...] = ()) -> Recording:
         """Replay a log in the scene (LogError: a clear message naming the file)."""
-        rec = Recording.load(path)
+        rec = Recording.load(path)  # the slow part, outside the lock: the render thread keeps going
         scene = ReplayScene(rec)
-        self.clear_ghosts()
-        self._drop_replay_ghosts()
-        self.replay = ReplayState(rec, scene)
-        for k, g in enumerate(ghosts):
-            self.replay.ghosts.append(self._ghost(Recording.load(g), k))
-        self.time.max = max(rec.duration, 0.005)
-        self.time.value = 0.0
-        if path not in self._known:
-            self._known.append(path)
-            self._refresh_episodes()
-        self.episode.value = self._label(path)
-        marks = rec.param_marks
-        self.history.content = ("**Tuning history**  \n" + "  \n".join(
-            f"{t:.2f} s: " + ", ".join(f"{k}={v}" for k, v in p.items() if rec.header.get("params", {}).get(k) != v)
-            for t, p in marks)) if marks else "No parameter changes in this episode."
-        self.mark.options = tuple(f"{t:.2f} s" for t, _ in marks) or ("–",)
-        return rec
+        ghost_recs = [Recording.load(g) for g in ghosts]
+        with self._lock:
+            self.clear_ghosts()
+            self._drop_replay_ghosts()
+            self.replay = ReplayState(rec, scene)
+            for k, g in enumerate(ghost_recs):
+                self.replay.ghosts.append(self._ghost(g, k))
+            self.time.max = max(rec.duration, 0.005)
+            self.time.value = 0.0
+            if path not in self._known:
+                self._known.append(path)
+                self._refresh_episodes()
+            self.episode.value = self._label(path)
+            marks = rec.param_marks
+            self.history.content = ("**Tuning history**  \n" + "  \n".join(
+                f"{t:.2f} s: " + ", ".join(f"{k}={v}" for k, v in p.items() if rec.header.get("params", {}).get(k) != v)
+                for t, p in marks)) if marks else "No parameter changes in this episode."
+            self.mark.options = tuple(f"{t:.2f} s" for t, _ in marks) or ("–",)
+            return rec
 
     def _ghost(self, rec: Recording, k: int) -> Ghost:
         scene = ReplayScene(rec)
@@ -146,11 +151,12 @@ class Timeline:
             self._last_wall = time.perf_counter()
 
     def back_to_live(self) -> None:
-        self._drop_replay_ghosts()
-        self.replay = None
-        self.play.value = False
-        if self.episode.value != NONE:
-            self.episode.value = NONE
+        with self._lock:
+            self._drop_replay_ghosts()
+            self.replay = None
+            self.play.value = False
+            if self.episode.value != NONE:
+                self.episode.value = NONE
 
     def _drop_replay_ghosts(self) -> None:
         if self.replay is not None:
@@ -160,21 +166,22 @@ class Timeline:
 
     def current(self) -> Frame | None:
         """The replay frame to show now, or None when live (advances the playback clock)."""
-        now = time.perf_counter()
-        dt, self._last_wall = now - self._last_wall, now
-        r = self.replay
-        if r is None:
-            return None
-        if r.playing:
-            r.t = min(r.t + dt * float(self.speed.value), r.rec.duration)
-            self.time.value = round(r.t / 0.005) * 0.005
-            if r.t >= r.rec.duration:
-                r.playing = False
-                self.play.value = False
-        frame = r.scene.frame(r.rec.index_at(r.t))
-        for g in r.ghosts:
-            self._pose_ghost(g, r.t)
-        return frame
+        with self._lock:
+            now = time.perf_counter()
+            dt, self._last_wall = now - self._last_wall, now
+            r = self.replay
+            if r is None:
+                return None
+            if r.playing:
+                r.t = min(r.t + dt * float(self.speed.value), r.rec.duration)
+                self.time.value = round(r.t / 0.005) * 0.005
+                if r.t >= r.rec.duration:
+                    r.playing = False
+                    self.play.value = False
+            frame = r.scene.frame(r.rec.index_at(r.t))
+            for g in r.ghosts:
+                self._pose_ghost(g, r.t)
+            return frame
 
     def _pose_ghost(self, g: Ghost, t: float) -> None:
         gf = g.scene.frame(g.rec.index_at(t))
@@ -182,8 +189,9 @@ class Timeline:
 
     def follow_live(self, frame: Frame) -> None:
         """Live compare: the ghosts sit at the live episode's simulated time."""
-        for g in self.live_ghosts:
-            self._pose_ghost(g, frame.time)
+        with self._lock:
+            for g in self.live_ghosts:
+                self._pose_ghost(g, frame.time)
 
     def plot_series(self) -> tuple[np.ndarray, ...] | None:
         """(t, mean angle, both-contact marks, f) of the replayed episode, or None when live."""
@@ -219,9 +227,10 @@ class Timeline:
         return path
 
     def clear_ghosts(self) -> None:
-        for g in self.live_ghosts:
-            g.view.remove()
-        self.live_ghosts.clear()
+        with self._lock:
+            for g in self.live_ghosts:
+                g.view.remove()
+            self.live_ghosts.clear()
 
     def start_compare(self, offset: np.ndarray, done=None) -> threading.Thread:
         """Simulate the other two methods from the session's initial state (in the background),
@@ -243,9 +252,11 @@ class Timeline:
         def work() -> None:
             try:
                 results = run_methods(cfg, out, None, others)  # its own models: the live ones belong to the control thread
-                self.clear_ghosts()
-                for k, m in enumerate(others):
-                    self.live_ghosts.append(self._ghost(Recording.load(Path(results[m]["log"])), k))
+                ghosts = [Recording.load(Path(results[m]["log"])) for m in others]
+                with self._lock:
+                    self.clear_ghosts()
+                    for k, rec in enumerate(ghosts):
+                        self.live_ghosts.append(self._ghost(rec, k))
                 s.reset()
                 s.reach(offset)
                 self.app.message.content = f"Compare: {method} live, {', '.join(others)} as ghosts ({out})"
