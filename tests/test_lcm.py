@@ -291,6 +291,7 @@ def test_the_app_on_hardware_arms_only_with_a_live_robot_and_estop_is_immediate(
     app = App(session, port=8700)
     try:
         assert app.hardware and not app.object_gizmo.visible
+        assert "waiting for the robot: joint state never received" in session.tick().message
         app.btn_arm.value = True
         assert "cannot arm" in app.message.content and not session.hardware.armed
         app.btn_reach.value = True
@@ -298,6 +299,7 @@ def test_the_app_on_hardware_arms_only_with_a_live_robot_and_estop_is_immediate(
         side = RobotSide(s, robot.spec.home)
         side.live.set()
         assert wait(lambda: session.hardware.check_watchdog() is None)
+        assert "waiting" not in session.tick().message
         app.btn_arm.value = True
         assert session.hardware.armed
         app.btn_estop.value = True

@@ -349,6 +349,8 @@ class Session:
                     self.controller.fault(f"watchdog: {reason}")
             elif reason is not None:
                 self._message = f"waiting for the robot: {reason}"
+            elif self._message.startswith("waiting for the robot"):
+                self._message = ""
         obs = self.backend.observe()
         if obs is None:  # the robot has not spoken yet
             self._tick += 1
