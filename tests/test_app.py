@@ -182,3 +182,26 @@ def test_a_nan_reading_is_a_safe_stop_not_a_crash(session):
     assert np.all(session.backend.qdot_des == 0)  # the command in force is zero velocity
     session.reset()
     assert session.tick().phase is Phase.IDLE  # and the session carries on
+
+
+def test_every_geom_type_becomes_a_mesh(tmp_path):
+    import mujoco
+    import trimesh
+
+    from reflexviz.app.scene_view import geom_mesh
+
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(tmp_path / "cube.stl")
+    xml = f"""<mujoco><asset><mesh name="cube" file="{tmp_path / 'cube.stl'}"/>
+      <hfield name="terrain" nrow="4" ncol="5" size="0.5 0.4 0.1 0.05"/></asset>
+      <worldbody><geom type="plane" size="1 1 0.1"/><geom type="hfield" hfield="terrain"/>
+      <body><freejoint/><geom type="box" size="0.1 0.2 0.3"/><geom type="sphere" size="0.1"/>
+      <geom type="capsule" size="0.05 0.1"/><geom type="cylinder" size="0.05 0.1"/>
+      <geom type="ellipsoid" size="0.1 0.2 0.3"/><geom type="mesh" mesh="cube"/></body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    for g in range(model.ngeom):
+        mesh = geom_mesh(model, g)
+        assert mesh is not None and len(mesh.faces) > 0, mujoco.mjtGeom(model.geom_type[g]).name
+    box = geom_mesh(model, 2)
+    np.testing.assert_allclose(box.extents, [0.2, 0.4, 0.6])
+    terrain = geom_mesh(model, 1)
+    assert len(terrain.vertices) == 20 and np.allclose(terrain.extents[:2], [1.0, 0.8])

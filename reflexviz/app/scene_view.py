@@ -37,7 +37,18 @@ def geom_mesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
         v0, nv = model.mesh_vertadr[mid], model.mesh_vertnum[mid]
         f0, nf = model.mesh_faceadr[mid], model.mesh_facenum[mid]
         return trimesh.Trimesh(model.mesh_vert[v0:v0 + nv].copy(), model.mesh_face[f0:f0 + nf].copy(), process=False)
-    return None  # heightfields, SDFs: not drawn
+    if t == T.mjGEOM_HFIELD:
+        h = model.geom_dataid[g]
+        nrow, ncol = model.hfield_nrow[h], model.hfield_ncol[h]
+        sx, sy, sz, base = model.hfield_size[h]
+        z = model.hfield_data[model.hfield_adr[h]:model.hfield_adr[h] + nrow * ncol].reshape(nrow, ncol) * sz
+        xs, ys = np.meshgrid(np.linspace(-sx, sx, ncol), np.linspace(-sy, sy, nrow))
+        vertices = np.column_stack([xs.ravel(), ys.ravel(), z.ravel()])
+        k = np.arange(nrow * ncol).reshape(nrow, ncol)
+        a, b, c, d = k[:-1, :-1].ravel(), k[:-1, 1:].ravel(), k[1:, :-1].ravel(), k[1:, 1:].ravel()
+        faces = np.concatenate([np.column_stack([a, b, d]), np.column_stack([a, d, c])])
+        return trimesh.Trimesh(vertices, faces, process=False)
+    return None  # SDF geoms (plugins) are not drawn
 
 
 def _colour(model: mujoco.MjModel, g: int) -> tuple[tuple[int, int, int], float]:
