@@ -55,7 +55,7 @@ def _control_step() -> dict[str, float]:
             t1 = time.perf_counter()
             sim.robot.update(o.q)
             sim.robot.fingertips()
-            sim.collision.distances(within=controller.qp.collision_limit.activation)
+            sim.collision.distances(within=controller.params.collision_activation)
             kin_us.append((time.perf_counter() - t1) * 1e6)
     # OSQP alone, on the problems where some row binds (the rest are solved in closed form).
     controller = ReflexController(sim.robot, sim.collision)

@@ -33,6 +33,7 @@ class ControllerParams:
     normal_speed: float = _p(0.0, -0.05, 0.05, "m/s", "sticky-skin normal term V_n")
     horizon: float = _p(0.1, 0.005, 2.0, "s", "limit horizon H")
     safety_margin: float = _p(0.005, 0.0, 0.05, "m", "minimum collision distance ε_Γ")
+    collision_activation: float = _p(0.05, 0.01, 0.3, "m", "collision pairs closer than this get a QP row")
     velocity_scale: float = _p(1.0, 0.05, 1.0, "", "fraction of the joint speed limits used")
     reach_gain: float = _p(2.0, 0.1, 10.0, "1/s", "gain of the reaching / pose task")
     damping: float = _p(1e-4, 1e-8, 1.0, "", "joint-velocity damping λ of the QP")

@@ -38,11 +38,13 @@ LABELS = {
     "stable_threshold_deg": "Stable threshold", "delta_deg": "δ sensing cap", "closing_speed": "V_c closing",
     "adjust_speed": "V_a adjusting", "rotation_speed": "W rotation", "normal_speed": "V_n normal",
     "grip_force": "Grip force", "horizon": "H horizon", "safety_margin": "ε_Γ margin",
+    "collision_activation": "Collision rows within",
     "velocity_scale": "q̇ limit scale", "noise_m": "Noise", "latency_ms": "Latency", "dropout": "Dropout",
     "min_force": "Min force",
 }
 CONTROLLER_SLIDERS = ("stable_threshold_deg", "delta_deg", "closing_speed", "adjust_speed", "rotation_speed",
-                      "normal_speed", "grip_force", "horizon", "safety_margin", "velocity_scale")
+                      "normal_speed", "grip_force", "horizon", "safety_margin", "collision_activation",
+                      "velocity_scale")
 SENSOR_SLIDERS = ("noise_m", "latency_ms", "dropout", "min_force")
 
 

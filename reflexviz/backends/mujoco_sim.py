@@ -74,7 +74,7 @@ class MujocoSim:
         self.tip_geoms = [m.geom(t.geom).id for t in scene.fingertips]
         self.tip_sites = [m.site(t.centre_site).id for t in scene.fingertips]
         root = m.body_rootid[m.site_bodyid[self.tip_sites[0]]]
-        self.robot_geoms = {g for g in range(m.ngeom) if m.body_rootid[m.geom_bodyid[g]] == root}
+        self.robot_geoms = m.body_rootid[m.geom_bodyid] == root  # (ngeom,) bool
         self.object_body = m.body(OBJECT_BODY).id if obj is not None else -1
         self.windup = np.where(np.isin(np.arange(robot.nv), robot.finger_joints), FINGER_WINDUP, ARM_WINDUP)
         self.sensor_params = sensor

@@ -35,21 +35,22 @@ def contact_probability(force: float, min_force: float) -> float:
     return 0.0 if e > 700 else 1.0 / (1.0 + math.exp(e))
 
 
-def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, robot_geoms: set[int]) -> tuple[float, np.ndarray]:
-    """Total normal force on a tip geom from non-robot geoms and its force-weighted contact point."""
+def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, is_robot: np.ndarray) -> tuple[float, np.ndarray]:
+    """Total normal force on a tip geom from non-robot geoms and its force-weighted contact point.
+    ``is_robot``: (ngeom,) bool, the geoms whose contacts with the tip do not count."""
+    if d.ncon == 0:
+        return 0.0, np.full(3, np.nan)
+    g1, g2 = d.contact.geom1, d.contact.geom2
+    other = np.where(g1 == tip_geom, g2, np.where(g2 == tip_geom, g1, -1))
     total, point = 0.0, np.zeros(3)
     wrench = np.zeros(6)
-    for k in range(d.ncon):
-        con = d.contact[k]
-        if tip_geom not in (con.geom1, con.geom2):
+    for k in np.flatnonzero(other >= 0):
+        if is_robot[other[k]]:
             continue
-        other = con.geom2 if con.geom1 == tip_geom else con.geom1
-        if other in robot_geoms:
-            continue
-        mujoco.mj_contactForce(m, d, k, wrench)
+        mujoco.mj_contactForce(m, d, int(k), wrench)
         fn = abs(wrench[0])
         total += fn
-        point += fn * con.pos
+        point += fn * d.contact.pos[k]
     return total, (point / total if total > 0 else np.full(3, np.nan))
 
 
@@ -66,8 +67,7 @@ class TactileEmulator:
         p = self.params
         if force < p.min_force or not np.isfinite(point_world).all():
             return TactileReading(stamp, contact_probability(force, p.min_force) if force > 0 else 0.0, np.full(3, np.nan), force)
-        world = point_world + self.rng.normal(scale=p.noise_m, size=3) if p.noise_m > 0 else point_world
-        local = R.T @ (world - x)
+        local = R.T @ ((point_world + p.noise_m * self.rng.standard_normal(3)) - x if p.noise_m > 0 else point_world - x)
         norm = math.sqrt(float(local @ local))
         if norm < 1e-9:
             return TactileReading(stamp, 0.0, np.full(3, np.nan), force)

@@ -74,7 +74,7 @@ class StepInfo:
 
     @property
     def mean_angle(self) -> float:
-        return float(np.mean(self.angles))
+        return float(self.angles.mean())
 
 
 @dataclass
@@ -173,9 +173,8 @@ class ReflexController:
             raise ValueError(f"observation has {len(obs.tactile)} tactile readings, the robot has {m} fingertips")
         prob = np.array([r.probability for r in obs.tactile], dtype=float)
         p = np.array([r.point_tip for r in obs.tactile], dtype=float).reshape(m, 3)
-        norm = np.linalg.norm(p, axis=1)
-        with np.errstate(invalid="ignore"):
-            touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
+        norm = np.sqrt((p * p).sum(axis=1))
+        touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
         # The sphere's outward normal at the contact, in the world frame.
         n = np.where(touch[:, None], (kin.R @ (p / np.where(touch, norm, 1.0)[:, None])[..., None])[..., 0], np.nan)
         c = kin.x + self.robot.tip_radii[:, None] * n
@@ -205,8 +204,9 @@ class ReflexController:
         if tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
-        d = self.collision.distances(within=self.qp.collision_limit.activation)
-        res = self.qp.solve(q, tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping)
+        d = self.collision.distances(within=p.collision_activation)
+        res = self.qp.solve(q, tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
+                            p.collision_activation)
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 

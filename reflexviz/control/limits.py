@@ -54,12 +54,12 @@ class CollisionLimit:
     """Γ(q) + dΓ/dq q̇ H ≥ ε_Γ for every collision pair closer than ``activation``;
     farther pairs keep their rows with an open bound (fixed sparsity)."""
 
-    def __init__(self, pattern: np.ndarray, activation: float = 0.1):
+    def __init__(self, pattern: np.ndarray, activation: float = 0.05):
         self.pattern = pattern.astype(bool)
         self.activation = activation
         self._upper = np.full(self.pattern.shape[0], np.inf)
 
-    def rows(self, d: Distances, horizon: float, margin: float) -> Rows:
-        near = d.values < self.activation
+    def rows(self, d: Distances, horizon: float, margin: float, activation: float | None = None) -> Rows:
+        near = d.values < (self.activation if activation is None else activation)
         lower = np.where(near, (margin - d.values) / horizon, -np.inf)
         return Rows(np.where(near[:, None], d.jacobian, 0.0), lower, self._upper[: d.values.size])

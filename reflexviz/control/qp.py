@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.linalg import lapack
 
 from reflexviz.control.limits import Rows
 from reflexviz.control.tasks import VelocityTask
@@ -44,6 +45,9 @@ class JointVelocityQP:
         self._p_rows, self._p_cols = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
         self._A, self._lower, self._upper = np.zeros((self.m, n)), np.zeros(self.m), np.zeros(self.m)
         self._blocks: list[np.ndarray | None] = [None] * len(patterns)
+        self._sizes = [p.shape[0] for p in patterns]
+        self._damping: np.ndarray | None = None
+        self._H0 = np.zeros((n, n))
         self.solver = osqp.OSQP()
         self.solver.setup(
             P, np.zeros(n), A, -np.full(self.m, BIG), np.full(self.m, BIG),
@@ -58,7 +62,14 @@ class JointVelocityQP:
         for t in tasks:
             if t.jacobian.shape[1] != n:
                 raise ValueError(f"task jacobian has {t.jacobian.shape[1]} columns, the robot has {n} joints")
-        H = np.diag(np.broadcast_to(np.asarray(damping, dtype=float), (n,)))
+        damping = np.asarray(damping, dtype=float)
+        if damping.shape != (n,):
+            damping = np.full(n, float(damping)) if damping.size == 1 else damping
+            if damping.shape != (n,):
+                raise ValueError(f"damping must be a number or {n} numbers, got shape {damping.shape}")
+        if self._damping is None or not np.array_equal(damping, self._damping):
+            self._damping, self._H0 = damping.copy(), np.diag(damping)
+        H = self._H0.copy()
         g = np.zeros(n)
         if tasks:
             J = np.concatenate([t.jacobian for t in tasks])
@@ -67,20 +78,21 @@ class JointVelocityQP:
             JtW = J.T * w
             H += JtW @ J
             g -= JtW @ v
-        rows = sum(r.A.shape[0] for r in limits)
-        if rows != self.m or any(r.A.shape[1] != n for r in limits):
-            shape = (rows, limits[0].A.shape[1] if limits else 0)
+        if len(limits) != len(self._sizes) or any(r.A.shape != (k, n) for r, k in zip(limits, self._sizes)):
+            shape = (sum(r.A.shape[0] for r in limits), limits[0].A.shape[1] if limits else 0)
             raise ValueError(f"limit rows have shape {shape}, the QP was set up for {(self.m, n)}")
         A, lower, upper = self._A, self._lower, self._upper
         k = 0
         for j, r in enumerate(limits):
             e = k + r.A.shape[0]
-            if r.A is not self._blocks[j]:  # constant blocks (the identities) are copied once
+            if r.A is not self._blocks[j]:  # constant blocks (the identities) are copied and checked once
+                if not np.isfinite(r.A).all():
+                    raise ValueError("QP data contains NaN or infinite values")
                 A[k:e] = r.A
                 self._blocks[j] = r.A if r.constant else None
             lower[k:e], upper[k:e] = r.lower, r.upper
             k = e
-        if not (np.isfinite(A).all() and np.isfinite(H).all() and np.isfinite(g).all()):
+        if not (np.isfinite(H).all() and np.isfinite(g).all()):
             raise ValueError("QP data contains NaN or infinite values")
         if np.isnan(lower).any() or np.isnan(upper).any():
             raise ValueError("QP bounds contain NaN")
@@ -90,7 +102,9 @@ class JointVelocityQP:
         t0 = time.perf_counter()
         # A convex QP whose unconstrained minimiser is feasible has it as its solution:
         # exact, and far cheaper than OSQP, which is only called when some row binds.
-        x = np.linalg.solve(H, -g)
+        _, x, info = lapack.dposv(H, -g)  # H is positive definite (damping > 0): Cholesky, 1/4 the cost of solve
+        if info != 0:
+            return QPResult(np.zeros(n), f"Hessian not positive definite (LAPACK info {info})", False, 0.0, 0)
         Ax = A @ x
         if (Ax >= lower).all() and (Ax <= upper).all() and (np.abs(x) <= vmax).all():
             return QPResult(x, "solved", True, time.perf_counter() - t0, 0)

@@ -30,8 +30,13 @@ class VelocityTask:
 def fingertip_tasks(
     kin: FingertipKinematics, linear: np.ndarray, angular: np.ndarray | None = None, alpha: np.ndarray | None = None
 ) -> list[VelocityTask]:
-    """Σ_i ‖ẋ_{i,des} − J_i^x q̇‖² + α_i ‖ω_{i,des} − J_i^R q̇‖² of eq. 12."""
-    tasks = [VelocityTask(kin.Jx[i], np.asarray(linear[i], dtype=float)) for i in range(kin.x.shape[0])]
+    """Σ_i ‖ẋ_{i,des} − J_i^x q̇‖² + α_i ‖ω_{i,des} − J_i^R q̇‖² of eq. 12 (the linear terms,
+    all of weight 1, as one stacked task)."""
+    m = kin.x.shape[0]
+    linear = np.asarray(linear, dtype=float)
+    if linear.shape != (m, 3):
+        raise ValueError(f"task jacobian {kin.Jx.shape} and target {linear.shape} do not match: one ẋ per fingertip")
+    tasks = [VelocityTask(kin.Jx.reshape(3 * m, -1), linear.reshape(3 * m))]
     if angular is not None and alpha is not None:
         tasks += [VelocityTask(kin.JR[i], np.asarray(angular[i], dtype=float), float(alpha[i]))
                   for i in range(kin.x.shape[0]) if alpha[i] > 0]

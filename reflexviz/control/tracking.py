@@ -33,11 +33,12 @@ class TrackingQP:
         margin: float,
         velocity_scale: float,
         damping: float,
+        activation: float | None = None,
     ) -> QPResult:
         """q̇ for ``tasks`` at q under every limit; zero if OSQP does not solve it."""
         rows = [
             self.velocity.rows(velocity_scale),
             self.position.rows(q, horizon, velocity_scale),
-            self.collision_limit.rows(distances, horizon, margin),
+            self.collision_limit.rows(distances, horizon, margin, activation),
         ]
         return self.qp.solve(tasks, rows, damping * self.damping_weights, velocity_scale * self.vmax)

@@ -9,7 +9,7 @@ eq. 3); stable, an absorbing state, once f < threshold with every finger in cont
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,7 +24,7 @@ def next_mode(mode: GraspMode, in_contact: np.ndarray, f: float, threshold: floa
     """The transition rule of Sec. III-A. ``f`` is ignored unless every finger is in contact."""
     if mode is GraspMode.STABLE:
         return mode
-    if not bool(np.all(in_contact)):
+    if not bool(np.asarray(in_contact).all()):
         return GraspMode.CLOSING
     if not np.isfinite(f):
         raise ValueError(f"stability value f must be finite when all fingers touch, got {f}")
@@ -51,7 +51,7 @@ class ReflexState:
                 f"expected in_contact of shape ({self.retained_normals.shape[0]},) and normals of shape "
                 f"{self.retained_normals.shape}, got {touch.shape} and {nrm.shape}"
             )
-        if np.any(touch & ~np.all(np.isfinite(nrm), axis=1)):
+        if (touch & ~np.isfinite(nrm).all(axis=1)).any():
             raise ValueError("a finger in contact has a non-finite normal")
         retained = np.where(touch[:, None], nrm, self.retained_normals)
-        return replace(self, mode=next_mode(self.mode, touch, f, threshold), retained_normals=retained)
+        return ReflexState(next_mode(self.mode, touch, f, threshold), retained)

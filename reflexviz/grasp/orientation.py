@@ -59,13 +59,16 @@ def angles_and_gradients_from_directions(a: np.ndarray, b: np.ndarray) -> tuple[
     offsets b = c_i − x_i (m, 3). Unchecked: for callers whose arrays are finite by
     construction (the controller's own kinematics); others use the functions above."""
     axis = cross(a, b)
-    s = np.linalg.norm(axis, axis=-1, keepdims=True)
+    s = np.sqrt((axis * axis).sum(axis=-1, keepdims=True))
     theta = np.arctan2(s[..., 0], np.sum(a * b, axis=-1))
-    # Fallback axis for θ ∈ {0, π}: perpendicular to â.
+    defined = s > 1e-9 * np.sqrt((b * b).sum(axis=-1, keepdims=True))
+    if defined.all():
+        return theta, -axis / s
+    # θ ∈ {0, π}: any axis perpendicular to â; a fixed one is chosen.
     helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
     perp = cross(a, helper)
     perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
-    return theta, -np.where(s > 1e-9 * np.linalg.norm(b, axis=-1, keepdims=True), axis / np.maximum(s, 1e-300), perp)
+    return theta, -np.where(defined, axis / np.maximum(s, 1e-300), perp)
 
 
 def orientation_velocities(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -116,7 +117,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
         if info.in_contact.any():
             had_contact, last_contact = True, t
         if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE):
-            last_angle = float(np.degrees(info.mean_angle))
+            last_angle = math.degrees(info.mean_angle)
         if log:
             log.tick(tick_record(obs, command, info, backend.object_position(), backend.object_quat()))
         qp_fail_since = None if info.qp_status in ("solved", "hold") else (qp_fail_since if qp_fail_since is not None else t)
