@@ -46,6 +46,13 @@ def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
     return spec.compile()
 
 
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    """A run of consecutive addresses as a slice (a view, several times cheaper to read and write)."""
+    if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
+        return slice(int(index[0]), int(index[0]) + index.size)
+    return index
+
+
 @dataclass
 class ObjectPose:
     position: np.ndarray
@@ -65,10 +72,10 @@ class MujocoSim:
         self.control_period = 1.0 / sensor.rate_hz
         self.substeps = max(1, int(round(self.control_period / m.opt.timestep)))
         names = robot.joint_names
-        self.qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in names])
-        self.dof_adr = np.array([m.jnt_dofadr[m.joint(n).id] for n in names])
+        self.qpos_adr = _as_slice(np.array([m.jnt_qposadr[m.joint(n).id] for n in names]))
+        self.dof_adr = _as_slice(np.array([m.jnt_dofadr[m.joint(n).id] for n in names]))
         try:
-            self.act = np.array([m.actuator(n).id for n in names])
+            self.act = _as_slice(np.array([m.actuator(n).id for n in names]))
         except KeyError as e:
             raise SceneError(f"{scene.mjcf}: every robot joint needs a position actuator of the same name ({e})") from e
         self.tip_geoms = [m.geom(t.geom).id for t in scene.fingertips]
@@ -143,7 +150,7 @@ class MujocoSim:
         target, bound = self.target, np.empty_like(self.target)
         qpos, adr, ctrl, act = d.qpos, self.qpos_adr, d.ctrl, self.act
         for _ in range(self.substeps):
-            q = qpos[adr]
+            q = qpos[adr]  # a view when the robot's joints are consecutive (read before the step only)
             target += step
             np.minimum(target, np.add(q, windup, out=bound), out=target)
             np.maximum(target, np.subtract(q, windup, out=bound), out=target)

@@ -38,19 +38,23 @@ def contact_probability(force: float, min_force: float) -> float:
 def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, is_robot: np.ndarray) -> tuple[float, np.ndarray]:
     """Total normal force on a tip geom from non-robot geoms and its force-weighted contact point.
     ``is_robot``: (ngeom,) bool, the geoms whose contacts with the tip do not count."""
-    if d.ncon == 0:
-        return 0.0, np.full(3, np.nan)
-    g1, g2 = d.contact.geom1, d.contact.geom2
-    other = np.where(g1 == tip_geom, g2, np.where(g2 == tip_geom, g1, -1))
     total, point = 0.0, np.zeros(3)
     wrench = np.zeros(6)
-    for k in np.flatnonzero(other >= 0):
-        if is_robot[other[k]]:
+    contacts = d.contact
+    for k in range(d.ncon):  # a Python loop: a grasp has a handful of contacts, fewer than numpy's overhead
+        g1, g2 = contacts.geom1[k], contacts.geom2[k]
+        if g1 == tip_geom:
+            other = g2
+        elif g2 == tip_geom:
+            other = g1
+        else:
             continue
-        mujoco.mj_contactForce(m, d, int(k), wrench)
+        if is_robot[other]:
+            continue
+        mujoco.mj_contactForce(m, d, k, wrench)
         fn = abs(wrench[0])
         total += fn
-        point += fn * d.contact.pos[k]
+        point += fn * contacts.pos[k]
     return total, (point / total if total > 0 else np.full(3, np.nan))
 
 

@@ -255,7 +255,8 @@ class ReflexController:
             alpha = (theta > delta).astype(float)
             return fingertip_tasks(kin, info.linear, info.angular, alpha)
         if s.phase in (Phase.LIFTING, Phase.HOLDING):
-            squeeze = np.nan_to_num(s.reflex.retained_normals if s.reflex is not None else np.zeros_like(kin.x))
+            retained = s.reflex.retained_normals if s.reflex is not None else np.zeros_like(kin.x)
+            squeeze = np.where(np.isfinite(retained), retained, 0.0)
             up = np.zeros_like(kin.x)
             if s.phase is Phase.LIFTING:
                 if self.robot.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
