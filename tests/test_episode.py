@@ -1,5 +1,6 @@
 import json
 
+import numpy as np
 import pytest
 
 from reflexviz.log import LogError, read_log
@@ -61,3 +62,17 @@ def test_cfgd_on_an_offset_cylinder_lifts_where_pgd_stalls(sim):
     assert cfgd["outcome"] == "lifted" and cfgd["mean_angle_at_lift_deg"] < 10.0
     pgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="pgd", offset=(0.015, 0.0, 0.0)), sim)
     assert not pgd["stable"]
+
+
+def test_no_robot_link_comes_closer_than_the_margin_during_a_grasp(sim, tmp_path):
+    """The collision rows (active within collision_activation) keep every pair apart."""
+    from reflexviz.config import ControllerParams
+
+    path = tmp_path / "e.jsonl"
+    run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=30, log=path), sim)
+    _, ticks, _ = read_log(path)
+    closest = np.inf
+    for t in ticks[::5]:
+        sim.robot.update(np.array(t["q"]))
+        closest = min(closest, float(sim.collision.distances(within=0.0).values.min()))
+    assert closest > 0.5 * ControllerParams().safety_margin, closest

@@ -112,14 +112,19 @@ def run_trial(trial: Trial) -> dict:
 
 
 def progress_bar(total: int, stream=sys.stderr) -> Callable[[int], None]:
+    """A bar redrawn in place on a terminal; one line per 10 % into a file or a pipe."""
     start = time.perf_counter()
+    tty = hasattr(stream, "isatty") and stream.isatty()
 
     def show(done: int) -> None:
+        if not tty and done != total and done % max(1, total // 10):
+            return
         filled = int(30 * done / total)
         elapsed = time.perf_counter() - start
         eta = elapsed / done * (total - done) if done else 0.0
-        stream.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {done}/{total}  {elapsed:5.0f} s  eta {eta:4.0f} s")
-        if done == total:
+        stream.write(f"{chr(13) if tty else ''}[{'#' * filled}{'.' * (30 - filled)}] {done}/{total}  "
+                     f"{elapsed:5.0f} s  eta {eta:4.0f} s")
+        if done == total or not tty:
             stream.write("\n")
         stream.flush()
 
