@@ -7,7 +7,7 @@ import pytest
 
 from reflexviz.app.app import App
 from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
-from reflexviz.app.script import ScenarioError, ScenarioRunner, load_scenario, run_scenario_file
+from reflexviz.app.script import ScenarioError, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
 from reflexviz.app.session import Session
 from reflexviz.cli import with_default_verb

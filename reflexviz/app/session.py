@@ -169,10 +169,10 @@ class Session:
             self.controller.request("grasp")
         self._queue(act)
 
-    def reach(self, offset: np.ndarray = np.zeros(3), then_grasp: bool = True, target: np.ndarray | None = None) -> None:
+    def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> None:
         """Reach the fingertip centre to ``target``, or to the object plus a perception error
         (simulation only: hardware does not know where the object is), Sec. IV-C."""
-        offset = np.asarray(offset, dtype=float)
+        offset = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f"offset must be 3 finite numbers, got {offset!r}")
         if target is None and self.hardware is not None:
