@@ -153,24 +153,21 @@ class HardwareBackend:
     # Receiving (LCM thread) -----------------------------------------------------------------
     def _on_state(self, data: bytes) -> None:
         r = self.robot
-        try:
-            msg = decode_state(data, r.nv, r.q_min, r.q_max, self.settings.joint_margin)
-            with self._lock:
-                if self._state is not None and msg.utime <= self._state.msg.utime:
-                    raise MessageError("joint state time stamp not after the previous one")
-                self._state = _Received(msg, time.monotonic())
-                self.received += 1
-        except MessageError as e:
-            with self._lock:
-                self.dropped[str(e)] += 1
+        self._receive(data, lambda d: decode_state(d, r.nv, r.q_min, r.q_max, self.settings.joint_margin),
+                      "_state", "joint state")
 
     def _on_tactile(self, data: bytes) -> None:
+        self._receive(data, lambda d: decode_tactile(d, self.robot.num_fingers), "_tactile", "tactile")
+
+    def _receive(self, data: bytes, decode, slot: str, what: str) -> None:
+        """Keep a decoded, valid message newer than the last one in ``slot``; drop and count the rest."""
         try:
-            msg = decode_tactile(data, self.robot.num_fingers)
+            msg = decode(data)
             with self._lock:
-                if self._tactile is not None and msg.utime <= self._tactile.msg.utime:
-                    raise MessageError("tactile time stamp not after the previous one")
-                self._tactile = _Received(msg, time.monotonic())
+                last = getattr(self, slot)
+                if last is not None and msg.utime <= last.msg.utime:
+                    raise MessageError(f"{what} time stamp not after the previous one")
+                setattr(self, slot, _Received(msg, time.monotonic()))
                 self.received += 1
         except MessageError as e:
             with self._lock:
