@@ -19,14 +19,14 @@ from reflexviz.control.signals import Command, Observation
 from reflexviz.control.tasks import VelocityTask, fingertip_tasks, frame_pose_task
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.grasp import (
+    ANTIPODAL,
     GraspMode,
     ReflexState,
+    angles_and_gradients_from_directions,
     cfgd_velocities,
     closing_velocities,
     orientation_field,
     pgd_velocities,
-    ANTIPODAL,
-    angles_and_gradients_from_directions,
     with_normal_bias,
 )
 from reflexviz.robot.collision import CollisionModel
@@ -167,7 +167,8 @@ class ReflexController:
         elif req.action == "release":
             s.phase = Phase.RELEASING
 
-    def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(in contact, contact points c, normals n, normal forces) of each fingertip."""
         m = self.robot.num_fingers
         if len(obs.tactile) != m:
             raise ValueError(f"observation has {len(obs.tactile)} tactile readings, the robot has {m} fingertips")
@@ -178,7 +179,8 @@ class ReflexController:
         # The sphere's outward normal at the contact, in the world frame.
         n = np.where(touch[:, None], (kin.R @ (p / np.where(touch, norm, 1.0)[:, None])[..., None])[..., 0], np.nan)
         c = kin.x + self.robot.tip_radii[:, None] * n
-        return touch, c, n
+        force = np.array([r.force for r in obs.tactile], dtype=float)
+        return touch, c, n, np.where(np.isfinite(force), force, 0.0)
 
     def step(self, obs: Observation) -> tuple[Command, StepInfo]:
         q = self.robot.check_q(obs.q)
@@ -187,8 +189,7 @@ class ReflexController:
         self.robot.update(q)  # requests read the current palm pose
         self._apply_requests()
         kin = self.robot.fingertips()
-        touch, c, n = self._tactile(obs, kin)
-        self._last_tactile = obs.tactile
+        touch, c, n, force = self._tactile(obs, kin)
         m = self.robot.num_fingers
         p = self.params
         info = StepInfo(self.state.phase, touch, c, n, np.full(m, np.nan), np.full(m, np.nan),
@@ -199,7 +200,7 @@ class ReflexController:
             info.angles = ANTIPODAL.angles(c, n)
             info.sensing_angles, theta_gradients = angles_and_gradients_from_directions(
                 (kin.R @ self.robot.reference_directions[..., None])[..., 0], c - kin.x)
-        tasks = self._tasks(kin, touch, c, n, info, theta_gradients)
+        tasks = self._tasks(kin, touch, c, n, force, info, theta_gradients)
         info.phase = self.state.phase
         if tasks is None:
             info.qp_status = "hold"
@@ -210,7 +211,7 @@ class ReflexController:
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _tasks(self, kin, touch, c, n, info: StepInfo, theta_gradients=None) -> list[VelocityTask] | None:
+    def _tasks(self, kin, touch, c, n, force, info: StepInfo, theta_gradients=None) -> list[VelocityTask] | None:
         s, p = self.state, self.params
         if s.phase is Phase.FAULT:
             return None
@@ -227,7 +228,7 @@ class ReflexController:
                 else:
                     s.phase = Phase.IDLE
                     s.palm_target = pin.SE3(self.robot.palm_pose())
-                return self._tasks(kin, touch, c, n, info, theta_gradients)
+                return self._tasks(kin, touch, c, n, force, info, theta_gradients)
             # eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the
             # palm's orientation kept: the palm target moves with the centre's error.
             palm = self.robot.palm_pose()
@@ -242,7 +243,7 @@ class ReflexController:
             mode = s.reflex.mode
             if mode is GraspMode.STABLE:
                 self._start_lift()
-                return self._tasks(kin, touch, c, n, info, theta_gradients)
+                return self._tasks(kin, touch, c, n, force, info, theta_gradients)
             s.phase = Phase.CLOSING if mode is GraspMode.CLOSING else Phase.ADJUSTING
             if mode is GraspMode.CLOSING:
                 info.linear = closing_velocities(kin.x, p.closing_speed, s.reflex.retained_normals)
@@ -266,8 +267,6 @@ class ReflexController:
             # Squeeze along the retained normals, regulated toward the grip force: V_c below it,
             # easing off above it (an unregulated squeeze drove 12 N into a 20 mm cylinder
             # and popped it out of a grasp only 9° from antipodal).
-            force = np.array([r.force for r in self._last_tactile], dtype=float)
-            force = np.where(np.isfinite(force), force, 0.0)
             gain = np.clip((p.grip_force - force) / p.grip_force, -1.0, 1.0)
             info.linear = up + p.closing_speed * gain[:, None] * squeeze
             return fingertip_tasks(kin, info.linear)
