@@ -27,6 +27,16 @@ def ghost_offset(k: int) -> tuple[float, float, float]:
 FPS = 30.0
 
 
+def add_ghost(server: viser.ViserServer, scene: ReplayScene, k: int) -> MujocoSceneView:
+    """Compared run k, translucent in its method's colour, standing beside the main scene, labelled."""
+    method = scene.rec.method
+    root = f"/ghost{k}_{method}"
+    view = MujocoSceneView(server, scene.model, root=root, ghost=GHOST_COLOURS.get(method, (150, 150, 150)),
+                           offset=ghost_offset(k))
+    server.scene.add_label(f"{root}/label", method, position=(0.5, 0.0, 0.45))
+    return view
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -57,10 +67,7 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
         others = []
         for k, g in enumerate(ghosts):
             gs = ReplayScene(g)
-            colour = GHOST_COLOURS.get(g.method, (150, 150, 150))
-            others.append((g, gs, MujocoSceneView(server, gs.model, root=f"/ghost{k}_{g.method}", ghost=colour,
-                                                  offset=ghost_offset(k))))
-            server.scene.add_label(f"/ghost{k}_{g.method}/label", g.method, position=(0.5, 0.0, 0.45))
+            others.append((g, gs, add_ghost(server, gs, k)))
         server.scene.add_label("/world/label", main.method, position=(0.5, 0.0, 0.45))
         if ghosts:
             server.initial_camera.position = (2.3, -0.3, 1.1)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
-from reflexviz.app.export import GHOST_COLOURS, ghost_offset
+from reflexviz.app.export import add_ghost
 from reflexviz.app.replay import Recording, ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.session import Frame, Session
@@ -46,7 +46,6 @@ class Timeline:
         self.session: Session = app.session
         self.server: viser.ViserServer = app.server
         self.out_dir = out_dir
-        self.colours = GHOST_COLOURS
         self.replay: ReplayState | None = None
         self.live_ghosts: list[Ghost] = []
         # GUI callbacks (viser's thread pool), the compare worker and the render thread all
@@ -106,10 +105,7 @@ class Timeline:
 
     def _ghost(self, rec: Recording, k: int) -> Ghost:
         scene = ReplayScene(rec)
-        view = MujocoSceneView(self.server, scene.model, root=f"/ghost{k}_{rec.method}",
-                               ghost=self.colours.get(rec.method, (150, 150, 150)), offset=ghost_offset(k))
-        self.server.scene.add_label(f"/ghost{k}_{rec.method}/label", rec.method, position=(0.5, 0.0, 0.45))
-        return Ghost(rec, scene, view)
+        return Ghost(rec, scene, add_ghost(self.server, scene, k))
 
     def _label(self, path: Path) -> str:
         return path.name
