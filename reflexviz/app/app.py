@@ -18,6 +18,7 @@ import pinocchio as pin
 import viser
 import viser.uplot
 
+from reflexviz._pacing import Deadline
 from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.scene_view import MujocoSceneView
@@ -395,8 +396,7 @@ class App:
         return (len(times) - 1) / max(times[-1] - times[0], 1e-9)
 
     def _render_loop(self) -> None:
-        period = 1.0 / self.fps
-        deadline = time.perf_counter()
+        deadline = Deadline(max_lag=1.0 / self.fps)  # fell behind: skip frames rather than burst
         while self._running.is_set():
             try:
                 self.render()
@@ -404,12 +404,7 @@ class App:
                 self.message.content = f"**render error:** {e!r}"
             if len(self._render_times) > 600:
                 del self._render_times[:300]
-            deadline += period
-            delay = deadline - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -period:  # fell behind: skip frames rather than burst
-                deadline = time.perf_counter()
+            deadline.wait(1.0 / self.fps)
 
     def start(self) -> None:
         self.render()

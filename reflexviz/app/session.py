@@ -24,6 +24,7 @@ import pinocchio as pin
 
 from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
 from reflexviz.backends.objects import ObjectSpec, parse_object
+from reflexviz._pacing import Deadline
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import Phase, ReflexController, StepInfo
@@ -35,6 +36,7 @@ from reflexviz.studies.episode import tick_record
 HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
 SPRING_STIFFNESS = 60.0  # N/m of the object drag spring, as in MuJoCo's simulate viewer
 SPRING_DAMPING = 4.0  # N·s/m
+WAITING = "waiting for the robot"
 
 
 @dataclass(frozen=True)
@@ -120,7 +122,7 @@ class Session:
         self.logs: list[Path] = []
         self._rate = deque(maxlen=200)
         self._build()
-        self.frame = self._snapshot(None, 0.0)
+        self.frame = self._snapshot(None)
 
     # Construction and reset (control thread, or before it starts) --------------------------
     def _build(self) -> None:
@@ -339,22 +341,13 @@ class Session:
                 act()
             except ValueError as e:  # a request that became invalid is reported, not fatal
                 self._message = str(e)
-        t0 = time.perf_counter()
         hw = self.hardware
         if hw is not None:
-            reason = hw.check_watchdog()
-            if reason is not None and (hw.armed or hw.fault_reason is not None):
-                if hw.fault_reason is None:
-                    hw.fault(reason)
-                    self.controller.fault(f"watchdog: {reason}")
-            elif reason is not None:
-                self._message = f"waiting for the robot: {reason}"
-            elif self._message.startswith("waiting for the robot"):
-                self._message = ""
+            self._check_link(hw)
         obs = self.backend.observe()
         if obs is None:  # the robot has not spoken yet
             self._tick += 1
-            self.frame = self._snapshot(None, 0.0)
+            self.frame = self._snapshot(None)
             return self.frame
         try:
             command, info = self.controller.step(obs)
@@ -371,16 +364,28 @@ class Session:
         else:
             hw.publish_status(info.phase.value, info.reason, info.mean_angle)
         self.backend.advance()
-        step_s = time.perf_counter() - t0
         self._tick += 1
         if self._log is not None:
             self._log.tick(tick_record(obs, command, info, self.backend.object_position(), self.backend.object_quat()))
-        self._record_history(obs.stamp, info, step_s)
-        frame = self._snapshot(info, step_s)
+        self._record_history(obs.stamp, info)
+        frame = self._snapshot(info)
         self.frame = frame
         for cb in list(self._listeners):
             cb(frame)
         return frame
+
+    def _check_link(self, hw: HardwareBackend) -> None:
+        """The watchdog: stale input while armed faults once (until a re-arm); before arming it is a message."""
+        reason = hw.check_watchdog()
+        if reason is None:
+            if self._message.startswith(WAITING):
+                self._message = ""
+        elif hw.fault_reason is None:
+            if hw.armed:
+                hw.fault(reason)
+                self.controller.fault(f"watchdog: {reason}")
+            else:
+                self._message = f"{WAITING}: {reason}"
 
     def _apply_spring(self) -> None:
         b = self.backend
@@ -395,7 +400,7 @@ class Session:
         force = SPRING_STIFFNESS * (self._spring - b.data.xpos[body]) - SPRING_DAMPING * vel[3:]
         b.data.xfrc_applied[body, :3] = np.clip(force, -20.0, 20.0)
 
-    def _record_history(self, t: float, info: StepInfo, step_s: float) -> None:
+    def _record_history(self, t: float, info: StepInfo) -> None:
         h = self.history
         h.t.append(t)
         both = bool(info.in_contact.all())
@@ -404,7 +409,7 @@ class Session:
         h.f_deg.append(math.degrees(float(np.sum(info.angles))) if both else math.nan)
         h.qp_us.append(info.qp_time_s * 1e6)
 
-    def _snapshot(self, info: StepInfo | None, step_s: float) -> Frame:
+    def _snapshot(self, info: StepInfo | None) -> Frame:
         b, r = self.backend, self.robot
         model, q, xpos, xquat = b.display()
         r.update(q)  # the pose after this tick's physics (the controller's update saw the one before)
@@ -437,13 +442,12 @@ class Session:
         )
 
     def _loop(self) -> None:
-        period = self.backend.control_period
-        deadline = time.perf_counter()
+        deadline = Deadline(max_lag=0.1)  # too far behind: drop the backlog rather than run fast
         while self._running.is_set():
             if self._paused and self._single_steps == 0:
-                # Still apply requests (reset, params) while paused, without stepping physics.
+                # Requests wait for the next tick (Step one tick, or resume).
                 time.sleep(0.01)
-                deadline = time.perf_counter()
+                deadline.reset()
                 continue
             if self._single_steps:
                 self._single_steps -= 1
@@ -453,13 +457,7 @@ class Session:
                 self.controller.fault(f"internal error: {e!r}")
                 self._message = f"internal error: {e!r}"
                 self._paused = True
-            period = self.backend.control_period
-            deadline += period
-            delay = deadline - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -0.1:  # too far behind: drop the backlog rather than run fast to catch up
-                deadline = time.perf_counter()
+            deadline.wait(self.backend.control_period)
 
     def start(self) -> None:
         if self._thread is not None:
