@@ -40,16 +40,18 @@ def _grasp_trajectory() -> tuple[list, object]:
 
 def _control_step() -> dict[str, float]:
     from reflexviz.control.controller import ReflexController
+    from reflexviz.control.requests import Reach
 
     obs, (sim, header) = _grasp_trajectory()
     step_us, kin_us, qp_us, osqp_us = [], [], [], []
     while len(step_us) < 2000:
         controller = ReflexController(sim.robot, sim.collision)
         start = np.array(header["object_start"])
-        controller.reach(start, then_grasp=True)
+        requests = [Reach(start, then_grasp=True)]
         for o in obs:
             t0 = time.perf_counter()
-            _, info = controller.step(o)
+            _, info = controller.step(o, requests)
+            requests = []
             step_us.append((time.perf_counter() - t0) * 1e6)
             qp_us.append(info.qp_time_s * 1e6)
             t1 = time.perf_counter()
@@ -107,12 +109,12 @@ def _app() -> dict[str, float]:
     from playwright.sync_api import sync_playwright
 
     from reflexviz.app.app import App
-    from reflexviz.app.session import Session
+    from reflexviz.runtime.session import Session
 
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
     flags = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
              "--no-first-run", "--disable-background-networking", "--disable-sync"]
-    session = Session(record_dir=None)
+    session = Session.simulated(record_dir=None)
     app = App(session, port=8500)
     session.start()
     app.start()
@@ -165,7 +167,7 @@ def _lcm() -> dict:
 
     import lcm
 
-    from reflexviz.app.session import Session
+    from reflexviz.runtime.session import Session
     from reflexviz.backends.lcm_bridge import COMMAND, STATE
     from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t
     from reflexviz.config import BridgeSettings
@@ -199,11 +201,11 @@ def _lcm() -> dict:
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     stamps: list[float] = []
     try:
-        session = Session(record_dir=None, backend="lcm", bridge=BridgeSettings(channel_prefix="BENCHSIM_"))
+        session = Session.on_robot(record_dir=None, bridge=BridgeSettings(channel_prefix="BENCHSIM_"))
         session.on_frame(lambda f: stamps.append(time.perf_counter()))
         session.start()
         end = time.monotonic() + 30
-        while session.hardware.check_watchdog() is not None and time.monotonic() < end:
+        while session.safety.check_watchdog() is not None and time.monotonic() < end:
             time.sleep(0.05)
         session.arm()
         session.reach(target=np.array([0.5, 0.0, 0.05]))

@@ -15,6 +15,17 @@ import numpy as np
 FORMAT = "reflexviz-episode/1"
 
 
+def tick_record(obs, command, info, object_position: np.ndarray,
+                object_quat: np.ndarray) -> dict:
+    """One line of the episode log: what the controller saw, decided and commanded, and where
+    the object was (for replay; the controller never sees it)."""
+    return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
+            "tactile": [[r.stamp, r.probability, *r.point_tip, r.force] for r in obs.tactile],
+            "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
+            "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
+            "object": object_position, "object_quat": object_quat}
+
+
 def _plain(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return [_plain(v) for v in x.tolist()] if x.ndim else _plain(x.item())

@@ -9,7 +9,7 @@ from reflexviz.app.app import App
 from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
 from reflexviz.app.script import ScenarioError, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
-from reflexviz.app.session import Session
+from reflexviz.runtime.session import Session
 from reflexviz.cli import with_default_verb
 from reflexviz.control.controller import Phase
 
@@ -18,7 +18,7 @@ SCENARIOS = __import__("pathlib").Path(__file__).parent / "scenarios"
 
 @pytest.fixture()
 def session():
-    s = Session(record_dir=None)
+    s = Session.simulated(record_dir=None)
     yield s
     s.close()
 

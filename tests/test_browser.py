@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from reflexviz.app.app import App
-from reflexviz.app.session import Session
+from reflexviz.runtime.session import Session
 from reflexviz.control.controller import Phase
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -59,7 +59,7 @@ def pw():
 
 @pytest.fixture(scope="module")
 def live(pw, tmp_path_factory):
-    session = Session(record_dir=tmp_path_factory.mktemp("logs"))
+    session = Session.simulated(record_dir=tmp_path_factory.mktemp("logs"))
     app = App(session, port=8400)
     session.start()
     app.start()

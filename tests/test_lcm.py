@@ -17,7 +17,7 @@ import lcm
 import numpy as np
 import pytest
 
-from reflexviz.app.session import Session
+from reflexviz.runtime.session import Session
 from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, HardwareBackend, wall_utime
 from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
@@ -202,9 +202,9 @@ def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
 def hardware_session(tmp_path):
     s = settings()
     server = _sim_server(s, "--yaw", "20")
-    session = Session(record_dir=tmp_path, backend="lcm", bridge=s)
+    session = Session.on_robot(record_dir=tmp_path, bridge=s)
     session.start()
-    assert wait(lambda: session.hardware.check_watchdog() is None, timeout=30), "the sim-server never answered"
+    assert wait(lambda: session.safety.check_watchdog() is None, timeout=30), "the sim-server never answered"
     yield session, server
     session.close()
     if server.poll() is None:
@@ -216,12 +216,12 @@ def test_cfgd_grasp_across_processes(hardware_session):
     session, server = hardware_session
     with pytest.raises(ValueError, match="object's position is unknown"):
         session.reach()
-    with pytest.raises(ValueError, match="hardware"):
+    with pytest.raises(ValueError, match="robot"):
         session.set_object(np.array([0.5, 0.0, 0.05]))
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
-    assert session.hardware.dropped_total == 0
+    assert session.safety.dropped_total == 0
     log = session.logs[-1]
     _, ticks, _ = read_log(log)
     lift = next(t for t in ticks if t["phase"] == "lifting")
@@ -230,7 +230,7 @@ def test_cfgd_grasp_across_processes(hardware_session):
 
 def test_killing_the_sim_server_mid_grasp_faults_and_stops_motion(hardware_session):
     session, server = hardware_session
-    hw = session.hardware
+    hw = session.safety
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase in (Phase.CLOSING, Phase.ADJUSTING), timeout=30)
@@ -287,23 +287,23 @@ def test_the_app_on_hardware_arms_only_with_a_live_robot_and_estop_is_immediate(
     from reflexviz.app.app import App
 
     s = settings()
-    session = Session(record_dir=None, backend="lcm", bridge=s)
+    session = Session.on_robot(record_dir=None, bridge=s)
     app = App(session, port=8700)
     try:
         assert app.hardware and not app.object_gizmo.visible
         assert "waiting for the robot: joint state never received" in session.tick().message
         app.btn_arm.value = True
-        assert "cannot arm" in app.message.content and not session.hardware.armed
+        assert "cannot arm" in app.message.content and not session.safety.armed
         app.btn_reach.value = True
         assert "unknown" in app.message.content
         side = RobotSide(s, robot.spec.home)
         side.live.set()
-        assert wait(lambda: session.hardware.check_watchdog() is None)
+        assert wait(lambda: session.safety.check_watchdog() is None)
         assert "waiting" not in session.tick().message
         app.btn_arm.value = True
-        assert session.hardware.armed
+        assert session.safety.armed
         app.btn_estop.value = True
-        assert session.hardware.estopped and not session.hardware.armed
+        assert session.safety.estopped and not session.safety.armed
         session.tick()
         app.render()
         assert "E-STOPPED" in app.safety.content

@@ -11,7 +11,7 @@ import pytest
 from reflexviz.app.app import App
 from reflexviz.app.compare import compare
 from reflexviz.app.replay import Recording, ReplayScene, verify_replay
-from reflexviz.app.session import Session
+from reflexviz.runtime.session import Session
 from reflexviz.control.controller import Phase
 from reflexviz.log import LogError
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
@@ -101,7 +101,7 @@ def test_compare_runs_three_methods_from_one_initial_state(tmp_path):
 
 
 def test_the_app_timeline_replays_a_tuning_session_and_restores_its_settings(tmp_path):
-    session = Session(record_dir=tmp_path)
+    session = Session.simulated(record_dir=tmp_path)
     app = App(session, port=8800, presets_dir=tmp_path / "presets")
     try:
         session.reach()
@@ -140,7 +140,7 @@ def test_the_app_timeline_replays_a_tuning_session_and_restores_its_settings(tmp
 
 
 def test_live_compare_shows_the_other_methods_as_ghosts(tmp_path):
-    session = Session(record_dir=tmp_path)
+    session = Session.simulated(record_dir=tmp_path)
     app = App(session, port=8810, presets_dir=tmp_path / "presets")
     try:
         thread = app.timeline.start_compare(np.zeros(3))

@@ -1,7 +1,8 @@
 import mujoco
 import numpy as np
 
-from reflexviz.backends.mujoco_sim import MujocoSim, ObjectPose
+from reflexviz.backends.base import ObjectPose
+from reflexviz.backends.mujoco_sim import MujocoSim
 from reflexviz.backends.objects import parse_object
 from reflexviz.backends.sensor import TactileEmulator, contact_probability, in_sensing_cap
 from reflexviz.config import SensorParams
@@ -52,14 +53,13 @@ def test_dropouts_repeat_the_last_reading():
 
 def test_simulated_contact_gives_point_normal_and_force(scene, robot):
     sim = MujocoSim(scene, robot, parse_object("sphere:0.02"), SensorParams.ideal())
-    sim.reset(scene.home)
     # Put the ball against the left fingertip's pad and let it settle onto the tip.
     m, d = sim.model, sim.data
     tip = sim.tip_sites[0]
     R = d.site_xmat[tip].reshape(3, 3)
     pad = R @ np.array([np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0.0])
     sim.model.opt.gravity[:] = 0
-    sim.set_object_pose(ObjectPose(d.site_xpos[tip] + (RADIUS + 0.02 - 0.0015) * pad))
+    sim.place_object(ObjectPose(d.site_xpos[tip] + (RADIUS + 0.02 - 0.0015) * pad))
     mujoco.mj_forward(m, d)
     obs = sim.observe()
     r = obs.tactile[0]

@@ -1,4 +1,4 @@
-"""The web app: a viser view on a :class:`~reflexviz.app.session.Session`.
+"""The web app: a viser view on a :class:`~reflexviz.runtime.session.Session`.
 
 It owns no control state. GUI callbacks validate and forward requests to the session;
 a render thread reads the session's latest frame at ``fps`` and moves body frames,
@@ -22,7 +22,7 @@ from reflexviz._pacing import Deadline
 from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.scene_view import MujocoSceneView
-from reflexviz.app.session import Frame, Session
+from reflexviz.runtime.session import Frame, Session
 from reflexviz.app.timeline import Timeline
 from reflexviz.config import ControllerParams, Preset, SensorParams
 from reflexviz.control.controller import Phase
@@ -99,7 +99,7 @@ class App:
         s = self.session
         self.banner = gui.add_html(banner_html(Phase.IDLE))
         self.message = gui.add_markdown("")
-        self.hardware = s.hardware is not None
+        self.hardware = s.safety is not None  # a robot link: the Safety panel, no object controls
         if self.hardware:
             with gui.add_folder("Safety"):
                 self.safety = gui.add_markdown("")

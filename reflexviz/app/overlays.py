@@ -8,7 +8,7 @@ import math
 import numpy as np
 import viser
 
-from reflexviz.app.session import Frame
+from reflexviz.runtime.session import Frame
 from reflexviz.grasp.geometry import angle
 
 ARROW_LENGTH = 0.03  # m, for unit normals

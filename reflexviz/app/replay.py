@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from reflexviz.app.session import Frame
+from reflexviz.runtime.session import Frame
 from reflexviz.backends.mujoco_sim import OBJECT_BODY, build_model
 from reflexviz.backends.objects import parse_object
 from reflexviz.control.controller import Phase, StepInfo

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from reflexviz.app.app import App
-from reflexviz.app.session import Session
+from reflexviz.runtime.session import Session
 from reflexviz.control.controller import Phase
 
 RENDER_EVERY = 7  # ticks per rendered frame (about 30 Hz of simulated time)
@@ -210,7 +210,7 @@ class ScenarioRunner:
 
 def run_scenario_file(path: Path, scene: Path | None = None, port: int = 8080) -> Report:
     scenario = load_scenario(path)
-    session = Session(scene=scene, object_spec=scenario.get("object", "box:0.05x0.07x0.10"), record_dir=None)
+    session = Session.simulated(scene=scene, object_spec=scenario.get("object", "box:0.05x0.07x0.10"), record_dir=None)
     app = App(session, port=port)
     try:
         return ScenarioRunner(app).run(scenario)

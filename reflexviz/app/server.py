@@ -8,7 +8,7 @@ import threading
 from dataclasses import replace
 
 from reflexviz.app.app import App
-from reflexviz.app.session import Session
+from reflexviz.runtime.session import Session
 from reflexviz.config import BridgeSettings, ControllerParams, Preset, SensorParams
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
@@ -28,8 +28,10 @@ def build_session(args) -> Session:
         params, sensor = preset.controller, preset.sensor
     params = replace(params, method=args.method)
     bridge = BridgeSettings(url=args.lcm_url, channel_prefix=args.channel_prefix)
-    return Session(scene=args.scene, object_spec=args.object, params=params, sensor=sensor, seed=args.seed,
-                   record_dir=args.record, backend=args.backend, bridge=bridge)
+    if args.backend == "lcm":
+        return Session.on_robot(scene=args.scene, bridge=bridge, params=params, sensor=sensor, record_dir=args.record)
+    return Session.simulated(scene=args.scene, object_spec=args.object, params=params, sensor=sensor, seed=args.seed,
+                             record_dir=args.record)
 
 
 def _run_until_stopped(app: App, session: Session) -> int:
@@ -53,7 +55,7 @@ def serve_replay(args, rec) -> int:
         print(warning, file=sys.stderr, flush=True)
     config = rec.header.get("config", {})
     scene = rec.header.get("scene")
-    session = Session(scene=scene, object_spec=config.get("object", "box:0.05x0.07x0.10"), record_dir=None)
+    session = Session.simulated(scene=scene, object_spec=config.get("object", "box:0.05x0.07x0.10"), record_dir=None)
     session.set_paused(True)
     app = App(session, host=args.host, port=args.port)
     app.timeline.open(rec.path, tuple(args.ghost))

@@ -16,7 +16,7 @@ import viser
 from reflexviz.app.export import add_ghost
 from reflexviz.app.replay import Recording, ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
-from reflexviz.app.session import Frame, Session
+from reflexviz.runtime.session import Frame, Session
 from reflexviz.config import ControllerParams, validated
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
@@ -235,11 +235,11 @@ class Timeline:
         from reflexviz.studies.episode import EpisodeConfig
 
         s = self.session
-        if s.hardware is not None:
+        if s.simulation is None:
             raise ValueError("compare runs in simulation only")
         method = s.params.method
         cfg = EpisodeConfig(object=s.object_spec, method=method, offset=tuple(map(float, offset)),  # type: ignore[arg-type]
-                            yaw_deg=float(np.degrees(s.object_pose.yaw)), seed=s.seed, controller=s.params,
+                            yaw_deg=float(np.degrees(s.simulation.start_pose.yaw)), seed=s.seed, controller=s.params,
                             sensor=s.sensor, scene=s.robot.spec.path)
         out = self.out_dir / "compare" / datetime.now().strftime("%Y%m%d-%H%M%S")
         others = tuple(m for m in METHODS if m != method)

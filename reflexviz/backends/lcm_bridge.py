@@ -20,6 +20,7 @@ import lcm
 import mujoco
 import numpy as np
 
+from reflexviz.backends.base import Display
 from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.signals import Command, Observation, TactileReading
@@ -117,6 +118,7 @@ class HardwareBackend:
     """A robot behind LCM, with the same interface as the MuJoCo backend."""
 
     realtime = True
+    simulation = None  # the robot cannot see the object, and its physics is its own
 
     def __init__(self, scene: SceneSpec, robot: RobotModel, settings: BridgeSettings = BridgeSettings(),
                  rate_hz: float = 200.0):
@@ -149,6 +151,10 @@ class HardwareBackend:
         self.link.subscribe(settings.channel(STATE), self._on_state)
         self.link.subscribe(settings.channel(TACTILE), self._on_tactile)
         self.link.start()
+
+    @property
+    def safety(self) -> "HardwareBackend":
+        return self
 
     # Receiving (LCM thread) -----------------------------------------------------------------
     def _on_state(self, data: bytes) -> None:
@@ -270,6 +276,10 @@ class HardwareBackend:
     def advance(self) -> None:
         """Real time passes on its own; the session's loop keeps the period."""
 
+    def reset(self) -> None:
+        """A real robot cannot be put back home: it stops and is disarmed."""
+        self.disarm()
+
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None:
         msg = controller_status_t()
         msg.utime, msg.seq, msg.mode, msg.reason = wall_utime(), self.seq, mode, reason
@@ -300,19 +310,13 @@ class HardwareBackend:
             self.fault_reason = reason
 
     # View ------------------------------------------------------------------------------------
-    def display(self) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, np.ndarray]:
-        """The measured pose on the scene model: (model, q, body positions, body quaternions)."""
+    def display(self) -> Display:
+        """The measured pose on the scene model."""
         q, _ = self._state_q()
         if q is not None:
             self.data.qpos[self.qpos_adr] = q
             mujoco.mj_kinematics(self.model, self.data)
-        return self.model, self.data.qpos[self.qpos_adr].copy(), self.data.xpos.copy(), self.data.xquat.copy()
-
-    def object_position(self) -> np.ndarray:
-        return np.full(3, np.nan)  # the robot does not know where the object is
-
-    def object_quat(self) -> np.ndarray:
-        return np.full(4, np.nan)
+        return Display(self.model, self.data.qpos[self.qpos_adr].copy(), self.data.xpos.copy(), self.data.xquat.copy())
 
     def close(self) -> None:
         self.link.close()

@@ -3,11 +3,10 @@ the sensor rate, all in simulated time and deterministic for a seed."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 
+from reflexviz.backends.base import Display, ObjectPose
 from reflexviz.backends.objects import ObjectSpec
 from reflexviz.backends.sensor import TactileEmulator, tip_contact
 from reflexviz.config import SensorParams
@@ -19,6 +18,9 @@ ARM_WINDUP = 0.05  # rad: how far a joint target may run ahead of the joint (arm
 FINGER_WINDUP = 0.25  # rad: for fingers, which press on the object through this offset
 OBJECT_BODY = "object"
 OBJECT_XY = np.array([0.5, 0.0])  # where the object stands on the table by default
+SPRING_STIFFNESS = 60.0  # N/m of the object drag spring, as in MuJoCo's simulate viewer
+SPRING_DAMPING = 4.0  # N·s/m
+SPRING_MAX_FORCE = 20.0  # N per axis
 
 
 def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
@@ -53,24 +55,33 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     return index
 
 
-@dataclass
-class ObjectPose:
-    position: np.ndarray
-    yaw: float = 0.0
+def default_pose(obj: ObjectSpec | None, yaw: float = 0.0) -> ObjectPose:
+    """Upright on the table at the default place."""
+    return ObjectPose(np.array([*OBJECT_XY, obj.half_height() if obj is not None else 0.0]), yaw)
 
 
 class MujocoSim:
-    """A simulated robot behind the backend interface."""
+    """A simulated robot behind the backend interface; it owns its physics (``simulation``)."""
 
     realtime = False  # simulated time: it advances only when asked
+    safety = None  # nothing to arm: a simulation is always safe to move
 
-    def __init__(self, scene: SceneSpec, robot: RobotModel, obj: ObjectSpec | None, sensor: SensorParams = SensorParams(), seed: int = 0):
-        self.scene, self.robot, self.obj = scene, robot, obj
+    def __init__(self, scene: SceneSpec, robot: RobotModel, obj: ObjectSpec | None, sensor: SensorParams = SensorParams(),
+                 seed: int = 0, start_pose: ObjectPose | None = None):
+        self.scene, self.robot, self.seed = scene, robot, seed
+        self.sensor = TactileEmulator(sensor, robot.num_fingers, seed)
+        self._load(obj, start_pose or default_pose(obj))
+
+    @property
+    def simulation(self) -> "MujocoSim":
+        return self
+
+    def _load(self, obj: ObjectSpec | None, start_pose: ObjectPose) -> None:
+        scene, robot = self.scene, self.robot
+        self.object, self.start_pose = obj, start_pose
         self.model = build_model(scene, obj)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self.control_period = 1.0 / sensor.rate_hz
-        self.substeps = max(1, int(round(self.control_period / m.opt.timestep)))
         names = robot.joint_names
         self.qpos_adr = _as_slice(np.array([m.jnt_qposadr[m.joint(n).id] for n in names]))
         self.dof_adr = _as_slice(np.array([m.jnt_dofadr[m.joint(n).id] for n in names]))
@@ -84,24 +95,27 @@ class MujocoSim:
         self.robot_geoms = m.body_rootid[m.geom_bodyid] == root  # (ngeom,) bool
         self.object_body = m.body(OBJECT_BODY).id if obj is not None else -1
         self.windup = np.where(np.isin(np.arange(robot.nv), robot.finger_joints), FINGER_WINDUP, ARM_WINDUP)
-        self.sensor_params = sensor
-        self.seed = seed
-        self.reset(scene.home)
+        self.reset()
 
     # State -----------------------------------------------------------------------------------
-    def reset(self, q: np.ndarray, object_pose: ObjectPose | None = None) -> None:
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Robot at ``q`` (default: the scene's home), object at its start pose, a fresh sensor."""
+        q = self.scene.home if q is None else q
+        params = self.sensor.params
+        self.control_period = 1.0 / params.rate_hz
+        self.substeps = max(1, int(round(self.control_period / self.model.opt.timestep)))
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self.qpos_adr] = q
         self.target = np.array(q, dtype=float)
         self.qdot_des = np.zeros(self.robot.nv)
-        if self.obj is not None:
-            pose = object_pose or ObjectPose(np.array([*OBJECT_XY, self.obj.half_height()]))
-            self.set_object_pose(pose)
+        self._pull: np.ndarray | None = None
+        if self.object is not None:
+            self._teleport(self.start_pose)
         self.data.ctrl[self.act] = self.target
         mujoco.mj_forward(self.model, self.data)
-        self.sensor = TactileEmulator(self.sensor_params, self.robot.num_fingers, self.seed)
+        self.sensor = TactileEmulator(params, self.robot.num_fingers, self.seed)
 
-    def set_object_pose(self, pose: ObjectPose) -> None:
+    def _teleport(self, pose: ObjectPose) -> None:
         adr = self.model.jnt_qposadr[self.model.body_jntadr[self.object_body]]
         dadr = self.model.jnt_dofadr[self.model.body_jntadr[self.object_body]]
         self.data.qpos[adr : adr + 3] = pose.position
@@ -109,20 +123,39 @@ class MujocoSim:
         self.data.qvel[dadr : dadr + 6] = 0
         mujoco.mj_forward(self.model, self.data)
 
+    # Simulation capability -------------------------------------------------------------------
+    def place_object(self, pose: ObjectPose) -> None:
+        if self.object is None:
+            raise ValueError("this scene has no object")
+        self.start_pose = ObjectPose(np.array(pose.position, dtype=float), float(pose.yaw))
+        self._pull = None
+        self._teleport(self.start_pose)
+
+    def pull_object(self, target: np.ndarray | None) -> None:
+        self._pull = None if target is None else np.array(target, dtype=float)
+
+    def set_object(self, obj: ObjectSpec, pose: ObjectPose) -> None:
+        self._load(obj, pose)
+
+    def set_sensor(self, params: SensorParams) -> None:
+        self.sensor.params = params
+
     def object_position(self) -> np.ndarray:
         return self.data.xpos[self.object_body].copy() if self.object_body >= 0 else np.full(3, np.nan)
 
     def object_quat(self) -> np.ndarray:
         return self.data.xquat[self.object_body].copy() if self.object_body >= 0 else np.full(4, np.nan)
 
-    def display(self) -> tuple[mujoco.MjModel, np.ndarray, np.ndarray, np.ndarray]:
-        """(model, q, body positions, body quaternions) for a view."""
+    def display(self) -> Display:
         d = self.data
-        return self.model, d.qpos[self.qpos_adr].copy(), d.xpos.copy(), d.xquat.copy()
+        return Display(self.model, d.qpos[self.qpos_adr].copy(), d.xpos.copy(), d.xquat.copy())
 
     @property
     def time(self) -> float:
         return float(self.data.time)
+
+    def close(self) -> None:
+        """Nothing to release."""
 
     # Backend interface ---------------------------------------------------------------------
     def observe(self) -> Observation:
@@ -142,8 +175,21 @@ class MujocoSim:
             qdot = np.zeros(self.robot.nv)  # a bad command is a stop, never a motion
         self.qdot_des = qdot
 
+    def _apply_pull(self) -> None:
+        body = self.object_body
+        if body < 0:
+            return
+        if self._pull is None:
+            self.data.xfrc_applied[body, :3] = 0.0
+            return
+        vel = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_BODY, body, vel, 0)
+        force = SPRING_STIFFNESS * (self._pull - self.data.xpos[body]) - SPRING_DAMPING * vel[3:]
+        self.data.xfrc_applied[body, :3] = np.clip(force, -SPRING_MAX_FORCE, SPRING_MAX_FORCE)
+
     def advance(self) -> None:
         """One control period of 1 kHz steps: integrate q̇_des into the position targets."""
+        self._apply_pull()
         m, d = self.model, self.data
         step = self.qdot_des * m.opt.timestep
         q_min, q_max, windup = self.robot.q_min, self.robot.q_max, self.windup

@@ -28,6 +28,13 @@ class ObjectSpec:
     mass: float = 0.15
     friction: float = 1.0
 
+    @property
+    def spec(self) -> str:
+        """The short spec this object parses from."""
+        if self.kind == "mesh":
+            return f"mesh:{self.mesh}:{self.size[3]:g}"
+        return f"{self.kind}:" + "x".join(f"{v:g}" for v in self.size)
+
     def half_height(self) -> float:
         """Half its extent along z when upright (for placing it on the table)."""
         if self.kind == "box":
@@ -48,6 +55,26 @@ class ObjectSpec:
         if self.kind in ("cylinder", "capsule"):
             return [self.size[0], self.size[1] / 2]
         return list(self.size)
+
+SHAPES = ("box", "cylinder", "ellipsoid")
+SIZES: dict[str, tuple[str, ...]] = {
+    # The simulation study's objects (Sec. IV-C, Fig. 9). Full sizes; y is the closing
+    # direction of the hand at the reach pose.
+    "box": ("box:0.05x0.04x0.10", "box:0.06x0.045x0.10", "box:0.07x0.05x0.10",
+            "box:0.07x0.055x0.11", "box:0.08x0.06x0.12"),
+    # Radius x height.
+    "cylinder": ("cylinder:0.02x0.10", "cylinder:0.025x0.10", "cylinder:0.03x0.12",
+                 "cylinder:0.035x0.12", "cylinder:0.04x0.12"),
+    # Semi-axes; resting on the shortest (vertical) one so that it stands still.
+    "ellipsoid": ("ellipsoid:0.03x0.035x0.025", "ellipsoid:0.03x0.04x0.03", "ellipsoid:0.035x0.04x0.03",
+                  "ellipsoid:0.035x0.045x0.032", "ellipsoid:0.04x0.045x0.035"),
+}
+
+
+def random_object(rng: np.random.Generator) -> "ObjectSpec":
+    """One of the study's objects, at random."""
+    shape = SHAPES[int(rng.integers(len(SHAPES)))]
+    return parse_object(SIZES[shape][int(rng.integers(len(SIZES[shape])))])
 
 
 def parse_object(text: str, mass: float = 0.15, friction: float = 1.0) -> ObjectSpec:

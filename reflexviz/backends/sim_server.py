@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, LcmLink, wall_utime
-from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
+from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
 from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings, SensorParams
@@ -52,8 +52,8 @@ class SimServer:
     def __post_init__(self) -> None:
         self.robot = RobotModel(load_scene(self.scene))
         obj = parse_object(self.object_spec)
-        self.sim = MujocoSim(self.robot.spec, self.robot, obj, self.sensor, self.seed)
-        self.sim.reset(self.robot.spec.home, ObjectPose(np.array([*OBJECT_XY, obj.half_height()]), math.radians(self.yaw_deg)))
+        self.sim = MujocoSim(self.robot.spec, self.robot, obj, self.sensor, self.seed,
+                             default_pose(obj, math.radians(self.yaw_deg)))
         self.rng = np.random.default_rng(self.seed)
         self._command: tuple[joint_command_t, float] | None = None
         self._lock = threading.Lock()

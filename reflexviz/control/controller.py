@@ -1,26 +1,28 @@
 """The reflexive grasp controller: params + mode machine + velocity fields + QP.
 
-``step(observation) -> (command, info)`` at the tactile rate. It reads time only from
-observation stamps, never the wall clock, so the same object runs batch studies, the
-app and hardware. Requests (reach, grasp, lift, release, stop) and parameter changes
-take effect at the next step.
+``step(observation, requests) -> (command, info)`` at the tactile rate. It reads time only
+from observation stamps, never the wall clock, so the same object runs batch studies, the
+app and hardware. Requests (:mod:`reflexviz.control.requests`) take effect inside ``step``,
+in the order given. Each step first advances the phase (:meth:`ReflexController._transition`),
+then asks that phase's task builder what the fingertips should do.
 """
 
 from __future__ import annotations
 
-import enum
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from reflexviz.config import ControllerParams, validated
+from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
 from reflexviz.control.signals import Command, Observation
 from reflexviz.control.tasks import VelocityTask, fingertip_tasks, frame_pose_task
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.grasp import (
     ANTIPODAL,
-    GraspMode,
+    Phase,
     ReflexState,
     angles_and_gradients_from_directions,
     cfgd_velocities,
@@ -30,24 +32,12 @@ from reflexviz.grasp import (
     with_normal_bias,
 )
 from reflexviz.robot.collision import CollisionModel
-from reflexviz.robot.model import RobotModel
+from reflexviz.robot.model import FingertipKinematics, RobotModel
 
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
 REACH_TOLERANCE = 0.004
 REACH_SPEED = 0.15
-
-
-class Phase(enum.Enum):
-    IDLE = "idle"
-    REACHING = "reaching"
-    CLOSING = "closing"
-    ADJUSTING = "adjusting"
-    STABLE = "stable"
-    LIFTING = "lifting"
-    HOLDING = "holding"
-    RELEASING = "releasing"
-    FAULT = "fault"
 
 
 @dataclass
@@ -78,11 +68,26 @@ class StepInfo:
 
 
 @dataclass
-class _Requests:
-    action: str | None = None
-    reach_target: np.ndarray | None = None
-    then_grasp: bool = False
-    palm_target: pin.SE3 | None = None
+class Sensed:
+    """One tactile sample as the controller reads it (Sec. III): contacts c_i, normals n_i,
+    forces, and — when every finger touches — φ_i (eq. 10), θ_i and ∇θ_i (eq. 5)."""
+
+    touch: np.ndarray
+    c: np.ndarray
+    n: np.ndarray
+    force: np.ndarray
+    angles: np.ndarray
+    theta: np.ndarray
+    theta_gradients: np.ndarray | None
+
+
+@dataclass
+class Targets:
+    """What one phase asks of the QP: its tasks (None: hold still) and the fingertip twists."""
+
+    tasks: list[VelocityTask] | None
+    linear: np.ndarray
+    angular: np.ndarray
 
 
 @dataclass
@@ -94,7 +99,6 @@ class ControllerState:
     palm_target: pin.SE3 | None = None
     grasp_on_arrival: bool = False
     reason: str = ""
-    pending: _Requests = field(default_factory=_Requests)
 
 
 class ReflexController:
@@ -103,69 +107,46 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         self.params = validated(params)
         self.state = ControllerState()
-        self._next_params: ControllerParams | None = None
-
-    # Requests, applied at the next step -------------------------------------------------
-    def set_params(self, params: ControllerParams) -> None:
-        self._next_params = validated(params)
-
-    def reach(self, centre_target: np.ndarray, then_grasp: bool = False) -> None:
-        target = np.asarray(centre_target, dtype=float)
-        if target.shape != (3,) or not np.all(np.isfinite(target)):
-            raise ValueError(f"reach target must be 3 finite numbers, got {centre_target!r}")
-        self.state.pending = _Requests("reach", target, then_grasp)
-
-    def move_palm(self, target: pin.SE3) -> None:
-        if not (np.all(np.isfinite(target.translation)) and np.all(np.isfinite(target.rotation))):
-            raise ValueError("palm target must be finite")
-        self.state.pending = _Requests("palm", palm_target=target)
-
-    def request(self, action: str) -> None:
-        if action not in ("grasp", "lift", "release", "stop"):
-            raise ValueError(f"unknown action {action!r}: expected grasp, lift, release or stop")
-        self.state.pending = _Requests(action)
 
     def fault(self, reason: str) -> None:
-        self.state.pending = _Requests("fault")
+        """Stop now: zero velocity until a Stop (the control thread's own call, e.g. a lost link)."""
+        self.state.phase = Phase.FAULT
         self.state.reason = reason
 
-    # The control step ----------------------------------------------------------------------
+    # Requests ---------------------------------------------------------------------------------
     def _start_grasp(self) -> None:
         self.state.reflex = ReflexState.initial(self.robot.num_fingers)
+        self.state.palm_target = None
         self.state.phase = Phase.CLOSING
 
     def _start_lift(self) -> None:
+        if self.state.reflex is None:
+            self.state.reflex = ReflexState.initial(self.robot.num_fingers)
         self.state.lift_start_z = float(self.robot.palm_pose().translation[2])
         self.state.phase = Phase.LIFTING
 
-    def _apply_requests(self) -> None:
-        if self._next_params is not None:
-            self.params, self._next_params = self._next_params, None
-        req, self.state.pending = self.state.pending, _Requests()
+    def _apply(self, request: Request) -> None:
         s = self.state
-        if req.action is None:
-            return
-        if req.action == "fault":
-            s.phase = Phase.FAULT
-        elif req.action == "stop":
-            s.reason = ""
-            s.phase = Phase.IDLE
-        elif req.action == "reach":
-            s.reach_target, s.grasp_on_arrival = req.reach_target, req.then_grasp
-            s.palm_target = pin.SE3(self.robot.palm_pose())
-            s.phase = Phase.REACHING
-        elif req.action == "palm":
-            if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
-                s.palm_target = req.palm_target
-        elif req.action == "grasp":
-            s.palm_target = None
-            self._start_grasp()
-        elif req.action == "lift":
-            if s.reflex is None:
-                s.reflex = ReflexState.initial(self.robot.num_fingers)
-            self._start_lift()
-        elif req.action == "release":
-            s.phase = Phase.RELEASING
+        match request:
+            case SetParams(params):
+                self.params = params
+            case Stop():
+                s.reason, s.phase = "", Phase.IDLE
+            case Reach(target, then_grasp):
+                s.reach_target, s.grasp_on_arrival = target, then_grasp
+                s.palm_target = pin.SE3(self.robot.palm_pose())
+                s.phase = Phase.REACHING
+            case MovePalm(target):
+                if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
+                    s.palm_target = target
+            case Grasp():
+                self._start_grasp()
+            case Lift():
+                self._start_lift()
+            case Release():
+                s.phase = Phase.RELEASING
+            case _:
+                raise TypeError(f"not a controller request: {request!r}")
 
     def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(in contact, contact points c, normals n, normal forces) of each fingertip."""
@@ -182,95 +163,123 @@ class ReflexController:
         force = np.array([r.force for r in obs.tactile], dtype=float)
         return touch, c, n, np.where(np.isfinite(force), force, 0.0)
 
-    def step(self, obs: Observation) -> tuple[Command, StepInfo]:
+    def step(self, obs: Observation, requests: Sequence[Request] = ()) -> tuple[Command, StepInfo]:
         q = self.robot.check_q(obs.q)
         if not np.isfinite(obs.stamp):
             raise ValueError("observation stamp must be finite")
         self.robot.update(q)  # requests read the current palm pose
-        self._apply_requests()
+        for request in requests:
+            self._apply(request)
         kin = self.robot.fingertips()
-        touch, c, n, force = self._tactile(obs, kin)
-        m = self.robot.num_fingers
-        p = self.params
-        info = StepInfo(self.state.phase, touch, c, n, np.full(m, np.nan), np.full(m, np.nan),
-                        np.zeros((m, 3)), np.zeros((m, 3)), reason=self.state.reason)
-        theta_gradients = None
-        if touch.all():
-            # c and n are finite and n unit by construction (_tactile): the unchecked forms.
-            info.angles = ANTIPODAL.angles(c, n)
-            info.sensing_angles, theta_gradients = angles_and_gradients_from_directions(
-                (kin.R @ self.robot.reference_directions[..., None])[..., 0], c - kin.x)
-        tasks = self._tasks(kin, touch, c, n, force, info, theta_gradients)
-        info.phase = self.state.phase
-        if tasks is None:
+        sensed = self._sense(obs, kin)
+        self._transition(kin, sensed)
+        targets = self._targets(kin, sensed)
+        s, p = self.state, self.params
+        info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
+                        targets.linear, targets.angular, reason=s.reason)
+        if targets.tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
         d = self.collision.distances(within=p.collision_activation)
-        res = self.qp.solve(q, tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
+        res = self.qp.solve(q, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _tasks(self, kin, touch, c, n, force, info: StepInfo, theta_gradients=None) -> list[VelocityTask] | None:
+    def _sense(self, obs: Observation, kin: FingertipKinematics) -> Sensed:
+        touch, c, n, force = self._tactile(obs, kin)
+        m = self.robot.num_fingers
+        angles, theta, theta_gradients = np.full(m, np.nan), np.full(m, np.nan), None
+        if touch.all():
+            # c and n are finite and n unit by construction (_tactile): the unchecked forms.
+            angles = ANTIPODAL.angles(c, n)
+            theta, theta_gradients = angles_and_gradients_from_directions(
+                (kin.R @ self.robot.reference_directions[..., None])[..., 0], c - kin.x)
+        return Sensed(touch, c, n, force, angles, theta, theta_gradients)
+
+    # Phase transitions ------------------------------------------------------------------------
+    def _transition(self, kin: FingertipKinematics, sensed: Sensed) -> None:
+        """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift),
+        and the end of the lift; several may follow one another in one step."""
         s, p = self.state, self.params
-        if s.phase is Phase.FAULT:
-            return None
-        if s.phase is Phase.IDLE:
-            if s.palm_target is None:
-                return None
-            return [frame_pose_task(self.robot.palm_jacobian(), self.robot.palm_pose(), s.palm_target, p.reach_gain)]
-        if s.phase is Phase.REACHING:
-            centre = np.mean(kin.x, axis=0)
-            error = s.reach_target - centre
-            if np.linalg.norm(error) < REACH_TOLERANCE:
-                if s.grasp_on_arrival:
-                    self._start_grasp()
-                else:
-                    s.phase = Phase.IDLE
-                    s.palm_target = pin.SE3(self.robot.palm_pose())
-                return self._tasks(kin, touch, c, n, force, info, theta_gradients)
-            # eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the
-            # palm's orientation kept: the palm target moves with the centre's error.
-            palm = self.robot.palm_pose()
-            goal = pin.SE3(s.palm_target.rotation, palm.translation + error)
-            fingers = self.robot.finger_selection
-            return [frame_pose_task(self.robot.palm_jacobian(), palm, goal, p.reach_gain, max_linear=REACH_SPEED),
-                    VelocityTask(fingers, np.zeros(fingers.shape[0]), 1.0)]
-        if s.phase in (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE):
+        if s.phase is Phase.REACHING and np.linalg.norm(s.reach_target - np.mean(kin.x, axis=0)) < REACH_TOLERANCE:
+            if s.grasp_on_arrival:
+                self._start_grasp()
+            else:
+                s.phase, s.palm_target = Phase.IDLE, pin.SE3(self.robot.palm_pose())
+        if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
             threshold = np.inf if p.method == "vanilla" else 2 * np.deg2rad(p.stable_threshold_deg)
-            f = float(np.sum(info.angles)) if touch.all() else np.nan
-            s.reflex = s.reflex.update(touch, np.where(touch[:, None], n, np.nan), f, threshold)
-            mode = s.reflex.mode
-            if mode is GraspMode.STABLE:
+            touch = sensed.touch
+            f = float(np.sum(sensed.angles)) if touch.all() else np.nan
+            s.reflex = s.reflex.update(touch, np.where(touch[:, None], sensed.n, np.nan), f, threshold)
+            if s.reflex.mode is Phase.STABLE:
                 self._start_lift()
-                return self._tasks(kin, touch, c, n, force, info, theta_gradients)
-            s.phase = Phase.CLOSING if mode is GraspMode.CLOSING else Phase.ADJUSTING
-            if mode is GraspMode.CLOSING:
-                info.linear = closing_velocities(kin.x, p.closing_speed, s.reflex.retained_normals)
-                return fingertip_tasks(kin, info.linear)
-            field = cfgd_velocities if p.method == "cfgd" else pgd_velocities
-            info.linear = with_normal_bias(field(c, n, p.adjust_speed), n, p.normal_speed)
-            theta = info.sensing_angles
-            delta = np.deg2rad(p.delta_deg)
-            info.angular = orientation_field(theta, theta_gradients, p.rotation_speed, delta)
-            alpha = (theta > delta).astype(float)
-            return fingertip_tasks(kin, info.linear, info.angular, alpha)
-        if s.phase in (Phase.LIFTING, Phase.HOLDING):
-            retained = s.reflex.retained_normals if s.reflex is not None else np.zeros_like(kin.x)
-            squeeze = np.where(np.isfinite(retained), retained, 0.0)
-            up = np.zeros_like(kin.x)
-            if s.phase is Phase.LIFTING:
-                if self.robot.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
-                    s.phase = Phase.HOLDING
-                else:
-                    up[:, 2] = LIFT_SPEED
-            # Squeeze along the retained normals, regulated toward the grip force: V_c below it,
-            # easing off above it (an unregulated squeeze drove 12 N into a 20 mm cylinder
-            # and popped it out of a grasp only 9° from antipodal).
-            gain = np.clip((p.grip_force - force) / p.grip_force, -1.0, 1.0)
-            info.linear = up + p.closing_speed * gain[:, None] * squeeze
-            return fingertip_tasks(kin, info.linear)
-        if s.phase is Phase.RELEASING:
-            info.linear = -closing_velocities(kin.x, p.closing_speed)
-            return fingertip_tasks(kin, info.linear)
-        raise AssertionError(s.phase)
+            else:
+                s.phase = s.reflex.mode
+        if s.phase is Phase.LIFTING and self.robot.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
+            s.phase = Phase.HOLDING
+
+    # Task builders, one per phase ---------------------------------------------------------------
+    def _targets(self, kin: FingertipKinematics, sensed: Sensed) -> Targets:
+        m = self.robot.num_fingers
+        zero = np.zeros((m, 3))
+        phase = self.state.phase
+        if phase is Phase.FAULT:
+            return Targets(None, zero, zero.copy())
+        if phase is Phase.IDLE:
+            return Targets(self._idle_tasks(), zero, zero.copy())
+        if phase is Phase.REACHING:
+            return Targets(self._reach_tasks(kin), zero, zero.copy())
+        if phase is Phase.ADJUSTING:
+            return self._adjusting(kin, sensed)
+        if phase is Phase.CLOSING:
+            linear = closing_velocities(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
+        elif phase in (Phase.LIFTING, Phase.HOLDING):
+            linear = self._lift_velocities(kin, sensed.force)
+        elif phase is Phase.RELEASING:
+            linear = -closing_velocities(kin.x, self.params.closing_speed)
+        else:
+            raise AssertionError(phase)
+        return Targets(fingertip_tasks(kin, linear), linear, zero)
+
+    def _idle_tasks(self) -> list[VelocityTask] | None:
+        """Hold still, or follow the pre-closure pose the user set."""
+        s = self.state
+        if s.palm_target is None:
+            return None
+        return [frame_pose_task(self.robot.palm_jacobian(), self.robot.palm_pose(), s.palm_target, self.params.reach_gain)]
+
+    def _reach_tasks(self, kin: FingertipKinematics) -> list[VelocityTask]:
+        """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
+        orientation kept: the palm target moves with the centre's error."""
+        s = self.state
+        error = s.reach_target - np.mean(kin.x, axis=0)
+        palm = self.robot.palm_pose()
+        goal = pin.SE3(s.palm_target.rotation, palm.translation + error)
+        fingers = self.robot.finger_selection
+        return [frame_pose_task(self.robot.palm_jacobian(), palm, goal, self.params.reach_gain, max_linear=REACH_SPEED),
+                VelocityTask(fingers, np.zeros(fingers.shape[0]), 1.0)]
+
+    def _adjusting(self, kin: FingertipKinematics, sensed: Sensed) -> Targets:
+        """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
+        and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
+        p = self.params
+        field = cfgd_velocities if p.method == "cfgd" else pgd_velocities
+        linear = with_normal_bias(field(sensed.c, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
+        delta = np.deg2rad(p.delta_deg)
+        angular = orientation_field(sensed.theta, sensed.theta_gradients, p.rotation_speed, delta)
+        alpha = (sensed.theta > delta).astype(float)
+        return Targets(fingertip_tasks(kin, linear, angular, alpha), linear, angular)
+
+    def _lift_velocities(self, kin: FingertipKinematics, force: np.ndarray) -> np.ndarray:
+        """Up at the lift speed (while lifting), squeezing along the retained normals regulated
+        toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
+        12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""
+        p, s = self.params, self.state
+        retained = s.reflex.retained_normals
+        squeeze = np.where(np.isfinite(retained), retained, 0.0)
+        up = np.zeros_like(kin.x)
+        if s.phase is Phase.LIFTING:
+            up[:, 2] = LIFT_SPEED
+        gain = np.clip((p.grip_force - force) / p.grip_force, -1.0, 1.0)
+        return up + p.closing_speed * gain[:, None] * squeeze

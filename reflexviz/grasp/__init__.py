@@ -6,7 +6,7 @@ Pure numpy, no I/O. Arrays of contacts ``c`` and unit normals ``n`` have shape
 
 from reflexviz.grasp.adjustment import cfgd_velocities, pgd_velocities, with_normal_bias
 from reflexviz.grasp.closing import closing_velocities
-from reflexviz.grasp.modes import GraspMode, ReflexState, next_mode
+from reflexviz.grasp.modes import Phase, ReflexState, next_mode
 from reflexviz.grasp.orientation import (
     angles_and_gradients_from_directions,
     orientation_field,
@@ -28,7 +28,7 @@ __all__ = [
     "ANTIPODAL",
     "angles_and_gradients_from_directions",
     "AntipodalStability",
-    "GraspMode",
+    "Phase",
     "ReflexState",
     "StabilityFunction",
     "cfgd_velocities",

@@ -14,33 +14,42 @@ from dataclasses import dataclass
 import numpy as np
 
 
-class GraspMode(enum.Enum):
+class Phase(enum.Enum):
+    """The one mode enum. CLOSING, ADJUSTING and STABLE are the paper's modes (the
+    transition rule below); the controller adds the phases around a grasp."""
+
+    IDLE = "idle"
+    REACHING = "reaching"
     CLOSING = "closing"
     ADJUSTING = "adjusting"
     STABLE = "stable"
+    LIFTING = "lifting"
+    HOLDING = "holding"
+    RELEASING = "releasing"
+    FAULT = "fault"
 
 
-def next_mode(mode: GraspMode, in_contact: np.ndarray, f: float, threshold: float) -> GraspMode:
+def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float) -> Phase:
     """The transition rule of Sec. III-A. ``f`` is ignored unless every finger is in contact."""
-    if mode is GraspMode.STABLE:
-        return mode
+    if mode not in (Phase.CLOSING, Phase.ADJUSTING):
+        return mode  # STABLE is absorbing; the other phases are not the mode machine's
     if not bool(np.asarray(in_contact).all()):
-        return GraspMode.CLOSING
+        return Phase.CLOSING
     if not np.isfinite(f):
         raise ValueError(f"stability value f must be finite when all fingers touch, got {f}")
-    return GraspMode.STABLE if f < threshold else GraspMode.ADJUSTING
+    return Phase.STABLE if f < threshold else Phase.ADJUSTING
 
 
 @dataclass(frozen=True)
 class ReflexState:
     """Mode plus the last contact normal of each finger (NaN rows: never touched)."""
 
-    mode: GraspMode
+    mode: Phase
     retained_normals: np.ndarray
 
     @staticmethod
     def initial(num_fingers: int) -> "ReflexState":
-        return ReflexState(GraspMode.CLOSING, np.full((num_fingers, 3), np.nan))
+        return ReflexState(Phase.CLOSING, np.full((num_fingers, 3), np.nan))
 
     def update(self, in_contact: np.ndarray, normals: np.ndarray, f: float, threshold: float) -> "ReflexState":
         """One tactile sample: retain the normals of fingers in contact, then step the mode."""

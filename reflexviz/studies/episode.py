@@ -9,13 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
+from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
 from reflexviz.config import ControllerParams, Method, SensorParams, validated
-from reflexviz.control.controller import Phase, ReflexController, StepInfo
-from reflexviz.control.signals import Command, Observation
-from reflexviz.log import EpisodeLog
+from reflexviz.control.controller import ReflexController
+from reflexviz.control.requests import Reach
+from reflexviz.grasp import Phase
+from reflexviz.log import EpisodeLog, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
+from reflexviz.runtime.loop import Loop, Tick
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
@@ -42,17 +44,6 @@ class EpisodeConfig:
     friction: float = 1.0
 
 
-def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray,
-                object_quat: np.ndarray) -> dict:
-    """One line of the episode log: what the controller saw, decided and commanded, and where
-    the object was (for replay; the controller never sees it)."""
-    return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
-            "tactile": [[r.stamp, r.probability, *r.point_tip, r.force] for r in obs.tactile],
-            "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
-            "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
-            "object": object_position, "object_quat": object_quat}
-
-
 def config_from_header(header: dict) -> EpisodeConfig:
     """The EpisodeConfig a ``run_episode`` log was written with (its header's "config")."""
     c = dict(header["config"])
@@ -77,89 +68,100 @@ class Simulation:
         return Simulation(robot, CollisionModel(robot))
 
 
+class Outcome:
+    """An observer of an episode's ticks that decides its outcome (Sec. IV-C protocol): reach
+    within REACH_TIMEOUT, first contact within CONTACT_TIMEOUT, stable within the grasp
+    time, then lift and hold HOLD_TIME; the QP failing for QP_FAIL_TIMEOUT ends it."""
+
+    def __init__(self, simulation, start_z: float):
+        self.simulation, self.start_z = simulation, start_z
+        self.outcome = ""
+        self.done = False
+        self.stable_time: float | None = None
+        self.angle_at_lift: float | None = None
+        self.last_angle: float | None = None
+        self.hold_start: float | None = None
+        self.held = True
+        self.steps = 0
+        self._phase, self._phase_start = Phase.IDLE, 0.0
+        self._had_contact, self._last_contact = False, 0.0
+        self._qp_fail_since: float | None = None
+
+    def _end(self, outcome: str = "") -> None:
+        self.outcome, self.done = outcome, True
+
+    def __call__(self, tick: Tick) -> None:
+        info = tick.info
+        self.steps += 1
+        t = tick.observation.stamp
+        if info.phase is not self._phase:
+            self._phase_start = t
+            if info.phase is Phase.LIFTING:
+                self.angle_at_lift = float(np.degrees(info.mean_angle)) if np.all(np.isfinite(info.angles)) else None
+                self.stable_time = t
+        self._phase = info.phase
+        if info.phase is Phase.FAULT:
+            return self._end(f"fault: {info.reason}")
+        if info.in_contact.any():
+            self._had_contact, self._last_contact = True, t
+        if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING):
+            self.last_angle = math.degrees(info.mean_angle)
+        failing = info.qp_status not in ("solved", "hold")
+        self._qp_fail_since = (self._qp_fail_since if self._qp_fail_since is not None else t) if failing else None
+        if self._qp_fail_since is not None and t - self._qp_fail_since > QP_FAIL_TIMEOUT:
+            return self._end("qp_infeasible")
+        if info.phase is Phase.REACHING and t > REACH_TIMEOUT:
+            return self._end("unreachable")
+        if info.phase in (Phase.CLOSING, Phase.ADJUSTING):
+            if not self._had_contact and t - self._phase_start > CONTACT_TIMEOUT:
+                return self._end("no_contact")
+            if self._had_contact and not info.in_contact.any() and t - self._last_contact > CONTACT_TIMEOUT:
+                return self._end("contact_lost")
+            if self.stable_time is None and t > REACH_TIMEOUT + GRASP_TIMEOUT:
+                return self._end("not_stable")
+        if info.phase is Phase.HOLDING:
+            self.hold_start = self.hold_start if self.hold_start is not None else t
+            if self.simulation.object_position()[2] - self.start_z < LIFT_SUCCESS:
+                self.held = False  # "held" means never dropped: above the lift mark all through the hold
+            if t - self.hold_start >= HOLD_TIME:
+                self._end()
+
+
 def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
     """Run to an outcome; failure is a named outcome, never an exception."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
     obj = parse_object(cfg.object, cfg.mass, cfg.friction)
-    backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed)
-    start = np.array([*OBJECT_XY, obj.half_height()])
-    backend.reset(sim.robot.spec.home, ObjectPose(start, np.deg2rad(cfg.yaw_deg)))
+    backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed, default_pose(obj, np.deg2rad(cfg.yaw_deg)))
+    start = backend.start_pose.position
     controller = ReflexController(sim.robot, sim.collision, params)
     target = start + np.asarray(cfg.offset, dtype=float)
     target[2] = max(target[2], 0.03)  # keep the fingertips off the table
-    controller.reach(target, then_grasp=True)
 
+    outcome = Outcome(backend, float(start[2]))
+    loop = Loop(backend, controller, [outcome])
     log = EpisodeLog(cfg.log, {"config": asdict(cfg), "object": asdict(obj), "params": asdict(params),
                                "scene": str(sim.robot.spec.path), "object_start": start}) if cfg.log else None
-    outcome, stable_time, angle_at_lift, held, last_angle = "", None, None, True, None
-    phase_start, last_contact, qp_fail_since, had_contact = 0.0, 0.0, None, False
-    steps, prev_phase = 0, Phase.IDLE
-    hold_start = None
-    limit = REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
-    while backend.time < limit:
-        obs = backend.observe()
-        try:
-            command, info = controller.step(obs)
-        except ValueError as e:
-            outcome = f"fault: {e}"
-            break
-        backend.apply(command)
-        steps += 1
-        t = obs.stamp
-        if info.phase is not prev_phase:
-            phase_start = t
-            if info.phase is Phase.LIFTING:
-                angle_at_lift = float(np.degrees(info.mean_angle)) if np.all(np.isfinite(info.angles)) else None
-                stable_time = t
-        prev_phase = info.phase
-        if info.in_contact.any():
-            had_contact, last_contact = True, t
-        if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE):
-            last_angle = math.degrees(info.mean_angle)
-        if log:
-            log.tick(tick_record(obs, command, info, backend.object_position(), backend.object_quat()))
-        qp_fail_since = None if info.qp_status in ("solved", "hold") else (qp_fail_since if qp_fail_since is not None else t)
-        if qp_fail_since is not None and t - qp_fail_since > QP_FAIL_TIMEOUT:
-            outcome = "qp_infeasible"
-            break
-        if info.phase is Phase.REACHING and t > REACH_TIMEOUT:
-            outcome = "unreachable"
-            break
-        if info.phase in (Phase.CLOSING, Phase.ADJUSTING):
-            if not had_contact and t - phase_start > CONTACT_TIMEOUT:
-                outcome = "no_contact"
-                break
-            if had_contact and not info.in_contact.any() and t - last_contact > CONTACT_TIMEOUT:
-                outcome = "contact_lost"
-                break
-            if stable_time is None and t > REACH_TIMEOUT + GRASP_TIMEOUT:
-                outcome = "not_stable"
-                break
-        if info.phase is Phase.HOLDING:
-            hold_start = hold_start if hold_start is not None else t
-            if backend.object_position()[2] - start[2] < LIFT_SUCCESS:
-                held = False  # "held" means never dropped: above the lift mark all through the hold
-            if t - hold_start >= HOLD_TIME:
-                break
-        backend.advance()
+    if log:
+        loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
+                                                                backend.object_position(), backend.object_quat())))
+    loop.tick([Reach(target, then_grasp=True)])
+    loop.run(lambda _: outcome.done, REACH_TIMEOUT + GRASP_TIMEOUT + 6.0 - backend.time)
     rise = float(backend.object_position()[2] - start[2])
-    lifted = hold_start is not None and rise >= LIFT_SUCCESS
-    if not outcome:
-        outcome = "lifted" if lifted else ("dropped" if hold_start is not None else "timeout")
+    lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
     result = {
         "method": cfg.method,
         "object": cfg.object,
-        "outcome": outcome,
-        "stable": stable_time is not None and cfg.method != "vanilla",
-        "time_to_stable_s": stable_time,
-        "mean_angle_at_lift_deg": angle_at_lift,
-        "mean_angle_last_deg": angle_at_lift if angle_at_lift is not None else last_angle,
+        "outcome": outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
+        "stable": outcome.stable_time is not None and cfg.method != "vanilla",
+        "time_to_stable_s": outcome.stable_time,
+        "mean_angle_at_lift_deg": outcome.angle_at_lift,
+        "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
         "lifted": bool(lifted),
-        "held": bool(held and lifted),
+        "held": bool(outcome.held and lifted),
         "object_rise_m": rise,
-        "steps": steps,
+        "steps": outcome.steps,
         "sim_time_s": backend.time,
         "wall_time_s": time.perf_counter() - t_wall,
         "seed": cfg.seed,

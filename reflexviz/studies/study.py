@@ -22,22 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from reflexviz.backends.objects import SHAPES, SIZES
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
-SHAPES = ("box", "cylinder", "ellipsoid")
 METHODS = ("vanilla", "pgd", "cfgd")
-
-SIZES: dict[str, tuple[str, ...]] = {
-    # Full sizes; y is the closing direction of the hand at the reach pose.
-    "box": ("box:0.05x0.04x0.10", "box:0.06x0.045x0.10", "box:0.07x0.05x0.10",
-            "box:0.07x0.055x0.11", "box:0.08x0.06x0.12"),
-    # Radius x height.
-    "cylinder": ("cylinder:0.02x0.10", "cylinder:0.025x0.10", "cylinder:0.03x0.12",
-                 "cylinder:0.035x0.12", "cylinder:0.04x0.12"),
-    # Semi-axes; resting on the shortest (vertical) one so that it stands still.
-    "ellipsoid": ("ellipsoid:0.03x0.035x0.025", "ellipsoid:0.03x0.04x0.03", "ellipsoid:0.035x0.04x0.03",
-                  "ellipsoid:0.035x0.045x0.032", "ellipsoid:0.04x0.045x0.035"),
-}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,79 @@
+"""The one control loop: observe → step → apply → record → advance, for every verb.
+
+Episodes, the study, the app's session, scenario scripts, compare and the sim-server all
+tick through :class:`Loop`; what they make of a tick (an episode's outcome, a log, a plot,
+a status message) is an observer's business. A malformed observation is handled here,
+once: the controller faults, the command is zero velocity, and the loop carries on.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from reflexviz.backends.base import Backend
+from reflexviz.control.controller import ReflexController, StepInfo
+from reflexviz.control.requests import Request
+from reflexviz.control.signals import Command, Observation
+from reflexviz.grasp import Phase
+
+
+@dataclass(frozen=True)
+class Tick:
+    """One control period as it happened: what was seen, decided and commanded."""
+
+    index: int
+    observation: Observation | None  # None while a robot has not spoken yet
+    command: Command | None
+    info: StepInfo | None
+
+
+Observer = Callable[[Tick], None]
+
+
+class Loop:
+    """Owns the order of one control period over one backend and one controller."""
+
+    def __init__(self, backend: Backend, controller: ReflexController, observers: Sequence[Observer] = ()):
+        self.backend, self.controller = backend, controller
+        self.observers: list[Observer] = list(observers)
+        self.ticks = 0
+        self._waiting: list[Request] = []  # requests made before the first observation
+
+    def tick(self, requests: Sequence[Request] = ()) -> Tick:
+        """One period. ``requests`` reach the controller inside its step, in order; with no
+        observation yet they wait for the first tick that has one."""
+        backend, controller = self.backend, self.controller
+        obs = backend.observe()
+        if self._waiting:
+            requests, self._waiting = [*self._waiting, *requests], []
+        if obs is None:
+            self._waiting = list(requests)
+            tick = Tick(self.ticks, None, None, None)
+        else:
+            try:
+                command, info = controller.step(obs, requests)
+            except ValueError as e:  # a malformed observation: zero velocity, fault, say why
+                reason = f"bad observation: {e}"
+                controller.fault(reason)
+                command = Command(obs.stamp, np.zeros(controller.robot.nv))
+                info = StepInfo.empty(Phase.FAULT, controller.robot.num_fingers, reason=reason)
+            backend.apply(command)
+            tick = Tick(self.ticks, obs, command, info)
+        for observe in self.observers:
+            observe(tick)
+        backend.advance()
+        self.ticks += 1
+        return tick
+
+    def run(self, until: Callable[[Tick], bool], duration_s: float) -> Tick | None:
+        """Tick a non-realtime backend until ``until(tick)`` or ``duration_s`` of its time."""
+        end = self.backend.time + duration_s
+        tick = None
+        while self.backend.time < end:
+            tick = self.tick()
+            if until(tick):
+                break
+        return tick

@@ -1,0 +1,537 @@
+"""A live session: one backend, one controller and a recorder, ticked by one :class:`Loop`
+on the session's own control thread at the tactile rate.
+
+Who owns what: the session owns the request queue, the loop and the episode log; the
+backend owns its physics (a simulation) or its safety (a robot link); the controller owns
+the control state. Views (the web app, a scenario script) never touch the backend or the
+controller: they call the request methods below — validated on the caller's thread, queued,
+and applied in order inside the next tick — and read :attr:`Session.frame`, an immutable
+snapshot replaced once per tick. Several views may watch one session.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from datetime import datetime
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from reflexviz._pacing import Deadline
+from reflexviz.backends.base import Backend, ObjectPose
+from reflexviz.backends.lcm_bridge import HardwareBackend
+from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
+from reflexviz.backends.objects import ObjectSpec, parse_object, random_object
+from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
+from reflexviz.control.controller import ReflexController, StepInfo
+from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
+from reflexviz.grasp import Phase
+from reflexviz.log import EpisodeLog, tick_record
+from reflexviz.robot import CollisionModel, RobotModel, load_scene
+from reflexviz.runtime.loop import Loop, Tick
+
+HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
+JOURNAL = 200  # applied requests remembered
+WAITING = "waiting for the robot"
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Everything a view shows, taken at the end of one control tick."""
+
+    tick: int
+    time: float
+    phase: Phase
+    info: StepInfo | None
+    q: np.ndarray
+    body_xpos: np.ndarray  # (nbody, 3) MuJoCo body positions
+    body_xquat: np.ndarray  # (nbody, 4) wxyz
+    palm: pin.SE3
+    palm_target: pin.SE3 | None  # the pre-closure pose the arm is moving to, if any
+    tip_x: np.ndarray  # (m, 3) fingertip centres
+    tip_R: np.ndarray  # (m, 3, 3)
+    object_position: np.ndarray  # NaN where the backend cannot know it (hardware)
+    probabilities: np.ndarray
+    forces: np.ndarray
+    paused: bool
+    control_rate_hz: float
+    realtime_factor: float
+    qp_time_us: float
+    episode: int
+    model: mujoco.MjModel  # the model shown (replaced when the simulated object changes)
+    armed: bool = True
+    estopped: bool = False
+    dropped: int = 0  # received messages that failed validation (hardware)
+    clamped: int = 0  # commands clamped into the limits (hardware)
+    message: str = ""
+
+
+@dataclass
+class History:
+    """Plot series: time, mean angle ½(φ₁+φ₂), both-in-contact flag, f and QP time."""
+
+    t: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+    mean_angle_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+    both_contact: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+    f_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+    qp_us: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return tuple(np.array(s, dtype=float) for s in (self.t, self.mean_angle_deg, self.both_contact, self.f_deg, self.qp_us))
+
+    def record(self, t: float, info: StepInfo) -> None:
+        both = bool(info.in_contact.all())
+        self.t.append(t)
+        self.mean_angle_deg.append(math.degrees(info.mean_angle) if both else math.nan)
+        self.both_contact.append(1.0 if both else 0.0)
+        self.f_deg.append(math.degrees(float(np.sum(info.angles))) if both else math.nan)
+        self.qp_us.append(info.qp_time_s * 1e6)
+
+
+@dataclass(frozen=True)
+class Applied:
+    """One request as the control thread applied it: its queue number, the tick, what it was."""
+
+    seq: int
+    tick: int
+    what: str
+    error: str = ""
+
+
+class _Action:
+    """A session-level request (the backend's physics, the log, a reset), run on the control
+    thread; it may answer with a controller request, which takes its place in the order."""
+
+    def __init__(self, what: str, run: Callable[[], Request | None], resets: bool = False):
+        self.what, self.run, self.resets = what, run, resets
+
+
+class Session:
+    """A backend and the reflexive controller, run in real time on the session's own thread."""
+
+    def __init__(self, backend: Backend, robot: RobotModel, collision: CollisionModel | None = None,
+                 params: ControllerParams = ControllerParams(), seed: int = 0, record_dir: Path | None = Path("out/app"),
+                 sensor: SensorParams | None = None):
+        self.backend, self.robot = backend, robot
+        self.collision = collision or CollisionModel(robot)
+        self.params = validated(params)
+        self.seed = seed
+        self.record_dir = record_dir
+        self._robot_sensor = sensor  # a real robot's sensor is not emulated: only its rate matters
+        self._sensor_asked: SensorParams | None = None  # the emulated sensor's parameters asked last
+        self._queue: deque[tuple[int, Request | _Action]] = deque()
+        self._lock = threading.Lock()  # guards _queue and the sequence counter
+        self._seq = itertools.count(1)
+        self._params_lock = threading.RLock()  # one read-modify-write of params at a time
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._paused = False
+        self._single_steps = 0
+        self._episode = 0
+        self._log: EpisodeLog | None = None
+        self._message = ""
+        self._listeners: list[Callable[[Frame], None]] = []
+        self.logs: list[Path] = []
+        self.journal: deque[Applied] = deque(maxlen=JOURNAL)
+        self._rate: deque = deque(maxlen=200)
+        self._restart()
+        self.frame = self._snapshot(None)
+
+    # Construction -------------------------------------------------------------------------------
+    @staticmethod
+    def simulated(scene: Path | str | None = None, object_spec: str = "box:0.05x0.07x0.10",
+                  params: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams(), seed: int = 0,
+                  record_dir: Path | None = Path("out/app"), yaw: float = 0.0) -> "Session":
+        """The built-in MuJoCo simulation of the scene with an object."""
+        robot = RobotModel(load_scene(scene))
+        obj = parse_object(object_spec)
+        backend = MujocoSim(robot.spec, robot, obj, validated(sensor), seed, default_pose(obj, yaw))
+        return Session(backend, robot, params=params, seed=seed, record_dir=record_dir)
+
+    @staticmethod
+    def on_robot(scene: Path | str | None = None, bridge: BridgeSettings = BridgeSettings(),
+                 params: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams(),
+                 record_dir: Path | None = Path("out/app")) -> "Session":
+        """Whatever robot answers on the LCM channels of ``bridge``."""
+        robot = RobotModel(load_scene(scene))
+        backend = HardwareBackend(robot.spec, robot, bridge, validated(sensor).rate_hz)
+        return Session(backend, robot, params=params, record_dir=record_dir, sensor=sensor)
+
+    # What the backend can do ----------------------------------------------------------------------
+    @property
+    def simulation(self):
+        return self.backend.simulation
+
+    @property
+    def safety(self):
+        return self.backend.safety
+
+    @property
+    def sensor(self) -> SensorParams:
+        sim = self.simulation
+        return sim.sensor.params if sim is not None else (self._robot_sensor or SensorParams())
+
+    @property
+    def object(self) -> ObjectSpec | None:
+        sim = self.simulation
+        return sim.object if sim is not None else None
+
+    @property
+    def object_spec(self) -> str:
+        obj = self.object
+        return "" if obj is None else obj.spec
+
+    # Construction and reset (control thread, or before it starts) --------------------------
+    def _restart(self) -> None:
+        """A new controller and loop on the backend as it is now."""
+        self.controller = ReflexController(self.robot, self.collision, self.params)
+        self.loop = Loop(self.backend, self.controller, [self._observe_tick])
+        self.history = History()
+        self._last_obs = None
+        self._close_log()
+
+    def _reset(self) -> None:
+        self.backend.reset()
+        self._restart()
+
+    def _close_log(self) -> None:
+        if self._log is not None:
+            self._log.event({"t": self.backend.time, "closed": True})
+            self._log.close()
+            self._log = None
+
+    def _open_log(self) -> None:
+        self._close_log()
+        if self.record_dir is None:
+            return
+        self._episode += 1
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        path = Path(self.record_dir) / f"episode-{stamp}-{self._episode:03d}.jsonl"
+        sim = self.simulation
+        pose = sim.start_pose if sim is not None else None
+        self._log = EpisodeLog(path, {
+            "config": {"object": self.object_spec, "method": self.params.method, "seed": self.seed,
+                       "yaw_deg": math.degrees(pose.yaw) if pose else 0.0, "source": "app"},
+            "object": asdict(self.object) if self.object is not None else None, "params": asdict(self.params),
+            "sensor": asdict(self.sensor), "scene": str(self.robot.spec.path),
+            "object_start": pose.position if pose else None,
+            "q_start": self.frame.q, "backend": "sim" if sim is not None else "lcm"})
+        self.logs.append(path)
+
+    # Requests (any thread): validated now, applied in order inside the next tick ----------------
+    def _put(self, item: Request | _Action) -> int:
+        with self._lock:
+            seq = next(self._seq)
+            self._queue.append((seq, item))
+        return seq
+
+    def _act(self, what: str, run: Callable[[], Request | None], resets: bool = False) -> int:
+        return self._put(_Action(what, run, resets))
+
+    def grasp(self) -> None:
+        """Reflexive grasp from the current pose: close → adjust → stable → lift."""
+        self._act("record", self._open_log)
+        self._put(Grasp())
+
+    def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> None:
+        """Reach the fingertip centre to ``target``, or to the object plus a perception error
+        (simulation only: a robot does not know where the object is), Sec. IV-C."""
+        offset = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
+        if offset.shape != (3,) or not np.all(np.isfinite(offset)):
+            raise ValueError(f"offset must be 3 finite numbers, got {offset!r}")
+        if target is None and self.simulation is None:
+            raise ValueError("on a robot the object's position is unknown: give a target, or move the pre-closure pose")
+        fixed = None if target is None else Reach(target).target  # validates
+
+        def act() -> Reach:
+            goal = (self.simulation.object_position() if fixed is None else fixed.copy()) + offset
+            goal[2] = max(goal[2], 0.03)  # keep the fingertips off the table
+            if then_grasp:
+                self._open_log()
+            return Reach(goal, then_grasp)
+        self._act("reach", act)
+
+    def lift(self) -> None:
+        self._put(Lift())
+
+    def release(self) -> None:
+        self._put(Release())
+
+    def stop(self) -> None:
+        self._put(Stop())
+
+    def reset(self) -> None:
+        """Robot home, object back to its set pose, controller idle (rate changes apply here)."""
+        self._act("reset", self._reset, resets=True)
+
+    def set_paused(self, paused: bool) -> None:
+        self._paused = bool(paused)
+
+    def step_once(self) -> None:
+        """One control tick while paused."""
+        self._single_steps += 1
+
+    def set_params(self, params: ControllerParams) -> None:
+        """New controller parameters (``params`` is what was asked last; the controller takes it at its next tick)."""
+        params = validated(params)
+        with self._params_lock:
+            self.params = params
+            self._put(SetParams(params))
+
+            def note() -> None:
+                if self._log is not None:
+                    self._log.event({"t": self.backend.time, "params": asdict(params)})
+            self._act("log params", note)
+
+    def set_param(self, name: str, value: object) -> ControllerParams:
+        """One controller parameter, validated now (raises ValueError out of range)."""
+        with self._params_lock:  # two GUI threads must not both start from the same params
+            params = with_value(self.params, name, value)
+            self.set_params(params)
+        return params
+
+    def set_sensor_param(self, name: str, value: object) -> SensorParams:
+        """One emulated-sensor parameter; the rate applies at the next reset, the rest at the next tick."""
+        sim = self._simulation_only("the sensor")
+        with self._params_lock:
+            sensor = with_value(self._sensor_asked or self.sensor, name, value)
+            self._sensor_asked = sensor
+
+            def act() -> None:
+                sim.set_sensor(sensor)
+                if self._log is not None:
+                    self._log.event({"t": self.backend.time, "sensor": asdict(sensor)})
+            self._act(f"sensor {name}", act)
+        return sensor
+
+    def move_palm(self, target: pin.SE3) -> None:
+        """The pre-closure pose: the arm follows through the QP's pose task when idle."""
+        self._put(MovePalm(target))
+
+    def set_object(self, position: np.ndarray, yaw: float = 0.0) -> None:
+        """Teleport the object when the controller is idle; during a grasp pull it with a spring."""
+        sim = self._simulation_only("the object")
+        position = np.asarray(position, dtype=float)
+        if position.shape != (3,) or not np.all(np.isfinite(position)) or not math.isfinite(yaw):
+            raise ValueError("object position must be 3 finite numbers and yaw finite")
+
+        def act() -> None:
+            if self.controller.state.phase in (Phase.IDLE, Phase.REACHING):
+                sim.place_object(ObjectPose(position.copy(), float(yaw)))
+            else:
+                sim.pull_object(position.copy())
+        self._act("move object", act)
+
+    def release_object(self) -> None:
+        """Stop pulling the object (the drag ended)."""
+        sim = self._simulation_only("the object")
+        self._act("let go of the object", lambda: sim.pull_object(None))
+
+    def set_object_spec(self, spec: str) -> None:
+        """Another object (validated now); rebuilds the simulation."""
+        sim = self._simulation_only("the object")
+        obj = parse_object(spec)
+
+        def act() -> None:
+            xy, yaw = sim.start_pose.position[:2], sim.start_pose.yaw
+            sim.set_object(obj, ObjectPose(np.array([*xy, obj.half_height()]), yaw))
+            self._restart()
+        self._act(f"object {spec}", act, resets=True)
+
+    def randomise(self, rng: np.random.Generator) -> str:
+        """A random object of the study's shapes and a random pose near the default place."""
+        sim = self._simulation_only("the object")
+        obj = random_object(rng)
+        pose = default_pose(obj, rng.uniform(-math.pi / 5, math.pi / 5))
+        pose.position[:2] += rng.uniform(-0.02, 0.02, 2)
+
+        def act() -> None:
+            sim.set_object(obj, pose)
+            self._restart()
+        self._act(f"object {obj.spec}", act, resets=True)
+        return obj.spec
+
+    def _simulation_only(self, what: str):
+        sim = self.simulation
+        if sim is None:
+            raise ValueError(f"{what} cannot be moved or changed on a real robot")
+        return sim
+
+    # Safety (a robot link) ---------------------------------------------------------------------
+    def arm(self) -> None:
+        """Allow motion commands; clears a fault (raises ValueError while the link is stale)."""
+        if self.safety is None:
+            return
+        self.safety.arm()
+        self._put(Stop())  # from fault to idle
+
+    def disarm(self) -> None:
+        if self.safety is not None:
+            self.safety.disarm()
+
+    def estop(self) -> None:
+        """Immediately: zero velocity published and held, disarmed; the controller stops."""
+        if self.safety is not None:
+            self.safety.estop()
+        self._put(Stop())
+
+    def on_frame(self, callback: Callable[[Frame], None]) -> None:
+        """Called from the control thread after every tick (keep it short)."""
+        self._listeners.append(callback)
+
+    # The control tick ----------------------------------------------------------------------------
+    def _drain(self) -> list[Request]:
+        """Run the queued session actions and collect the controller's requests, in queue order;
+        a reset or object change makes a new controller, so requests before it are moot."""
+        requests: list[Request] = []
+        tick = self.loop.ticks
+        while True:
+            with self._lock:
+                if not self._queue:
+                    return requests
+                seq, item = self._queue.popleft()
+            self._message = ""
+            if isinstance(item, _Action):
+                if item.resets:
+                    requests.clear()
+                try:
+                    answer = item.run()
+                    self.journal.append(Applied(seq, tick, item.what))
+                except ValueError as e:  # a request that became invalid is reported, not fatal
+                    self._message = str(e)
+                    self.journal.append(Applied(seq, tick, item.what, str(e)))
+                    answer = None
+                if answer is not None:
+                    requests.append(answer)
+            else:
+                requests.append(item)
+                self.journal.append(Applied(seq, tick, type(item).__name__))
+
+    def tick(self) -> Frame:
+        """One control period: requests, the watchdog, then the loop's observe → step → apply → record → advance."""
+        requests = self._drain()
+        if self.safety is not None:
+            self._check_link(self.safety)
+        tick = self.loop.tick(requests)
+        frame = self._snapshot(tick.info, tick.index + 1)  # after the physics step: what a view shows
+        self.frame = frame
+        for cb in list(self._listeners):
+            cb(frame)
+        return frame
+
+    def _observe_tick(self, tick: Tick) -> None:
+        """The session's observer of the loop: status to the robot, log, plot history."""
+        obs, info = tick.observation, tick.info
+        if obs is not None:
+            self._last_obs = obs
+            if info.phase is Phase.FAULT and info.reason.startswith("bad observation"):
+                self._message = info.reason
+            if self.safety is not None:
+                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle)
+            if self._log is not None:
+                sim = self.simulation
+                self._log.tick(tick_record(obs, tick.command, info,
+                                           sim.object_position() if sim else np.full(3, np.nan),
+                                           sim.object_quat() if sim else np.full(4, np.nan)))
+            self.history.record(obs.stamp, info)
+
+    def _check_link(self, safety) -> None:
+        """The watchdog: stale input while armed faults once (until a re-arm); before arming it is a message."""
+        reason = safety.check_watchdog()
+        if reason is None:
+            if self._message.startswith(WAITING):
+                self._message = ""
+        elif safety.fault_reason is None:
+            if safety.armed:
+                safety.fault(reason)
+                self.controller.fault(f"watchdog: {reason}")
+            else:
+                self._message = f"{WAITING}: {reason}"
+
+    def _snapshot(self, info: StepInfo | None, tick: int = 0) -> Frame:
+        b, r = self.backend, self.robot
+        shown = b.display()
+        r.update(shown.q)  # the pose after this tick's physics (the controller's update saw the one before)
+        kin = r.fingertips()
+        now = time.perf_counter()
+        self._rate.append((now, b.time))
+        if len(self._rate) > 1:
+            (w0, s0), (w1, s1) = self._rate[0], self._rate[-1]
+            rate = (len(self._rate) - 1) / max(w1 - w0, 1e-9)
+            rtf = (s1 - s0) / max(w1 - w0, 1e-9)
+        else:
+            rate = rtf = 0.0
+        tactile = self._last_obs.tactile if self._last_obs is not None else ()
+        sim, safety = self.simulation, self.safety
+        state = self.controller.state
+        return Frame(
+            tick=tick, time=b.time, phase=state.phase, info=info,
+            q=shown.q, body_xpos=shown.body_xpos, body_xquat=shown.body_xquat,
+            palm=pin.SE3(r.palm_pose()),
+            palm_target=pin.SE3(state.palm_target) if state.palm_target is not None else None,
+            tip_x=kin.x.copy(), tip_R=kin.R.copy(),
+            object_position=sim.object_position() if sim is not None else np.full(3, np.nan),
+            probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
+            forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
+            paused=self._paused, control_rate_hz=rate, realtime_factor=rtf,
+            qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self._episode, model=shown.model,
+            armed=safety.armed if safety is not None else True,
+            estopped=safety.estopped if safety is not None else False,
+            dropped=safety.dropped_total if safety is not None else 0,
+            clamped=safety.clamped if safety is not None else 0,
+            message=self._message,
+        )
+
+    # The thread ------------------------------------------------------------------------------------
+    def _run(self) -> None:
+        deadline = Deadline(max_lag=0.1)  # too far behind: drop the backlog rather than run fast
+        while self._running.is_set():
+            if self._paused and self._single_steps == 0:
+                # Requests wait for the next tick (Step one tick, or resume).
+                time.sleep(0.01)
+                deadline.reset()
+                continue
+            if self._single_steps:
+                self._single_steps -= 1
+            try:
+                self.tick()
+            except Exception as e:  # never let the loop die silently: stop the robot, report
+                self.controller.fault(f"internal error: {e!r}")
+                self._message = f"internal error: {e!r}"
+                self._paused = True
+            deadline.wait(self.backend.control_period)
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="reflexviz-control", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+        self._close_log()
+        self.backend.close()
+
+    def run_until(self, predicate: Callable[[Frame], bool], timeout_s: float) -> bool:
+        """Without the loop thread: tick (in simulated time) until ``predicate`` or ``timeout_s`` of sim time."""
+        end = self.backend.time + timeout_s
+        period = self.backend.control_period
+        while self.backend.time < end:
+            t0 = time.perf_counter()
+            if predicate(self.tick()):
+                return True
+            if self.backend.realtime:
+                time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+        return False
