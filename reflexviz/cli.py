@@ -227,9 +227,9 @@ class SimServer:
     """Stop after this many seconds (default: run until Ctrl-C or SIGTERM)."""
 
     def run(self) -> int:
-        from reflexviz.backends.sim_server import LinkQuality
-        from reflexviz.backends.sim_server import SimServer as Server
-        from reflexviz.backends.sim_server import serve
+        from reflexviz.runtime.sim_server import LinkQuality
+        from reflexviz.runtime.sim_server import SimServer as Server
+        from reflexviz.runtime.sim_server import serve
         from reflexviz.config import BridgeSettings, SensorParams
 
         try:

@@ -10,14 +10,28 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from reflexviz.backends.base import Backend
-from reflexviz.control.controller import ReflexController, StepInfo
+from reflexviz.control.controller import StepInfo
 from reflexviz.control.requests import Request
 from reflexviz.control.signals import Command, Observation
 from reflexviz.grasp import Phase
+from reflexviz.robot.model import RobotModel
+
+
+class Policy(Protocol):
+    """What decides the command: the reflex controller, or (in the sim-server) a remote one."""
+
+    robot: RobotModel
+
+    def step(self, obs: Observation, requests: Sequence[Request] = ()) -> tuple[Command, StepInfo | None]: ...
+
+    def fault(self, reason: str) -> None:
+        """Stop: zero velocity until told otherwise."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -36,7 +50,7 @@ Observer = Callable[[Tick], None]
 class Loop:
     """Owns the order of one control period over one backend and one controller."""
 
-    def __init__(self, backend: Backend, controller: ReflexController, observers: Sequence[Observer] = ()):
+    def __init__(self, backend: Backend, controller: Policy, observers: Sequence[Observer] = ()):
         self.backend, self.controller = backend, controller
         self.observers: list[Observer] = list(observers)
         self.ticks = 0

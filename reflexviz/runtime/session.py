@@ -226,7 +226,8 @@ class Session:
             "q_start": self.frame.q, "backend": "sim" if sim is not None else "lcm"})
         self.logs.append(path)
 
-    # Requests (any thread): validated now, applied in order inside the next tick ----------------
+    # Requests (any thread): validated now, applied in order inside the next tick; each returns
+    # its number in the queue, which the journal of applied requests names ------------------------
     def _put(self, item: Request | _Action) -> int:
         with self._lock:
             seq = next(self._seq)
@@ -236,12 +237,12 @@ class Session:
     def _act(self, what: str, run: Callable[[], Request | None], resets: bool = False) -> int:
         return self._put(_Action(what, run, resets))
 
-    def grasp(self) -> None:
+    def grasp(self) -> int:
         """Reflexive grasp from the current pose: close → adjust → stable → lift."""
         self._act("record", self._open_log)
-        self._put(Grasp())
+        return self._put(Grasp())
 
-    def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> None:
+    def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> int:
         """Reach the fingertip centre to ``target``, or to the object plus a perception error
         (simulation only: a robot does not know where the object is), Sec. IV-C."""
         offset = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
@@ -257,20 +258,20 @@ class Session:
             if then_grasp:
                 self._open_log()
             return Reach(goal, then_grasp)
-        self._act("reach", act)
+        return self._act("reach", act)
 
-    def lift(self) -> None:
-        self._put(Lift())
+    def lift(self) -> int:
+        return self._put(Lift())
 
-    def release(self) -> None:
-        self._put(Release())
+    def release(self) -> int:
+        return self._put(Release())
 
-    def stop(self) -> None:
-        self._put(Stop())
+    def stop(self) -> int:
+        return self._put(Stop())
 
-    def reset(self) -> None:
+    def reset(self) -> int:
         """Robot home, object back to its set pose, controller idle (rate changes apply here)."""
-        self._act("reset", self._reset, resets=True)
+        return self._act("reset", self._reset, resets=True)
 
     def set_paused(self, paused: bool) -> None:
         self._paused = bool(paused)
@@ -279,17 +280,18 @@ class Session:
         """One control tick while paused."""
         self._single_steps += 1
 
-    def set_params(self, params: ControllerParams) -> None:
+    def set_params(self, params: ControllerParams) -> int:
         """New controller parameters (``params`` is what was asked last; the controller takes it at its next tick)."""
         params = validated(params)
         with self._params_lock:
             self.params = params
-            self._put(SetParams(params))
+            seq = self._put(SetParams(params))
 
             def note() -> None:
                 if self._log is not None:
                     self._log.event({"t": self.backend.time, "params": asdict(params)})
             self._act("log params", note)
+        return seq
 
     def set_param(self, name: str, value: object) -> ControllerParams:
         """One controller parameter, validated now (raises ValueError out of range)."""
@@ -312,11 +314,11 @@ class Session:
             self._act(f"sensor {name}", act)
         return sensor
 
-    def move_palm(self, target: pin.SE3) -> None:
+    def move_palm(self, target: pin.SE3) -> int:
         """The pre-closure pose: the arm follows through the QP's pose task when idle."""
-        self._put(MovePalm(target))
+        return self._put(MovePalm(target))
 
-    def set_object(self, position: np.ndarray, yaw: float = 0.0) -> None:
+    def set_object(self, position: np.ndarray, yaw: float = 0.0) -> int:
         """Teleport the object when the controller is idle; during a grasp pull it with a spring."""
         sim = self._simulation_only("the object")
         position = np.asarray(position, dtype=float)
@@ -328,7 +330,7 @@ class Session:
                 sim.place_object(ObjectPose(position.copy(), float(yaw)))
             else:
                 sim.pull_object(position.copy())
-        self._act("move object", act)
+        return self._act("move object", act)
 
     def release_object(self) -> None:
         """Stop pulling the object (the drag ended)."""

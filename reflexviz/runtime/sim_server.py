@@ -1,10 +1,11 @@
 """``reflexviz sim-server``: the MuJoCo backend behind the LCM protocol, as its own process —
 a stand-in robot, so the whole hardware path runs here without hardware.
 
-Every control period it executes the newest joint command (zero velocity if none arrived
-for ``command_timeout_periods``: the robot side's own watchdog), steps the physics and
-publishes joint state and tactile readings, each after ``latency_ms`` plus up to
-``jitter_ms`` of delay, each lost with probability ``loss``.
+It ticks the one :class:`~reflexviz.runtime.loop.Loop` with the remote controller as its
+policy: every control period it observes the simulation, publishes joint state and tactile
+readings (each after ``latency_ms`` plus up to ``jitter_ms`` of delay, each lost with
+probability ``loss``), executes the newest joint command (zero velocity if none arrived for
+``command_timeout_periods``: the robot side's own watchdog) and steps the physics.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
 from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings, SensorParams
-from reflexviz.control.signals import Command
+from reflexviz.control.signals import Command, Observation
 from reflexviz.robot import RobotModel, load_scene
+from reflexviz.runtime.loop import Loop, Tick
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,7 @@ class SimServer:
         self._stop = threading.Event()
         self.link = LcmLink(self.settings.url)
         self.link.subscribe(self.settings.channel(COMMAND), self._on_command)
+        self.loop = Loop(self.sim, self, [self._publish])
 
     def _on_command(self, data: bytes) -> None:
         n = self.robot.nv
@@ -96,8 +99,8 @@ class SimServer:
             _, _, channel, data = heapq.heappop(self._outbox)
             self.link.publish(channel, data)
 
-    def step(self) -> None:
-        """One control period: the newest command, physics, then state and tactile out."""
+    def step(self, obs: Observation, requests=()) -> tuple[Command, None]:
+        """The remote controller as the loop's policy: its newest command, if fresh."""
         period = self.sim.control_period
         with self._lock:
             cmd = self._command
@@ -105,9 +108,14 @@ class SimServer:
         if cmd is not None and time.monotonic() - cmd[1] <= self.command_timeout_periods * period:
             qdot = np.clip(np.asarray(cmd[0].qdot_des, dtype=float), -self.robot.spec.velocity_limits,
                            self.robot.spec.velocity_limits)
-        self.sim.apply(Command(self.sim.time, qdot))
-        self.sim.advance()
-        obs = self.sim.observe()
+        return Command(obs.stamp, qdot), None
+
+    def fault(self, reason: str) -> None:
+        """A simulated observation is never malformed; nothing to stop on the robot side."""
+
+    def _publish(self, tick: Tick) -> None:
+        """The loop's observer: this period's state and tactile readings out."""
+        obs = tick.observation
         now = wall_utime()
         state = joint_state_t()
         state.utime, state.num_joints = now, self.robot.nv
@@ -135,7 +143,7 @@ class SimServer:
         start = deadline = time.monotonic()
         try:
             while not self._stop.is_set() and (duration_s is None or time.monotonic() - start < duration_s):
-                self.step()
+                self.loop.tick()
                 deadline += period
                 while True:  # deliver delayed messages on time while waiting for the next period
                     self._flush()
