@@ -20,26 +20,39 @@ def tracking(robot, collision):
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     offset=st.lists(st.floats(-0.6, 0.6), min_size=15, max_size=15),
-    v=st.lists(st.floats(-0.5, 0.5), min_size=6, max_size=6),
+    v=st.lists(st.floats(-0.2, 0.2), min_size=6, max_size=6),  # up to the largest closing speed V_c
     scale=st.floats(0.05, 1.0),
 )
-def test_solutions_meet_every_constraint(tracking, scene, robot, collision, offset, v, scale):
+def test_solutions_meet_every_constraint(scene, robot, collision, offset, v, scale):
+    # A fresh QP per example: warm-started from an unrelated random problem, OSQP can run out
+    # of iterations on a feasible one (the controller's successive problems are close).
+    tracking = TrackingQP(robot, collision)
     q = np.clip(scene.home + np.array(offset), robot.q_min, robot.q_max)
     robot.update(q)
     kin = robot.fingertips()
     d = collision.distances()
     res = tracking.solve(q, fingertip_tasks(kin, np.reshape(v, (2, 3))), d, H, MARGIN, scale, 1e-4)
-    vmax = scale * scene.velocity_limits
-    assert np.all(np.abs(res.qdot) <= vmax)  # clipped: never outside the bounds
-    if res.solved:
-        tol = 2e-3
-        qn = q + res.qdot * H
-        assert np.all(qn >= robot.q_min - tol) and np.all(qn <= robot.q_max + tol)
-        near = d.values < tracking.collision_limit.activation
-        lhs = d.values + d.jacobian @ res.qdot * H
-        assert np.all(lhs[near] >= np.minimum(MARGIN, d.values[near]) - tol)
-    else:
+    if d.values.min() >= MARGIN:  # q̇ = 0 meets every row: the problem is feasible
+        assert res.status == "solved" and res.solved, res.status
+    if not res.solved:
         np.testing.assert_array_equal(res.qdot, 0.0)
+        return
+    # The solver's own q̇, before the clip, meets every row to OSQP's tolerance
+    # (primal residual ≤ eps_abs + eps_rel·max(‖Ax‖∞, ‖z‖∞), in the rows' units).
+    x, vmax = res.unclipped, scale * scene.velocity_limits
+    near = d.values < tracking.collision_limit.activation
+    Ax = np.concatenate([x, x, d.jacobian[near] @ x])
+    lower = np.concatenate([-vmax, (robot.q_min - q) / H, (MARGIN - d.values[near]) / H])
+    upper = np.concatenate([vmax, (robot.q_max - q) / H, np.full(near.sum(), np.inf)])
+    z = np.clip(Ax, lower, upper)
+    settings = tracking.qp.solver.settings
+    tol = settings.eps_abs + settings.eps_rel * max(np.abs(Ax).max(), np.abs(z).max())
+    assert np.all(np.abs(x) <= vmax + tol)  # velocity bounds
+    qn = q + x * H  # the horizon joint limits
+    assert np.all(qn >= robot.q_min - tol * H) and np.all(qn <= robot.q_max + tol * H)
+    assert np.all(d.values[near] + d.jacobian[near] @ x * H >= MARGIN - tol * H)  # the collision rows
+    # The command is that solution, clipped only by what the tolerance allows.
+    np.testing.assert_allclose(res.qdot, x, rtol=0, atol=tol)
 
 
 def test_tracking_is_exact_when_nothing_binds(tracking, scene, robot, collision):

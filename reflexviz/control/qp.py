@@ -27,6 +27,8 @@ class QPResult:
     solved: bool
     solve_time_s: float
     iterations: int
+    unclipped: np.ndarray
+    """The solver's q̇ before the ±vmax clip (zero when not solved)."""
 
 
 class JointVelocityQP:
@@ -98,16 +100,16 @@ class JointVelocityQP:
             raise ValueError("QP bounds contain NaN")
         if (lower > upper).any():
             # OSQP refuses such bounds in ``update`` and would then solve the previous problem.
-            return QPResult(np.zeros(n), "primal infeasible (lower bound above upper bound)", False, 0.0, 0)
+            return QPResult(np.zeros(n), "primal infeasible (lower bound above upper bound)", False, 0.0, 0, np.zeros(n))
         t0 = time.perf_counter()
         # A convex QP whose unconstrained minimiser is feasible has it as its solution:
         # exact, and far cheaper than OSQP, which is only called when some row binds.
         _, x, info = lapack.dposv(H, -g)  # H is positive definite (damping > 0): Cholesky, 1/4 the cost of solve
         if info != 0:
-            return QPResult(np.zeros(n), f"Hessian not positive definite (LAPACK info {info})", False, 0.0, 0)
+            return QPResult(np.zeros(n), f"Hessian not positive definite (LAPACK info {info})", False, 0.0, 0, np.zeros(n))
         Ax = A @ x
         if (Ax >= lower).all() and (Ax <= upper).all() and (np.abs(x) <= vmax).all():
-            return QPResult(x, "solved", True, time.perf_counter() - t0, 0)
+            return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
         self.solver.update(
             q=g,
             l=np.maximum(lower, -BIG),
@@ -119,5 +121,5 @@ class JointVelocityQP:
         elapsed = time.perf_counter() - t0
         status = str(result.info.status)
         solved = status == "solved" and result.x is not None and np.isfinite(result.x).all()
-        qdot = np.minimum(np.maximum(result.x, -vmax), vmax) if solved else np.zeros(n)
-        return QPResult(qdot, status, bool(solved), elapsed, int(result.info.iter))
+        x = result.x if solved else np.zeros(n)
+        return QPResult(np.minimum(np.maximum(x, -vmax), vmax), status, bool(solved), elapsed, int(result.info.iter), x)
