@@ -49,8 +49,8 @@ def _assert_gradients_match_finite_differences(c: np.ndarray, n: np.ndarray, h: 
 
 def test_ends_of_arccos_and_coincident_contacts_give_no_nan():
     c = np.array([[0.0, 0, 0], [1.0, 0, 0]])
-    for n in ([[1.0, 0, 0], [-1.0, 0, 0]], [[-1.0, 0, 0], [1.0, 0, 0]]):  # φ = 0 and φ = π
-        assert np.all(np.isfinite(stability_angles(c, n)))
+    for n, phi in (([[1.0, 0, 0], [-1.0, 0, 0]], 0.0), ([[-1.0, 0, 0], [1.0, 0, 0]], np.pi)):
+        np.testing.assert_allclose(stability_angles(c, n), [phi, phi], atol=1e-12)
         np.testing.assert_array_equal(stability_gradients(c, n), 0.0)
     same = np.zeros((2, 3))
     n = [[1.0, 0, 0], [-1.0, 0, 0]]

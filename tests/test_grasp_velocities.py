@@ -5,7 +5,9 @@ from reflexviz.grasp import (
     cfgd_velocities,
     closing_velocities,
     pgd_velocities,
+    stability_angles,
     stability_gradients,
+    stability_value,
     with_normal_bias,
 )
 
@@ -40,6 +42,24 @@ def test_cfgd_descends_the_other_fingers_angle(random_grasps):
         np.testing.assert_allclose(v[:, i], expected, atol=1e-12)
 
 
+def test_a_small_step_along_the_fields_lowers_the_angles(random_grasps):
+    # Finite differences, apart from the gradients' code: PGD lowers f, and CFGD's step of
+    # finger i alone lowers the other finger's angle φ_j.
+    c, n = random_grasps
+    eps = 1e-6
+    v = pgd_velocities(c, n, 1.0)
+    moving = np.linalg.norm(v, axis=(-1, -2)) > 1e-3
+    lower = stability_value(c + eps * v, n) - stability_value(c, n)
+    assert moving.sum() > 150 and np.all(lower[moving] < 0)
+    v = cfgd_velocities(c, n, 1.0)
+    for i, j in ((0, 1), (1, 0)):
+        step = np.zeros_like(c)
+        step[:, i] = eps * v[:, i]
+        moving = np.linalg.norm(v[:, i], axis=-1) > 1e-3
+        lower = stability_angles(c + step, n)[:, j] - stability_angles(c, n)[:, j]
+        assert moving.sum() > 150 and np.all(lower[moving] < 0)
+
+
 def test_pgd_descends_f(random_grasps):
     c, n = random_grasps
     g = stability_gradients(c, n).sum(axis=-3)
@@ -66,12 +86,14 @@ def test_zero_at_an_antipodal_grasp(field):
     np.testing.assert_array_equal(field(c, n, 1.0), 0.0)
 
 
-def test_symmetric_right_angle_case_is_finite():
-    # φ₁ = φ₂ = π/2: CFGD's failure case of Fig. 6; no NaN, and no progress.
+def test_symmetric_right_angle_case_makes_no_progress():
+    # φ₁ = φ₂ = π/2 (f = π): CFGD's failure case of Fig. 6.
+    # Each ∇_{c_i}φ_j lies along the normals, so both fields are zero (not NaN): no progress.
     c = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
     n = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    np.testing.assert_allclose(stability_angles(c, n), [np.pi / 2, np.pi / 2])
     for field in (pgd_velocities, cfgd_velocities):
-        assert np.all(np.isfinite(field(c, n, 1.0)))
+        np.testing.assert_allclose(field(c, n, 1.0), 0.0, atol=1e-12)
 
 
 def test_closing_toward_centroid_then_along_retained_normals():
