@@ -105,9 +105,9 @@ def test_the_app_timeline_replays_a_tuning_session_and_restores_its_settings(tmp
     app = App(session, port=8800, presets_dir=tmp_path / "presets")
     try:
         session.reach()
-        session.run_until(lambda f: f.phase is Phase.CLOSING, 6)
+        assert session.run_until(lambda f: f.phase is Phase.CLOSING, 6), session.frame.phase
         session.set_param("adjust_speed", 0.0018)
-        session.run_until(lambda f: f.phase is Phase.LIFTING, 8)
+        assert session.run_until(lambda f: f.phase is Phase.LIFTING, 8), session.frame.phase
         session.reset()
         session.tick()  # the reset closes the episode log
         assert session.params.adjust_speed == 0.0018
