@@ -13,6 +13,8 @@ from reflexviz.app.app import App
 from reflexviz.runtime.session import Session
 from reflexviz.control.controller import Phase
 
+from conftest import wait
+
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
          "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -40,15 +42,6 @@ def _scene_canvas(page):
         return 0 if box is None else box["width"] * box["height"]
 
     return max(page.locator("canvas").all(), key=area)
-
-
-def _wait(predicate, timeout: float = 10.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 @pytest.fixture(scope="module")
@@ -99,11 +92,11 @@ def test_method_and_a_field_set_in_the_page_reach_the_session(live):
     app, session, page = live
     page.get_by_label("Method").first.click()
     page.get_by_role("option", name="pgd").click()
-    assert _wait(lambda: session.controller.params.method == "pgd"), "method did not reach the controller"
+    assert wait(lambda: session.controller.params.method == "pgd"), "method did not reach the controller"
     field = page.get_by_label("V_c closing (m/s)")
     field.fill("0.05")
     field.press("Enter")
-    assert _wait(lambda: session.controller.params.closing_speed == 0.05), "V_c did not reach the controller"
+    assert wait(lambda: session.controller.params.closing_speed == 0.05), "V_c did not reach the controller"
 
 
 def test_the_grasp_button_changes_the_mode_and_the_banner(live):
@@ -111,7 +104,7 @@ def test_the_grasp_button_changes_the_mode_and_the_banner(live):
     assert page.inner_text("#reflexviz-mode").strip() == "IDLE"
     t0 = time.monotonic()
     page.get_by_role("button", name="Reflexive grasp").click()
-    assert _wait(lambda: session.frame.phase is Phase.CLOSING), "the session did not start closing"
+    assert wait(lambda: session.frame.phase is Phase.CLOSING), "the session did not start closing"
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
     assert time.monotonic() - t0 < 10
     page.get_by_role("button", name="Reset").click()
@@ -122,19 +115,19 @@ def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
     app, session, page = live
     page.mouse.click(300, 650)  # focus the 3D view, not a field
     page.keyboard.press("g")
-    assert _wait(lambda: session.frame.phase is Phase.CLOSING), "the G hotkey did not start a grasp"
+    assert wait(lambda: session.frame.phase is Phase.CLOSING), "the G hotkey did not start a grasp"
     page.get_by_role("button", name="Reset").click()
-    assert _wait(lambda: session.frame.phase is Phase.IDLE)
+    assert wait(lambda: session.frame.phase is Phase.IDLE)
     ctx = pw.chromium.launch_persistent_context(str(tmp_path / "second"), executable_path=CHROMIUM, args=FLAGS,
                                                 headless=True)
     second = ctx.new_page()
     second.goto(app.url)
     second.wait_for_selector("#reflexviz-mode", timeout=60_000)
-    assert _wait(lambda: len(app.server.get_clients()) == 2)
+    assert wait(lambda: len(app.server.get_clients()) == 2)
     ctx.close()  # one viewer leaves
-    assert _wait(lambda: len(app.server.get_clients()) == 1)
+    assert wait(lambda: len(app.server.get_clients()) == 1)
     tick = session.frame.tick
-    assert _wait(lambda: session.frame.tick > tick + 20), "the session stopped when a viewer left"
+    assert wait(lambda: session.frame.tick > tick + 20), "the session stopped when a viewer left"
     page.get_by_role("button", name="Reflexive grasp").click()
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
     page.get_by_role("button", name="Reset").click()

@@ -25,6 +25,8 @@ from reflexviz.control.controller import Phase
 from reflexviz.control.signals import Command
 from reflexviz.log import read_log
 
+from conftest import wait
+
 URL = "udpm://239.255.76.67:7667?ttl=0"
 TYPES = Path(__file__).parents[1] / "reflexviz" / "backends" / "lcm_types"
 _ids = itertools.count()
@@ -33,15 +35,6 @@ _ids = itertools.count()
 def settings() -> BridgeSettings:
     """Channels of their own for each test, so that tests never hear each other."""
     return BridgeSettings(url=URL, channel_prefix=f"T{os.getpid()}_{next(_ids)}_")
-
-
-def wait(predicate, timeout: float = 5.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return False
 
 
 def state_msg(q, utime=None) -> joint_state_t:
