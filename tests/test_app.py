@@ -1,17 +1,20 @@
 """The session and the app's GUI wiring, headless (the browser layer is test_browser.py)."""
 
 import math
+import time
 
 import numpy as np
 import pytest
 
 from reflexviz.app.app import App
 from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
-from reflexviz.app.script import ScenarioError, load_scenario, run_scenario_file
+from reflexviz.app.script import ScenarioError, drag, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
 from reflexviz.runtime.session import Session
 from reflexviz.cli import with_default_verb
 from reflexviz.control.controller import Phase
+
+from conftest import wait
 
 SCENARIOS = __import__("pathlib").Path(__file__).parent / "scenarios"
 
@@ -64,7 +67,7 @@ def test_object_teleports_when_idle_and_is_pulled_by_a_spring_during_a_grasp(ses
     assert np.all(session.backend.data.xfrc_applied == 0)
 
 
-def test_reset_rebuilds_and_pause_holds_the_physics(session):
+def test_reset_rebuilds_the_episode(session):
     session.reach()
     for _ in range(20):
         session.tick()
@@ -72,6 +75,27 @@ def test_reset_rebuilds_and_pause_holds_the_physics(session):
     session.reset()
     session.tick()
     assert session.frame.phase is Phase.IDLE and session.frame.time == pytest.approx(0.005)
+
+
+def test_pause_holds_the_control_loop_and_step_once_runs_one_tick(session):
+    session.set_paused(True)
+    session.start()  # the session's own loop, paused from its first tick
+    session.grasp()
+    time.sleep(0.3)  # sixty control periods
+    assert session.frame.tick == 0 and session.frame.phase is Phase.IDLE  # nothing ran, the request waits
+    session.step_once()
+    assert wait(lambda: session.frame.tick == 1)
+    time.sleep(0.3)
+    one = session.frame
+    assert one.tick == 1 and one.paused and one.phase is Phase.CLOSING  # one tick, which took the request
+    session.step_once()
+    assert wait(lambda: session.frame.tick == 2)
+    time.sleep(0.3)
+    two = session.frame
+    assert two.tick == 2 and two.time == pytest.approx(2 * one.time)
+    session.set_paused(False)
+    assert wait(lambda: session.frame.tick > 20)
+    assert not session.frame.paused
 
 
 def test_the_gui_drives_the_session(app, session):
@@ -114,8 +138,13 @@ def test_the_palm_gizmo_moves_the_arm_through_the_qp(app, session):
     import pinocchio as pin
 
     start = pin.SE3(session.frame.palm)
+    assert session.frame.palm_target is None
     target = pin.SE3(start.rotation, start.translation + np.array([0.0, 0.05, -0.05]))
-    session.move_palm(target)
+    drag(app.palm_gizmo, target.translation, app.palm_gizmo.wxyz)  # as viser runs the gizmo's callbacks
+    session.tick()
+    assert session.frame.palm_target is not None  # the controller took the gizmo's pose
+    np.testing.assert_allclose(session.frame.palm_target.translation, target.translation, atol=1e-6)
+    np.testing.assert_allclose(session.frame.palm_target.rotation, start.rotation, atol=1e-6)
     for _ in range(400):
         session.tick()
     assert np.linalg.norm(session.frame.palm.translation - target.translation) < 0.005
@@ -127,9 +156,13 @@ def test_scenario_file_passes_and_a_failing_one_says_why(tmp_path):
     report = run_scenario_file(SCENARIOS / "cfgd_rotated_box.toml", port=8310)
     assert report.ok, report.text()
     bad = tmp_path / "fail.toml"
-    bad.write_text('name = "wrong"\n[[step]]\npress = "grasp"\n[[step]]\nexpect_mode = "holding"\n')
+    bad.write_text('name = "wrong"\n[[step]]\npause = true\n[[step]]\npress = "grasp"\n'
+                   '[[step]]\nwait_s = 0.1\n[[step]]\nexpect_mode = "holding"\n')
     report = run_scenario_file(bad, port=8320)
-    assert not report.ok and "FAIL  step 2: mode is holding (mode closing)" in report.text()
+    text = report.text()
+    assert not report.ok and "FAIL  step 4: mode is holding (mode closing)" in text, text
+    assert "ok    step 1: pause True" in text and "ok    step 2: pressed grasp, mode closing" in text
+    assert "        step 3: waited 0.1 s" in text and "FAILED (1 of 3)" in text
 
 
 def test_malformed_scenarios_name_file_and_step(tmp_path):

@@ -10,13 +10,15 @@ A scenario is a TOML file::
     set = "stable_threshold_deg"          # a parameter field, by name
     value = 8.0
     [[step]]
-    object_pose = [0.5, 0.0, 0.05]        # drag the object (teleport when idle)
-    yaw_deg = 20
+    object_pose = [0.5, 0.0, 0.05]        # drag the object's gizmo there and hold it
+    yaw_deg = 20                          # (teleport when idle; during a grasp a spring pulls)
     [[step]]
     press = "reach"                       # reach, grasp, lift, release, reset, step
     [[step]]
     wait_until = "holding"                # a mode; or wait_s = 1.5 (simulated time)
     timeout_s = 15
+    [[step]]
+    pause = true                          # the Pause box (the runner's ticks still run)
     [[step]]
     expect_mode = "holding"
     [[step]]
@@ -29,6 +31,8 @@ A scenario is a TOML file::
 
 Each step changes the GUI exactly as a user would (the same handles and callbacks),
 then the session is ticked in simulated time, so a scenario is fast and deterministic.
+Each step's line in the report checks what it did (a press, the mode it leads to; a drag,
+where the object went); a wait only reports.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import viser
 
 from reflexviz.app.app import App
 from reflexviz.runtime.session import Session
@@ -46,6 +51,8 @@ from reflexviz.control.controller import Phase
 
 RENDER_EVERY = 7  # ticks per rendered frame (about 30 Hz of simulated time)
 BUTTONS = ("reach", "grasp", "lift", "release", "reset", "step")
+LEADS_TO = {"reach": Phase.REACHING, "grasp": Phase.CLOSING, "lift": Phase.LIFTING, "release": Phase.RELEASING,
+            "reset": Phase.IDLE}  # the mode each button starts ("step" runs one tick)
 PHASES = {p.value for p in Phase}
 KEYS = {"method", "set", "value", "object_pose", "yaw_deg", "press", "wait_until", "wait_s", "timeout_s",
         "expect_mode", "expect_angle_below_deg", "expect_lifted_m", "expect_refused", "pause"}
@@ -58,14 +65,18 @@ class ScenarioError(ValueError):
 @dataclass
 class Report:
     name: str
-    results: list[tuple[bool, str]] = field(default_factory=list)
+    results: list[tuple[bool | None, str]] = field(default_factory=list)
+    """(passed, text) per line; None for an action that checks nothing (a wait)."""
 
     def check(self, ok: bool, text: str) -> None:
         self.results.append((bool(ok), text))
 
+    def did(self, text: str) -> None:
+        self.results.append((None, text))
+
     @property
     def failed(self) -> list[str]:
-        return [t for ok, t in self.results if not ok]
+        return [t for ok, t in self.results if ok is False]
 
     @property
     def ok(self) -> bool:
@@ -73,9 +84,23 @@ class Report:
 
     def text(self) -> str:
         lines = [f"scenario: {self.name}"]
-        lines += [f"  {'ok  ' if ok else 'FAIL'}  {t}" for ok, t in self.results]
-        lines.append("passed" if self.ok else f"FAILED ({len(self.failed)} of {len(self.results)})")
+        lines += [f"  {'    ' if ok is None else 'ok  ' if ok else 'FAIL'}  {t}" for ok, t in self.results]
+        checks = sum(ok is not None for ok, _ in self.results)
+        lines.append("passed" if self.ok else f"FAILED ({len(self.failed)} of {checks})")
         return "\n".join(lines)
+
+
+def drag(gizmo: viser.TransformControlsHandle, position: np.ndarray, wxyz: np.ndarray | None = None,
+         phases: tuple[str, ...] = ("start", "update", "end")) -> None:
+    """Drag ``gizmo`` to a pose as a user does in the page: viser sets the handle's pose, then
+    runs the callbacks registered with ``on_update`` once per drag phase."""
+    if wxyz is not None:
+        gizmo.wxyz = tuple(map(float, wxyz))
+    gizmo.position = tuple(map(float, position))
+    for phase in phases:
+        event = viser.TransformControlsEvent(client=None, client_id=None, target=gizmo, phase=phase)
+        for callback in list(gizmo._impl_aux.update_cb):  # where on_update keeps them
+            callback(event)
 
 
 def load_scenario(path: Path) -> dict:
@@ -161,26 +186,49 @@ class ScenarioRunner:
                     f"{where}: {name} = {step['value']} refused" + ("" if ok else f" (session has {after}, field {handle.value})"))
             if "object_pose" in step:
                 a.object_yaw.value = float(step.get("yaw_deg", a.object_yaw.value))
-                a.session.set_object(np.asarray(step["object_pose"], dtype=float), math.radians(float(a.object_yaw.value)))
+                target = np.asarray(step["object_pose"], dtype=float)
+                drag(a.object_gizmo, target, phases=("start", "update"))  # held: a spring keeps pulling
                 self._tick()
-                if a.session.frame.phase in (Phase.IDLE, Phase.REACHING):
-                    self.start_z = float(self.session.frame.object_position[2])
-                report.check(True, f"{where}: object to {step['object_pose']}")
+                f = self.session.frame
+                if f.phase in (Phase.IDLE, Phase.REACHING):  # teleported
+                    self.start_z = float(f.object_position[2])
+                    w, _, _, z = f.body_xquat[f.model.body("object").id]
+                    yaw = math.degrees(2 * math.atan2(z, w))
+                    ok = np.allclose(f.object_position[:2], target[:2], atol=1e-3) and abs(yaw - a.object_yaw.value) < 0.5
+                    report.check(ok, f"{where}: object moved to {step['object_pose']}, yaw {a.object_yaw.value:g}°"
+                                 + ("" if ok else f" (object at {np.round(f.object_position, 3).tolist()}, "
+                                                  f"yaw {yaw:.1f}°; {a.message.content or f.message})"))
+                else:
+                    ok = "Refused" not in a.message.content and not f.message
+                    report.check(ok, f"{where}: object pulled toward {step['object_pose']}"
+                                 + ("" if ok else f" ({a.message.content or f.message})"))
             if "pause" in step:
                 a.pause.value = bool(step["pause"])
-                report.check(True, f"{where}: pause {bool(step['pause'])}")
+                self._tick()
+                ok = self.session.frame.paused == bool(step["pause"])
+                report.check(ok, f"{where}: pause {bool(step['pause'])}"
+                             + ("" if ok else f" (the session has paused={self.session.frame.paused})"))
             if "press" in step:
+                press = step["press"]
                 button = {"reach": a.btn_reach, "grasp": a.btn_grasp, "lift": a.btn_lift, "release": a.btn_release,
-                          "reset": a.btn_reset, "step": a.btn_step}[step["press"]]
+                          "reset": a.btn_reset, "step": a.btn_step}[press]
+                before = self.session.frame
                 button.value = True  # what a click does: the button's callbacks run
                 self._tick()
-                if step["press"] == "reset":
-                    self.start_z = float(self.session.frame.object_position[2])
+                f = self.session.frame
+                if press == "reset":
+                    self.start_z = float(f.object_position[2])
                     self.angle_at_lift = math.nan
-                report.check(True, f"{where}: pressed {step['press']}")
+                if press == "step":
+                    report.did(f"{where}: pressed step (one tick)")
+                else:
+                    refused = a.message.content if "Refused" in a.message.content else f.message
+                    ok = f.phase is LEADS_TO[press] and not refused and (press != "reset" or f.time < before.time)
+                    report.check(ok, f"{where}: pressed {press}, mode {LEADS_TO[press].value}"
+                                 + ("" if ok else f" (mode {f.phase.value}, t = {f.time:.3f} s{'; ' + refused if refused else ''})"))
             if "wait_s" in step:
                 self._tick_for(float(step["wait_s"]))
-                report.check(True, f"{where}: waited {step['wait_s']} s")
+                report.did(f"{where}: waited {step['wait_s']} s")
             if "wait_until" in step:
                 target = Phase(step["wait_until"])
                 timeout = float(step.get("timeout_s", 20.0))
