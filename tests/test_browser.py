@@ -25,6 +25,7 @@ if not os.path.exists(CHROMIUM):
     pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)", allow_module_level=True)
 
 playwright = pytest.importorskip("playwright.sync_api")
+pytestmark = pytest.mark.slow  # a browser per module, seconds per page
 
 
 def _image(png: bytes) -> np.ndarray:

@@ -205,6 +205,7 @@ def hardware_session(tmp_path):
         server.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_cfgd_grasp_across_processes(hardware_session):
     session, server = hardware_session
     with pytest.raises(ValueError, match="object's position is unknown"):
@@ -237,6 +238,7 @@ def test_killing_the_sim_server_mid_grasp_faults_and_stops_motion(hardware_sessi
         session.arm()
 
 
+@pytest.mark.slow
 def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(hardware_session, robot):
     session, server = hardware_session
     s = session.bridge

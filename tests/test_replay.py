@@ -87,6 +87,7 @@ def test_study_logs_open_like_episode_logs(tmp_path):
     assert verify_replay(Path(r["log"]))[0]
 
 
+@pytest.mark.slow
 def test_compare_runs_three_methods_from_one_initial_state(tmp_path):
     result = compare(EpisodeConfig(object="cylinder:0.03x0.12", offset=(0.015, 0.0, 0.0), seed=3), tmp_path)
     assert set(result["results"]) == {"vanilla", "pgd", "cfgd"}
