@@ -187,7 +187,12 @@ def test_overlay_geometry():
     np.testing.assert_allclose(np.linalg.norm(pts, axis=1), 0.02)
     circle = cap_circle(c, np.array([0, 0, 1.0]), 0.01, math.radians(45))
     np.testing.assert_allclose(circle[:, 2], 0.01 * math.cos(math.radians(45)))
-    assert dashed_segments(c, np.ones(3)).shape == (12, 2, 3)
+    dashes = dashed_segments(c, np.ones(3))  # from 0 to (1, 1, 1): a point's position along it is its x
+    assert dashes.shape == (12, 2, 3)
+    np.testing.assert_allclose(dashes, dashes[..., :1] * np.ones(3), atol=1e-12)  # on the segment
+    t = dashes[..., 0].ravel()
+    assert t[0] == 0.0 and t[-1] == pytest.approx(1.0) and np.all(np.diff(t) > 0)  # end to end, in order
+    np.testing.assert_allclose(np.diff(t), 1.0 / 23)  # 12 dashes and 11 gaps of one length
     assert angle_colour(0.05, 0.2)[1] > angle_colour(0.5, 0.2)[1]  # greener below the threshold
 
 

@@ -42,7 +42,7 @@ def test_table1_json_cli(capsys, tmp_path):
     assert main(["table1", "--trials", "5", "--seed", "3", "--json", "--out", str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["trials"] == 5 and out["seed"] == 3
-    for method in ("pgd", "cfgd"):
-        assert set(out["convergence"][method]) == {"ellipsoid", "superquadric", "torus"}
-        assert all(0.0 <= r <= 1.0 for r in out["convergence"][method].values())
+    rates = out["convergence"]
+    assert set(rates["pgd"]) == set(rates["cfgd"]) == {"ellipsoid", "superquadric", "torus"}
+    assert all(rates["cfgd"][s] > rates["pgd"][s] for s in rates["cfgd"]), rates  # the measured table, not zeros
     assert (tmp_path / "paths.png").stat().st_size > 10_000
