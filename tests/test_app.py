@@ -2,6 +2,7 @@
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,9 @@ from reflexviz.app.app import App
 from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
 from reflexviz.app.script import ScenarioError, drag, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
+from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
+from reflexviz.backends.objects import parse_object
+from reflexviz.robot import RobotModel, load_scene
 from reflexviz.runtime.session import Session
 from reflexviz.cli import with_default_verb
 from reflexviz.control.controller import Phase
@@ -204,22 +208,34 @@ def test_cli_defaults_to_the_app_and_warns_for_open_hosts():
     assert "anyone who can reach this machine" in host_warning("0.0.0.0")
 
 
-def test_a_nan_reading_is_a_safe_stop_not_a_crash(session):
-    from dataclasses import replace
+class _GlitchingSensor(MujocoSim):
+    """The simulation behind the backend interface, with a corrupted reading on demand."""
 
+    glitch = False
+
+    def observe(self):
+        obs = super().observe()
+        return replace(obs, q=np.full(obs.q.shape, np.nan)) if self.glitch else obs
+
+
+def test_a_nan_reading_is_a_safe_stop_not_a_crash():
+    robot = RobotModel(load_scene(None))
+    obj = parse_object("box:0.05x0.07x0.10")
+    backend = _GlitchingSensor(robot.spec, robot, obj, start_pose=default_pose(obj))
+    session = Session(backend, robot, record_dir=None)  # the backend is injected: no monkeypatching
     session.reach()
     for _ in range(5):
         session.tick()
-    real = session.backend.observe
-    session.backend.observe = lambda: replace(real(), q=np.full(session.robot.nv, np.nan))
+    backend.glitch = True
     frame = session.tick()
     assert "bad observation" in frame.message
-    session.backend.observe = real
+    backend.glitch = False
     frame = session.tick()
     assert frame.phase is Phase.FAULT and "bad observation" in frame.info.reason
-    assert np.all(session.backend.qdot_des == 0)  # the command in force is zero velocity
+    assert np.all(backend.qdot_des == 0)  # the command in force is zero velocity
     session.reset()
     assert session.tick().phase is Phase.IDLE  # and the session carries on
+    session.close()
 
 
 def test_every_geom_type_becomes_a_mesh(tmp_path):

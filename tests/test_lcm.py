@@ -241,13 +241,13 @@ def test_killing_the_sim_server_mid_grasp_faults_and_stops_motion(hardware_sessi
 @pytest.mark.slow
 def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(hardware_session, robot):
     session, server = hardware_session
-    s = session.bridge
+    s = session.backend.settings
     lc = lcm.LCM(URL)
     commands = []
     lc.subscribe(s.channel(COMMAND), lambda _c, data: commands.append(joint_command_t.decode(data)))
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
-    assert wait(lambda: session._log is not None)
+    assert wait(lambda: len(session.logs) == 1)
     first_tick = session.frame.tick
     start = time.monotonic()
     rng = np.random.default_rng(0)
