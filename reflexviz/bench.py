@@ -21,8 +21,8 @@ def _grasp_trajectory() -> tuple[list, object]:
     import tempfile
     from pathlib import Path
 
-    from reflexviz.control.signals import Observation, TactileReading
-    from reflexviz.log import read_log
+    from reflexviz.control.signals import Observation
+    from reflexviz.log import read_log, readings
     from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
     sim = Simulation.for_scene(None)
@@ -30,11 +30,7 @@ def _grasp_trajectory() -> tuple[list, object]:
         path = Path(tmp) / "bench.jsonl"
         run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20, log=path), sim)
         header, ticks, _ = read_log(path)
-    nan = lambda v: np.nan if v is None else v  # noqa: E731
-    obs = []
-    for t in ticks:
-        tactile = tuple(TactileReading(nan(r[0]), nan(r[1]), np.array([nan(v) for v in r[2:5]]), nan(r[5])) for r in t["tactile"])
-        obs.append(Observation(t["t"], np.array(t["q"]), np.zeros(len(t["q"])), tactile))
+    obs = [Observation(t["t"], np.array(t["q"]), np.zeros(len(t["q"])), readings(t)) for t in ticks]
     return obs, (sim, header)
 
 

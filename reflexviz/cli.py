@@ -255,8 +255,9 @@ class Replay:
     """Re-run a simulated episode log from its header and compare every joint position bit for bit."""
 
     def run(self) -> int:
-        from reflexviz.app.replay import Recording, verify_replay
         from reflexviz.log import LogError
+        from reflexviz.recording import Recording
+        from reflexviz.studies.replay_check import verify_replay
 
         try:
             if self.verify:
@@ -285,8 +286,8 @@ class Export:
 
     def run(self) -> int:
         from reflexviz.app.export import export_replay
-        from reflexviz.app.replay import Recording
         from reflexviz.log import LogError
+        from reflexviz.recording import Recording
 
         try:
             path = export_replay(Recording.load(self.file), self.out, tuple(Recording.load(g) for g in self.ghost))

@@ -1,18 +1,88 @@
-"""Episode logs: one JSON header line, then one JSON line per control tick.
+"""Episode logs (format ``reflexviz-episode/2``): one JSON header line, then one JSON line per
+control tick, and events between them.
 
-Line-delimited so that a log cut off by a crash is readable up to its last complete
-tick; floats are written with repr, so a replay sees bit-identical values.
+Line-delimited so that a log cut off by a crash is readable up to its last complete tick;
+floats are written with repr, so a replay sees bit-identical values (NaN is written as null).
+
+- Header (:func:`header`, the same shape for every writer): ``source`` (who wrote it),
+  ``backend`` (sim or lcm), ``scene``, ``config`` (the episode as asked: object spec, method,
+  reach offset, object yaw, seed), ``object`` (the parsed object), ``params``, ``sensor``,
+  ``object_start``, ``q_start``, and ``request`` (what opened the episode: reach or grasp,
+  null when the writer does not know).
+- Tick (:func:`tick_record`): time, joint positions, the commanded velocities, the mode,
+  the tactile readings as named records, what the controller saw and decided, the QP status,
+  the object's pose (for replay: the controller never sees it), and ``truth``, the simulator's
+  contacts ``{"contacts": (m,3), "normals": (m,3), "angles": (m,)}`` or null.
+- Event: a ``result`` at an episode's end, and ``params``, ``sensor`` or ``closed`` with their time.
+
+:func:`read_log` also opens ``reflexviz-episode/1`` logs, turned into this shape as they are read.
 """
 
 from __future__ import annotations
 
 import json
+from dataclasses import asdict
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-FORMAT = "reflexviz-episode/1"
+from reflexviz._data import scenes_dir
+from reflexviz.control.signals import TactileReading
+
+if TYPE_CHECKING:  # a reader of logs needs none of these
+    from reflexviz.backends.objects import ObjectSpec
+    from reflexviz.config import ControllerParams, SensorParams
+    from reflexviz.control.controller import StepInfo
+    from reflexviz.control.signals import Command, Observation
+
+FORMAT = "reflexviz-episode/2"
+FORMAT_V1 = "reflexviz-episode/1"
+Source = Literal["episode", "app"]
+Request = Literal["reach", "grasp"]
+_HEADER_KEYS = ("source", "backend", "scene", "config", "object", "params", "sensor", "object_start", "q_start", "request")
+_CONFIG_KEYS = ("object", "method", "offset", "yaw_deg", "seed")
+
+
+class LogError(ValueError):
+    pass
+
+
+def header(*, source: Source, backend: Literal["sim", "lcm"], scene: Path, object_spec: str, obj: ObjectSpec,
+           method: str, seed: int, yaw_deg: float, offset: tuple[float, float, float] | None,
+           params: ControllerParams, sensor: SensorParams, object_start: np.ndarray, q_start: np.ndarray,
+           request: Request | None) -> dict:
+    """The header every writer puts first: what is needed to rebuild the scene and, for a
+    simulated log, to run the episode again from the same state."""
+    return {"format": FORMAT, "source": source, "backend": backend, "scene": str(scene),
+            "config": {"object": object_spec, "method": method, "offset": offset, "yaw_deg": yaw_deg, "seed": seed},
+            "object": asdict(obj), "params": asdict(params), "sensor": asdict(sensor),
+            "object_start": object_start, "q_start": q_start, "request": request}
+
+
+def tactile_record(r: TactileReading) -> dict:
+    return {"stamp": r.stamp, "probability": r.probability, "point_tip": r.point_tip, "force": r.force}
+
+
+def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray,
+                object_quat: np.ndarray) -> dict:
+    """One tick: what the controller saw, decided and commanded, and where the object was."""
+    return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
+            "tactile": [tactile_record(r) for r in obs.tactile],
+            "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
+            "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
+            "object": object_position, "object_quat": object_quat, "truth": None}
+
+
+def _float(v: float | None) -> float:
+    return np.nan if v is None else float(v)
+
+
+def readings(tick: dict) -> tuple[TactileReading, ...]:
+    """A tick record's tactile readings as the controller received them."""
+    return tuple(TactileReading(_float(r["stamp"]), _float(r["probability"]),
+                                np.array([_float(v) for v in r["point_tip"]]), _float(r["force"]))
+                 for r in tick["tactile"])
 
 
 def _plain(x: Any) -> Any:
@@ -37,11 +107,11 @@ def _plain(x: Any) -> Any:
 class EpisodeLog:
     """Writes a log as the episode runs (flushed every line)."""
 
-    def __init__(self, path: Path, header: dict):
+    def __init__(self, path: Path, head: dict):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: IO[str] = self.path.open("w")
-        self._write({"format": FORMAT, **header})
+        self._write(head)
         self.ticks = 0
 
     def _write(self, record: dict) -> None:
@@ -60,12 +130,37 @@ class EpisodeLog:
             self._f.close()
 
 
-class LogError(ValueError):
-    pass
+def _v1_header(h: dict) -> dict:
+    """A ``/1`` header in the ``/2`` shape. The episode wrote its whole EpisodeConfig as "config"
+    (controller and sensor inside, no q_start: the scene's home); the app wrote its own keys."""
+    c = h["config"]
+    app = c.get("source") == "app"
+    return {"format": FORMAT, "source": "app" if app else "episode", "backend": h.get("backend", "sim"),
+            "scene": h["scene"],
+            "config": {"object": c["object"], "method": c["method"], "offset": None if app else c["offset"],
+                       "yaw_deg": c["yaw_deg"], "seed": c["seed"]},
+            "object": h["object"], "params": h["params"], "sensor": h["sensor"] if app else c["sensor"],
+            "object_start": h["object_start"], "q_start": h.get("q_start"), "request": None if app else "reach"}
+
+
+def _v1_tick(t: dict) -> dict:
+    """A ``/1`` tick: tactile was positional, [stamp, probability, x, y, z, force]."""
+    tactile = [{"stamp": r[0], "probability": r[1], "point_tip": r[2:5], "force": r[5]} for r in t["tactile"]]
+    return {**t, "tactile": tactile, "truth": None}
+
+
+def _moved_scene(scene: str) -> str:
+    """A built-in scene named by where it was installed on the machine that wrote the log
+    (another checkout or environment) is this installation's copy of it."""
+    path = Path(scene)
+    if not path.exists() and (scenes_dir() / path.name).is_file():
+        return str(scenes_dir() / path.name)
+    return scene
 
 
 def read_log(path: Path) -> tuple[dict, list[dict], list[dict]]:
-    """Header, ticks and events; a truncated last line is dropped, anything else malformed is an error."""
+    """Header, ticks and events in the ``/2`` shape (a ``/1`` log is converted). A truncated last
+    line is dropped; anything else malformed, or a log without a single tick, is a LogError."""
     path = Path(path)
     try:
         lines = path.read_text().splitlines()
@@ -81,10 +176,22 @@ def read_log(path: Path) -> tuple[dict, list[dict], list[dict]]:
             if k == len(lines) - 1:
                 break  # the tick being written when the writer stopped
             raise LogError(f"{path}: line {k + 1} is not valid JSON: {e}") from e
-    header = records[0] if records else {}
-    if not isinstance(header, dict) or header.get("format") != FORMAT:
-        raise LogError(f"{path}: not a reflexviz episode log (first line must have format {FORMAT!r})")
-    ticks = [r for r in records[1:] if r.get("type") == "tick"]
-    events = [r for r in records[1:] if r.get("type") == "event"]
-    return header, ticks, events
-
+    head = records[0] if records else {}
+    version = head.get("format") if isinstance(head, dict) else None
+    if version not in (FORMAT, FORMAT_V1):
+        raise LogError(f"{path}: not a reflexviz episode log (first line must have format {FORMAT!r} or {FORMAT_V1!r})")
+    ticks = [r for r in records[1:] if isinstance(r, dict) and r.get("type") == "tick"]
+    events = [r for r in records[1:] if isinstance(r, dict) and r.get("type") == "event"]
+    if not ticks:
+        raise LogError(f"{path}: a header but no complete control tick (the episode ended before its first tick): nothing to replay")
+    if version == FORMAT_V1:
+        try:
+            head, ticks = _v1_header(head), [_v1_tick(t) for t in ticks]
+        except (KeyError, TypeError, IndexError) as e:
+            raise LogError(f"{path}: a {FORMAT_V1} record is malformed ({type(e).__name__}: {e})") from None
+    config = head.get("config") if isinstance(head.get("config"), dict) else {}
+    missing = [k for k in _HEADER_KEYS if k not in head] + [f"config.{k}" for k in _CONFIG_KEYS if k not in config]
+    if missing:
+        raise LogError(f"{path}: the header has no {', '.join(missing)}")
+    head["scene"] = _moved_scene(str(head["scene"]))
+    return head, ticks, events

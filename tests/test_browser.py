@@ -142,7 +142,7 @@ def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
 
 def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):
     from reflexviz.app.export import export_replay
-    from reflexviz.app.replay import Recording
+    from reflexviz.recording import Recording
     from reflexviz.studies.episode import EpisodeConfig, run_episode
 
     log = tmp_path / "e.jsonl"

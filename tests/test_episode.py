@@ -17,8 +17,15 @@ def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     assert r["outcome"] == "lifted" and r["stable"] and r["lifted"] and r["held"]
     assert r["mean_angle_at_lift_deg"] < 10.0
     header, ticks, events = read_log(tmp_path / "e.jsonl")
-    assert header["config"]["method"] == "cfgd" and len(ticks) == r["steps"]
-    assert events[-1]["result"]["outcome"] == "lifted"
+    assert header["format"] == "reflexviz-episode/2" and header["source"] == "episode" and header["request"] == "reach"
+    assert header["config"] == {"object": "box:0.05x0.07x0.10", "method": "cfgd", "offset": [0.0, 0.0, 0.0],
+                                "yaw_deg": 20, "seed": 0}
+    assert header["q_start"] == list(sim.robot.spec.home) and header["params"]["method"] == "cfgd"
+    assert len(ticks) == r["steps"] and events[-1]["result"]["outcome"] == "lifted"
+    touching = next(t for t in ticks if t["phase"] == "lifting")["tactile"]
+    assert [set(reading) for reading in touching] == [{"stamp", "probability", "point_tip", "force"}] * 2
+    assert all(reading["probability"] > 0.5 and len(reading["point_tip"]) == 3 for reading in touching)
+    assert all(t["truth"] is None for t in ticks)
 
 
 def test_vanilla_lifts_the_rotated_box_with_a_larger_angle(sim):

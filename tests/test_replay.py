@@ -10,11 +10,16 @@ import pytest
 
 from reflexviz.app.app import App
 from reflexviz.app.compare import compare
-from reflexviz.app.replay import Recording, ReplayScene, verify_replay
+from reflexviz.app.export import export_replay
+from reflexviz.app.replay import ReplayScene
 from reflexviz.app.session import Session
 from reflexviz.control.controller import Phase
-from reflexviz.log import LogError
+from reflexviz.log import LogError, read_log
+from reflexviz.recording import Recording
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+from reflexviz.studies.replay_check import verify_replay
+
+DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="module")
@@ -70,11 +75,19 @@ def test_bad_logs_are_rejected_with_the_file_and_the_reason(episode_log, tmp_pat
     with pytest.raises(LogError, match=r"garbage.jsonl: line 1 is not valid JSON"):
         Recording.load(garbage)
     empty = tmp_path / "header-only.jsonl"
-    empty.write_text(lines[0] + "\n")
-    with pytest.raises(LogError, match="no complete control tick"):
-        Recording.load(empty)
+    empty.write_text(lines[0] + "\n" + json.dumps({"type": "event", "t": 0.0, "closed": True}) + "\n")
+    with pytest.raises(LogError, match=r"header-only.jsonl: a header but no complete control tick"):
+        read_log(empty)
+    headless = tmp_path / "no-seed.jsonl"
+    head = json.loads(lines[0])
+    del head["config"]["seed"], head["q_start"]
+    headless.write_text("\n".join([json.dumps(head), *lines[1:]]) + "\n")
+    with pytest.raises(LogError, match=r"no-seed.jsonl: the header has no q_start, config.seed"):
+        Recording.load(headless)
     run = subprocess.run([sys.executable, "-m", "reflexviz.cli", "replay", str(broken)], capture_output=True, text=True)
     assert run.returncode == 2 and "broken.jsonl: a tick record is malformed" in run.stderr
+    run = subprocess.run([sys.executable, "-m", "reflexviz.cli", "replay", "--verify", str(empty)], capture_output=True, text=True)
+    assert run.returncode == 2 and "header-only.jsonl: a header but no complete control tick" in run.stderr
 
 
 def test_study_logs_open_like_episode_logs(tmp_path):
@@ -154,3 +167,90 @@ def test_live_compare_shows_the_other_methods_as_ghosts(tmp_path):
     finally:
         app.close()
         session.close()
+
+
+def test_v1_logs_open_with_named_readings_replay_and_export(tmp_path):
+    """Logs written before format /2 (an episode's and the app's, committed in tests/data) still open."""
+    for name in ("episode-v1.jsonl", "app-v1.jsonl"):
+        raw = [json.loads(line) for line in (DATA / name).read_text().splitlines()]
+        assert raw[0]["format"] == "reflexviz-episode/1"
+        header, ticks, _ = read_log(DATA / name)
+        assert header["format"] == "reflexviz-episode/2" and header["backend"] == "sim"
+        old = [r for r in raw if r.get("type") == "tick"]
+        for new_tick, old_tick in zip(ticks, old):
+            for reading, (stamp, p, x, y, z, force) in zip(new_tick["tactile"], old_tick["tactile"]):
+                assert reading == {"stamp": stamp, "probability": p, "point_tip": [x, y, z], "force": force}
+        rec = Recording.load(DATA / name)
+        assert len(rec.t) == 50 and rec.method == "cfgd"
+        scene = ReplayScene(rec)
+        f = scene.frame(len(rec.t) - 1)
+        assert np.array_equal(f.q, np.array(old[-1]["q"]))
+        assert export_replay(rec, tmp_path / name).stat().st_size > 10_000
+    app = Recording.load(DATA / "app-v1.jsonl")
+    assert app.header["source"] == "app" and app.header["request"] is None and len(app.header["q_start"]) == 15
+    assert np.all(app.probability[-1] > 0.5) and np.all(app.force[-1] > 1.0)  # the fixture ends in contact
+    episode = Recording.load(DATA / "episode-v1.jsonl")
+    assert episode.header["source"] == "episode" and episode.header["request"] == "reach"
+    assert episode.header["q_start"] is None and episode.header["sensor"]["rate_hz"] == 200.0
+
+
+def test_a_v1_episode_log_re_runs_bit_for_bit():
+    same, report = verify_replay(DATA / "episode-v1.jsonl")
+    assert same and report.startswith("50 ticks re-run (the log ends before a result)"), report
+
+
+def test_a_log_from_another_checkout_finds_its_built_in_scene(tmp_path):
+    lines = (DATA / "episode-v1.jsonl").read_text().splitlines()
+    head = json.loads(lines[0])
+    head["scene"] = "/elsewhere/reflexviz/scenes/table.toml"
+    moved = tmp_path / "moved.jsonl"
+    moved.write_text("\n".join([json.dumps(head), *lines[1:]]) + "\n")
+    rec = Recording.load(moved)
+    assert Path(rec.header["scene"]).is_file() and Path(rec.header["scene"]).name == "table.toml"
+    head["scene"] = "/elsewhere/my_scene.toml"
+    moved.write_text("\n".join([json.dumps(head), *lines[1:]]) + "\n")
+    with pytest.raises(LogError, match="moved.jsonl: the log's scene cannot be loaded"):
+        ReplayScene(Recording.load(moved))
+
+
+@pytest.mark.parametrize("start", ["grasp", "reach"])
+def test_an_app_log_re_runs_bit_for_bit_as_a_simulated_episode(tmp_path, start):
+    session = Session(record_dir=tmp_path)
+    try:
+        session.grasp() if start == "grasp" else session.reach()
+        for _ in range(300):
+            session.tick()
+    finally:
+        session.close()
+    log = session.logs[-1]
+    header, ticks, _ = read_log(log)
+    assert header["source"] == "app" and header["backend"] == "sim" and len(ticks) == 300
+    assert ticks[0]["phase"] == ("closing" if start == "grasp" else "reaching")
+    same, report = verify_replay(log)
+    assert same and report.startswith("300 ticks re-run"), report
+    # Its header has the episode's shape, field for field.
+    episode = tmp_path / "episode.jsonl"
+    run_episode(EpisodeConfig(log=episode), Simulation.for_scene(None))
+    assert set(read_log(episode)[0]) == set(header) and set(read_log(episode)[0]["config"]) == set(header["config"])
+    # A robot's log has no simulation behind it to re-run.
+    lines = log.read_text().splitlines()
+    head = json.loads(lines[0])
+    head["backend"] = "lcm"
+    robot = tmp_path / "robot.jsonl"
+    robot.write_text("\n".join([json.dumps(head), *lines[1:]]) + "\n")
+    with pytest.raises(LogError, match="robot.jsonl: recorded on a robot"):
+        verify_replay(robot)
+
+
+def test_an_app_log_that_starts_into_its_session_says_why_it_does_not_re_run(tmp_path):
+    session = Session(record_dir=tmp_path)
+    try:
+        for _ in range(20):  # the session runs before the grasp: its state is no longer the header's start
+            session.tick()
+        session.grasp()
+        for _ in range(50):
+            session.tick()
+    finally:
+        session.close()
+    same, report = verify_replay(session.logs[-1])
+    assert not same and "the log starts 0.100 s into its session" in report, report

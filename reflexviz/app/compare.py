@@ -7,7 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from reflexviz.app.export import angle_curves_png, export_replay
-from reflexviz.app.replay import Recording
+from reflexviz.recording import Recording
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
 METHODS = ("vanilla", "pgd", "cfgd")

@@ -13,8 +13,9 @@ import viser
 
 from reflexviz._data import static_dir
 from reflexviz.app.overlays import Overlays
-from reflexviz.app.replay import Recording, ReplayScene
+from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
+from reflexviz.recording import Recording
 
 GHOST_COLOURS = {"vanilla": (140, 140, 140), "pgd": (224, 138, 44), "cfgd": (43, 123, 186)}
 GHOST_SPACING = 0.75  # m along y between the main scene and each ghost scene
@@ -47,7 +48,7 @@ def summary(rec: Recording) -> str:
     mean = rec.mean_angle_deg()
     lift = next((i for i, p in enumerate(rec.phase) if p == "lifting"), None)
     at_lift = f"{mean[lift]:.1f}°" if lift is not None and math.isfinite(mean[lift]) else "–"
-    return (f"{rec.method} · {rec.header.get('config', {}).get('object', '')} · {rec.duration:.1f} s · "
+    return (f"{rec.method} · {rec.header['config']['object']} · {rec.duration:.1f} s · "
             f"½(φ₁+φ₂) at lift {at_lift} · last mode {rec.phase[-1]}")
 
 
@@ -72,8 +73,8 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
         if ghosts:
             server.initial_camera.position = (2.3, -0.3, 1.1)
             server.initial_camera.look_at = (0.45, 0.0, 0.1)
-        params = main.header.get("params", {})
-        threshold, delta = float(params.get("stable_threshold_deg", 10.0)), float(params.get("delta_deg", 45.0))
+        params = main.header["params"]
+        threshold, delta = float(params["stable_threshold_deg"]), float(params["delta_deg"])
         serializer = server.get_scene_serializer()
         duration = max([main.duration, *(g.duration for g in ghosts)])
         for k in range(int(duration * fps) + 1):

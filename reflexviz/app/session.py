@@ -29,9 +29,8 @@ from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import Phase, ReflexController, StepInfo
 from reflexviz.control.signals import Command, Observation
-from reflexviz.log import EpisodeLog
+from reflexviz.log import EpisodeLog, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
-from reflexviz.studies.episode import tick_record
 
 HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
 SPRING_STIFFNESS = 60.0  # N/m of the object drag spring, as in MuJoCo's simulate viewer
@@ -151,12 +150,11 @@ class Session:
         self._episode += 1
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         path = Path(self.record_dir) / f"episode-{stamp}-{self._episode:03d}.jsonl"
-        self._log = EpisodeLog(path, {
-            "config": {"object": self.object_spec, "method": self.params.method, "seed": self.seed,
-                       "yaw_deg": math.degrees(self.object_pose.yaw), "source": "app"},
-            "object": asdict(self.object), "params": asdict(self.params), "sensor": asdict(self.sensor),
-            "scene": str(self.robot.spec.path), "object_start": self.object_pose.position,
-            "q_start": self.frame.q, "backend": "lcm" if self.hardware else "sim"})
+        self._log = EpisodeLog(path, header(
+            source="app", backend="lcm" if self.hardware else "sim", scene=self.robot.spec.path,
+            object_spec=self.object_spec, obj=self.object, method=self.params.method, seed=self.seed,
+            yaw_deg=math.degrees(self.object_pose.yaw), offset=None, params=self.params, sensor=self.sensor,
+            object_start=self.object_pose.position, q_start=self.frame.q, request=None))
         self.logs.append(path)
 
     # Requests (any thread): applied at the next tick --------------------------------------

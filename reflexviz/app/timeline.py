@@ -14,10 +14,11 @@ import numpy as np
 import viser
 
 from reflexviz.app.export import add_ghost
-from reflexviz.app.replay import Recording, ReplayScene
+from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.session import Frame, Session
 from reflexviz.config import ControllerParams, validated
+from reflexviz.recording import Recording
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 NONE = "(live)"

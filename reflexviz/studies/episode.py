@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -12,9 +12,8 @@ import numpy as np
 from reflexviz.backends.mujoco_sim import OBJECT_XY, MujocoSim, ObjectPose
 from reflexviz.backends.objects import parse_object
 from reflexviz.config import ControllerParams, Method, SensorParams, validated
-from reflexviz.control.controller import Phase, ReflexController, StepInfo
-from reflexviz.control.signals import Command, Observation
-from reflexviz.log import EpisodeLog
+from reflexviz.control.controller import Phase, ReflexController
+from reflexviz.log import EpisodeLog, Request, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 
 REACH_TIMEOUT = 6.0
@@ -42,26 +41,15 @@ class EpisodeConfig:
     friction: float = 1.0
 
 
-def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray,
-                object_quat: np.ndarray) -> dict:
-    """One line of the episode log: what the controller saw, decided and commanded, and where
-    the object was (for replay; the controller never sees it)."""
-    return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
-            "tactile": [[r.stamp, r.probability, *r.point_tip, r.force] for r in obs.tactile],
-            "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
-            "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
-            "object": object_position, "object_quat": object_quat}
+@dataclass(frozen=True)
+class InitialState:
+    """Where an episode starts when not from the default (robot home, object upright at
+    OBJECT_XY, reach then grasp): a recorded log's start, to run it again."""
 
-
-def config_from_header(header: dict) -> EpisodeConfig:
-    """The EpisodeConfig a ``run_episode`` log was written with (its header's "config")."""
-    c = dict(header["config"])
-    c["controller"] = ControllerParams(**c["controller"])
-    c["sensor"] = SensorParams(**c["sensor"])
-    c["offset"] = tuple(c["offset"])
-    c["scene"] = Path(c["scene"]) if c.get("scene") else None
-    c["log"] = None
-    return EpisodeConfig(**c)
+    q: np.ndarray
+    object_position: np.ndarray
+    request: Request = "reach"
+    """"grasp": close from ``q`` without reaching, as the app's Reflexive grasp does."""
 
 
 @dataclass
@@ -77,22 +65,29 @@ class Simulation:
         return Simulation(robot, CollisionModel(robot))
 
 
-def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
+def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None) -> dict:
     """Run to an outcome; failure is a named outcome, never an exception."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
     obj = parse_object(cfg.object, cfg.mass, cfg.friction)
     backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed)
-    start = np.array([*OBJECT_XY, obj.half_height()])
-    backend.reset(sim.robot.spec.home, ObjectPose(start, np.deg2rad(cfg.yaw_deg)))
+    start = np.array(initial.object_position, dtype=float) if initial else np.array([*OBJECT_XY, obj.half_height()])
+    q_start = np.array(initial.q, dtype=float) if initial else sim.robot.spec.home
+    request = initial.request if initial else "reach"
+    backend.reset(q_start, ObjectPose(start, np.deg2rad(cfg.yaw_deg)))
     controller = ReflexController(sim.robot, sim.collision, params)
-    target = start + np.asarray(cfg.offset, dtype=float)
-    target[2] = max(target[2], 0.03)  # keep the fingertips off the table
-    controller.reach(target, then_grasp=True)
+    if request == "reach":
+        target = start + np.asarray(cfg.offset, dtype=float)
+        target[2] = max(target[2], 0.03)  # keep the fingertips off the table
+        controller.reach(target, then_grasp=True)
+    else:
+        controller.request("grasp")
 
-    log = EpisodeLog(cfg.log, {"config": asdict(cfg), "object": asdict(obj), "params": asdict(params),
-                               "scene": str(sim.robot.spec.path), "object_start": start}) if cfg.log else None
+    log = EpisodeLog(cfg.log, header(
+        source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
+        seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
+        sensor=cfg.sensor, object_start=start, q_start=q_start, request=request)) if cfg.log else None
     outcome, stable_time, angle_at_lift, held, last_angle = "", None, None, True, None
     phase_start, last_contact, qp_fail_since, had_contact = 0.0, 0.0, None, False
     steps, prev_phase = 0, Phase.IDLE

@@ -1,0 +1,95 @@
+"""A recorded episode as arrays (index = control tick), read from its log."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from reflexviz.control.controller import Phase
+from reflexviz.log import LogError, read_log
+
+
+def _array(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A per-tick field as floats (None → NaN); missing in older logs → NaN."""
+    out = np.full((len(ticks), *shape), np.nan)
+    for i, t in enumerate(ticks):
+        v = t.get(key)
+        if v is not None:
+            out[i] = np.array(v, dtype=float).reshape(shape)  # JSON null inside reads as NaN
+    return out
+
+
+def _tactile(ticks: list[dict], name: str) -> np.ndarray:
+    """One named field of every tip's reading, (ticks, m)."""
+    return np.array([[r[name] for r in t["tactile"]] for t in ticks], dtype=float)
+
+
+@dataclass
+class Recording:
+    """One episode log as arrays (index = control tick)."""
+
+    path: Path
+    header: dict
+    events: list[dict]
+    t: np.ndarray
+    q: np.ndarray
+    phase: list[str]
+    contacts: np.ndarray
+    normals: np.ndarray
+    angles: np.ndarray
+    theta: np.ndarray
+    linear: np.ndarray
+    qdot_cmd: np.ndarray
+    object_position: np.ndarray
+    object_quat: np.ndarray
+    probability: np.ndarray
+    force: np.ndarray
+
+    @staticmethod
+    def load(path: Path) -> "Recording":
+        """Read a log (LogError names the file and what is wrong; a cut-off last line is dropped)."""
+        path = Path(path)
+        header, ticks, events = read_log(path)
+        try:
+            n = len(ticks[0]["q"])
+            m = len(ticks[0]["tactile"])
+            rec = Recording(
+                path=path, header=header, events=events,
+                t=np.array([t["t"] for t in ticks], dtype=float),
+                q=_array(ticks, "q", (n,)), phase=[t["phase"] for t in ticks],
+                contacts=_array(ticks, "contacts", (m, 3)), normals=_array(ticks, "normals", (m, 3)),
+                angles=_array(ticks, "angles", (m,)), theta=_array(ticks, "theta", (m,)),
+                linear=_array(ticks, "linear", (m, 3)), qdot_cmd=_array(ticks, "qdot_cmd", (n,)),
+                object_position=_array(ticks, "object", (3,)), object_quat=_array(ticks, "object_quat", (4,)),
+                probability=_tactile(ticks, "probability"), force=_tactile(ticks, "force"),
+            )
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise LogError(f"{path}: a tick record is malformed ({type(e).__name__}: {e})") from None
+        for p in rec.phase:
+            if p not in {ph.value for ph in Phase}:
+                raise LogError(f"{path}: unknown mode {p!r} in a tick record")
+        if not np.all(np.isfinite(rec.q)):
+            raise LogError(f"{path}: a tick record has a non-finite joint position")
+        return rec
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def index_at(self, t: float) -> int:
+        """The last tick at or before time ``t`` (seconds from the first tick)."""
+        return int(np.clip(np.searchsorted(self.t - self.t[0], t, side="right") - 1, 0, len(self.t) - 1))
+
+    @property
+    def method(self) -> str:
+        return str(self.header["config"]["method"])
+
+    @property
+    def param_marks(self) -> list[tuple[float, dict]]:
+        """Parameter changes during the episode: (time from the first tick, the new params)."""
+        return [(float(e["t"]) - float(self.t[0]), e["params"]) for e in self.events if "params" in e and "t" in e]
+
+    def mean_angle_deg(self) -> np.ndarray:
+        return np.degrees(np.mean(self.angles, axis=1))

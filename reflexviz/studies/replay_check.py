@@ -1,0 +1,70 @@
+"""Does a simulated log re-run to what it recorded? The episode is run again from the log's
+header (scene, object and its start pose, start joint positions, method, parameters, sensor,
+seed, the request that opened it) and every joint position is compared, bit for bit."""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from reflexviz.config import ControllerParams, SensorParams
+from reflexviz.log import LogError
+from reflexviz.recording import Recording
+from reflexviz.studies.episode import EpisodeConfig, InitialState, Simulation, run_episode
+
+
+def episode_from_header(rec: Recording) -> tuple[EpisodeConfig, InitialState, Simulation]:
+    """The episode a simulated log records, ready to run again. A log that does not name the
+    request that opened it (the app's: it opens the log before it queues the request) shows it
+    in its first tick's mode: reaching for a reach to the object, anything else for a grasp."""
+    h = rec.header
+    c, obj = h["config"], h["object"]
+    offset = (0.0, 0.0, 0.0) if c["offset"] is None else tuple(float(v) for v in c["offset"])
+    cfg = EpisodeConfig(object=c["object"], method=c["method"], offset=offset, yaw_deg=float(c["yaw_deg"]),  # type: ignore[arg-type]
+                        seed=int(c["seed"]), controller=ControllerParams(**h["params"]),
+                        sensor=SensorParams(**h["sensor"]), scene=Path(h["scene"]),
+                        mass=float(obj["mass"]), friction=float(obj["friction"]))
+    sim = Simulation.for_scene(cfg.scene)
+    q = sim.robot.spec.home if h["q_start"] is None else np.array(h["q_start"], dtype=float)
+    request = h["request"] or ("reach" if rec.phase[0] == "reaching" else "grasp")
+    return cfg, InitialState(q, np.array(h["object_start"], dtype=float), request), sim
+
+
+def verify_replay(path: Path) -> tuple[bool, str]:
+    """Re-run a simulated log (``reflexviz episode``, ``study``, ``compare`` or the app's) and
+    compare its joint positions tick by tick. Returns (identical, a one-line report).
+
+    An episode log ends with its result: the re-run must end at the same tick. A log without one
+    (the app's, which ends when its user moves on, or one cut off) is compared over the ticks
+    both have."""
+    rec = Recording.load(path)
+    if rec.header["backend"] != "sim":
+        raise LogError(f"{path}: recorded on a robot (backend {rec.header['backend']}), not simulated: nothing to re-run")
+    try:
+        cfg, initial, sim = episode_from_header(rec)
+    except (KeyError, TypeError, ValueError) as e:
+        raise LogError(f"{path}: the header does not describe an episode that can be run again ({type(e).__name__}: {e})") from None
+    with tempfile.TemporaryDirectory() as tmp:
+        again_path = Path(tmp) / "again.jsonl"
+        result = run_episode(replace(cfg, log=again_path), sim, initial)
+        again = Recording.load(again_path)
+    ended = any("result" in e for e in rec.events)
+    n = min(len(rec.t), len(again.t))
+    if ended and len(again.t) != len(rec.t):
+        return False, f"{len(rec.t)} ticks recorded, {len(again.t)} on re-running"
+    diff = np.flatnonzero(np.any(again.q[:n] != rec.q[:n], axis=1))
+    if diff.size:
+        i = int(diff[0])
+        late = (f"; the log starts {rec.t[0]:.3f} s into its session, from a state its header does not hold"
+                if rec.t[0] != again.t[0] else "")
+        return False, (f"first difference at tick {i} (t = {rec.t[i]:.3f} s): "
+                       f"max |Δq| = {np.max(np.abs(again.q[i] - rec.q[i])):.3g}{late}")
+    if n < len(rec.t):
+        return True, (f"{n} ticks re-run, every joint position identical, bit for bit, until the simulated episode "
+                      f"ends ({result['outcome']}); the log goes on for {len(rec.t) - n} more")
+    if ended:
+        return True, f"{n} ticks re-run: every joint position identical, bit for bit"
+    return True, f"{n} ticks re-run (the log ends before a result): every joint position identical, bit for bit"
