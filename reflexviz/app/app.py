@@ -343,7 +343,7 @@ class App:
     def _angle_plot(self, ghosts: tuple[str, ...]) -> viser.GuiUplotHandle:
         """The mean-angle plot (Fig. 11): the run, its both-contact marks, tuning marks, and one
         curve per compared method (rebuilt when that set changes)."""
-        from reflexviz.app.export import GHOST_COLOURS
+        from reflexviz.studies.compare import METHOD_COLOURS
 
         first = self._angle_ghosts is None  # built inside the Plots folder's own with-block
         order = None if first else self.angle_plot.order
@@ -354,7 +354,7 @@ class App:
                   viser.uplot.Series(label="½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
                   viser.uplot.Series(label="both in contact", stroke="#198754", width=0, points={"show": True, "size": 3}),
                   viser.uplot.Series(label="tuning mark", stroke="#000000", width=0, points={"show": True, "size": 9})]
-        series += [viser.uplot.Series(label=f"{m} (ghost)", stroke="#%02x%02x%02x" % GHOST_COLOURS.get(m, (120, 120, 120)),
+        series += [viser.uplot.Series(label=f"{m} (ghost)", stroke="#%02x%02x%02x" % METHOD_COLOURS.get(m, (120, 120, 120)),
                                       width=1.5) for m in ghosts]
         data = tuple(np.full(1, np.nan) if k else np.zeros(1) for k in range(len(series)))
         if first:

@@ -8,7 +8,6 @@ import socket
 from pathlib import Path
 from string import Template
 
-import numpy as np
 import viser
 
 from reflexviz._data import static_dir
@@ -16,8 +15,8 @@ from reflexviz.app.overlays import Overlays
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.recording import Recording
+from reflexviz.studies.compare import METHOD_COLOURS
 
-GHOST_COLOURS = {"vanilla": (140, 140, 140), "pgd": (224, 138, 44), "cfgd": (43, 123, 186)}
 GHOST_SPACING = 0.75  # m along y between the main scene and each ghost scene
 
 
@@ -32,7 +31,7 @@ def add_ghost(server: viser.ViserServer, scene: ReplayScene, k: int) -> MujocoSc
     """Compared run k, translucent in its method's colour, standing beside the main scene, labelled."""
     method = scene.rec.method
     root = f"/ghost{k}_{method}"
-    view = MujocoSceneView(server, scene.model, root=root, ghost=GHOST_COLOURS.get(method, (150, 150, 150)),
+    view = MujocoSceneView(server, scene.model, root=root, ghost=METHOD_COLOURS.get(method, (150, 150, 150)),
                            offset=ghost_offset(k))
     server.scene.add_label(f"{root}/label", method, position=(0.5, 0.0, 0.45))
     return view
@@ -91,7 +90,7 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
         server.stop()
     banner = Template((static_dir() / "export_banner.html").read_text()).safe_substitute(
         title=title or f"{main.path.name}", summary=summary(main) + "".join(
-            f"<br><span style='color:rgb{GHOST_COLOURS.get(g.method, (150, 150, 150))}'>ghost</span> {summary(g)}"
+            f"<br><span style='color:rgb{METHOD_COLOURS.get(g.method, (150, 150, 150))}'>ghost</span> {summary(g)}"
             for g in ghosts))
     i = html.index("<body")
     i = html.index(">", i) + 1
@@ -99,32 +98,4 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
     out.mkdir(parents=True, exist_ok=True)
     path = out / "index.html"
     path.write_text(html[:i] + banner + html[i:])
-    return path
-
-
-def angle_curves_png(recordings: list[Recording], path: Path, threshold_deg: float = 10.0) -> Path:
-    """The mean angle ½(φ₁+φ₂) over time of several runs in one plot (Fig. 11-like)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.4))
-    for r in recordings:
-        colour = np.array(GHOST_COLOURS.get(r.method, (100, 100, 100))) / 255
-        t, mean = r.t - r.t[0], r.mean_angle_deg()
-        ax.plot(t, mean, color=colour, lw=1.0, label=r.method)
-        lift = next((i for i, p in enumerate(r.phase) if p == "lifting"), None)
-        if lift is not None:
-            ax.plot(t[lift], mean[lift], "o", color=colour, ms=7, mec="k")
-    ax.axhline(threshold_deg, color="green", ls="--", lw=1, label="stable threshold")
-    ax.plot([], [], "o", color="w", mec="k", label="lift starts")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("½(φ₁+φ₂) (deg), both tips in contact")
-    ax.legend()
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path

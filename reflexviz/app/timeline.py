@@ -232,7 +232,7 @@ class Timeline:
     def start_compare(self, offset: np.ndarray, done=None) -> threading.Thread:
         """Simulate the other two methods from the session's initial state (in the background),
         then reset the live session and run its method beside them as ghosts."""
-        from reflexviz.app.compare import METHODS, run_methods
+        from reflexviz.studies.compare import METHODS, run_methods
         from reflexviz.studies.episode import EpisodeConfig
 
         s = self.session
