@@ -254,3 +254,10 @@ def test_an_app_log_that_starts_into_its_session_says_why_it_does_not_re_run(tmp
         session.close()
     same, report = verify_replay(session.logs[-1])
     assert not same and "the log starts 0.100 s into its session" in report, report
+
+
+def test_the_log_the_recording_the_re_run_check_and_compare_need_no_app():
+    code = ("import sys, reflexviz.log, reflexviz.recording, reflexviz.studies.replay_check, reflexviz.studies.compare; "
+            "print([m for m in sys.modules if m.startswith('reflexviz.app') or m == 'viser'])")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0 and run.stdout.strip() == "[]", run.stdout + run.stderr
