@@ -8,10 +8,10 @@ import reflexviz
 
 ROOT = Path(reflexviz.__file__).parent
 LAYERS = [
-    ("reflexviz._data", "reflexviz._pacing", "reflexviz.config", "reflexviz.log", "reflexviz.grasp"),
+    ("reflexviz._data", "reflexviz._pacing", "reflexviz.config", "reflexviz.grasp"),
     ("reflexviz.robot",),
     ("reflexviz.control",),
-    ("reflexviz.backends",),
+    ("reflexviz.backends", "reflexviz.log", "reflexviz.recording"),  # the log: a backend's ticks and its object
     ("reflexviz.runtime",),
     ("reflexviz.studies",),
     ("reflexviz.app",),

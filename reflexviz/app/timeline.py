@@ -14,10 +14,11 @@ import numpy as np
 import viser
 
 from reflexviz.app.export import add_ghost
-from reflexviz.app.replay import Recording, ReplayScene
+from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.runtime.session import Frame, Session
 from reflexviz.config import ControllerParams, validated
+from reflexviz.recording import Recording
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 NONE = "(live)"
@@ -231,7 +232,7 @@ class Timeline:
     def start_compare(self, offset: np.ndarray, done=None) -> threading.Thread:
         """Simulate the other two methods from the session's initial state (in the background),
         then reset the live session and run its method beside them as ghosts."""
-        from reflexviz.app.compare import METHODS, run_methods
+        from reflexviz.studies.compare import METHODS, run_methods
         from reflexviz.studies.episode import EpisodeConfig
 
         s = self.session

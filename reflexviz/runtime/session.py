@@ -34,7 +34,7 @@ from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, val
 from reflexviz.control.controller import ReflexController, StepInfo
 from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
 from reflexviz.grasp import Phase
-from reflexviz.log import EpisodeLog, tick_record
+from reflexviz.log import EpisodeLog, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 
@@ -208,7 +208,7 @@ class Session:
             self._log.close()
             self._log = None
 
-    def _open_log(self) -> None:
+    def _open_log(self, request: str, offset: np.ndarray | None = None) -> None:
         self._close_log()
         if self.record_dir is None:
             return
@@ -217,13 +217,12 @@ class Session:
         path = Path(self.record_dir) / f"episode-{stamp}-{self._episode:03d}.jsonl"
         sim = self.simulation
         pose = sim.start_pose if sim is not None else None
-        self._log = EpisodeLog(path, {
-            "config": {"object": self.object_spec, "method": self.params.method, "seed": self.seed,
-                       "yaw_deg": math.degrees(pose.yaw) if pose else 0.0, "source": "app"},
-            "object": asdict(self.object) if self.object is not None else None, "params": asdict(self.params),
-            "sensor": asdict(self.sensor), "scene": str(self.robot.spec.path),
-            "object_start": pose.position if pose else None,
-            "q_start": self.frame.q, "backend": "sim" if sim is not None else "lcm"})
+        self._log = EpisodeLog(path, header(
+            source="app", backend="sim" if sim is not None else "lcm", scene=self.robot.spec.path,
+            object_spec=self.object_spec, obj=self.object, method=self.params.method, seed=self.seed,
+            yaw_deg=math.degrees(pose.yaw) if pose else 0.0, offset=None if offset is None else tuple(offset),
+            params=self.params, sensor=self.sensor, object_start=sim.object_position() if sim else None,
+            q_start=self.frame.q, request=request))
         self.logs.append(path)
 
     # Requests (any thread): validated now, applied in order inside the next tick; each returns
@@ -239,7 +238,7 @@ class Session:
 
     def grasp(self) -> int:
         """Reflexive grasp from the current pose: close → adjust → stable → lift."""
-        self._act("record", self._open_log)
+        self._act("record", lambda: self._open_log("grasp"))
         return self._put(Grasp())
 
     def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> int:
@@ -256,7 +255,7 @@ class Session:
             goal = (self.simulation.object_position() if fixed is None else fixed.copy()) + offset
             goal[2] = max(goal[2], 0.03)  # keep the fingertips off the table
             if then_grasp:
-                self._open_log()
+                self._open_log("reach", offset)
             return Reach(goal, then_grasp)
         return self._act("reach", act)
 

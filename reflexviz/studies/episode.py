@@ -4,18 +4,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from reflexviz.backends.base import ObjectPose
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
 from reflexviz.config import ControllerParams, Method, SensorParams, validated
 from reflexviz.control.controller import ReflexController
-from reflexviz.control.requests import Reach
+from reflexviz.control.requests import Grasp, Reach
 from reflexviz.grasp import Phase
-from reflexviz.log import EpisodeLog, tick_record
+from reflexviz.log import EpisodeLog, Request, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 
@@ -44,15 +45,15 @@ class EpisodeConfig:
     friction: float = 1.0
 
 
-def config_from_header(header: dict) -> EpisodeConfig:
-    """The EpisodeConfig a ``run_episode`` log was written with (its header's "config")."""
-    c = dict(header["config"])
-    c["controller"] = ControllerParams(**c["controller"])
-    c["sensor"] = SensorParams(**c["sensor"])
-    c["offset"] = tuple(c["offset"])
-    c["scene"] = Path(c["scene"]) if c.get("scene") else None
-    c["log"] = None
-    return EpisodeConfig(**c)
+@dataclass(frozen=True)
+class InitialState:
+    """Where an episode starts when not from the default (robot home, object upright at
+    OBJECT_XY, reach then grasp): a recorded log's start, to run it again."""
+
+    q: np.ndarray
+    object_position: np.ndarray
+    request: Request = "reach"
+    """"grasp": close from ``q`` without reaching, as the app's Reflexive grasp does."""
 
 
 @dataclass
@@ -127,26 +128,36 @@ class Outcome:
                 self._end()
 
 
-def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None) -> dict:
+def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None) -> dict:
     """Run to an outcome; failure is a named outcome, never an exception."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
     obj = parse_object(cfg.object, cfg.mass, cfg.friction)
-    backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed, default_pose(obj, np.deg2rad(cfg.yaw_deg)))
-    start = backend.start_pose.position
+    start = np.array(initial.object_position, dtype=float) if initial else default_pose(obj).position
+    backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed, ObjectPose(start, np.deg2rad(cfg.yaw_deg)))
+    q_start = np.array(initial.q, dtype=float) if initial else sim.robot.spec.home
+    if initial:
+        backend.reset(q_start)
+    request = initial.request if initial else "reach"
     controller = ReflexController(sim.robot, sim.collision, params)
-    target = start + np.asarray(cfg.offset, dtype=float)
-    target[2] = max(target[2], 0.03)  # keep the fingertips off the table
+    if request == "reach":
+        target = start + np.asarray(cfg.offset, dtype=float)
+        target[2] = max(target[2], 0.03)  # keep the fingertips off the table
+        first = Reach(target, then_grasp=True)
+    else:
+        first = Grasp()
 
     outcome = Outcome(backend, float(start[2]))
     loop = Loop(backend, controller, [outcome])
-    log = EpisodeLog(cfg.log, {"config": asdict(cfg), "object": asdict(obj), "params": asdict(params),
-                               "scene": str(sim.robot.spec.path), "object_start": start}) if cfg.log else None
+    log = EpisodeLog(cfg.log, header(
+        source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
+        seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
+        sensor=cfg.sensor, object_start=start, q_start=q_start, request=request)) if cfg.log else None
     if log:
         loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
                                                                 backend.object_position(), backend.object_quat())))
-    loop.tick([Reach(target, then_grasp=True)])
+    loop.tick([first])
     loop.run(lambda _: outcome.done, REACH_TIMEOUT + GRASP_TIMEOUT + 6.0 - backend.time)
     rise = float(backend.object_position()[2] - start[2])
     lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
