@@ -44,6 +44,7 @@ def _control_step() -> dict[str, float]:
 
     obs, (sim, header) = _grasp_trajectory()
     step_us, kin_us, qp_us, osqp_us = [], [], [], []
+    data, geometry = sim.robot.create_data(), sim.collision.create_data()
     while len(step_us) < 2000:
         controller = ReflexController(sim.robot, sim.collision)
         start = np.array(header["object_start"])
@@ -55,9 +56,8 @@ def _control_step() -> dict[str, float]:
             step_us.append((time.perf_counter() - t0) * 1e6)
             qp_us.append(info.qp_time_s * 1e6)
             t1 = time.perf_counter()
-            sim.robot.update(o.q)
-            sim.robot.fingertips()
-            sim.collision.distances(within=controller.params.collision_activation)
+            kin = sim.robot.kinematics(o.q, data)
+            sim.collision.distances(kin, geometry, within=controller.params.collision_activation)
             kin_us.append((time.perf_counter() - t1) * 1e6)
     # OSQP alone, on the problems where some row binds (the rest are solved in closed form).
     controller = ReflexController(sim.robot, sim.collision)

@@ -47,6 +47,22 @@ def test_requests_apply_at_the_next_tick_and_bad_values_are_refused(session):
     assert session.controller.params.closing_speed == 0.05
 
 
+def test_the_frames_kinematics_are_the_views_own_not_the_controllers(session):
+    """The view evaluates its own data at the pose after the physics step; the controller's
+    data still holds the configuration its step saw (reading it would fail were it re-evaluated)."""
+    session.reach(target=np.array([0.5, 0.05, 0.1]), then_grasp=False)
+    for _ in range(20):
+        frame = session.tick()
+    kin = session.controller.data.current
+    np.testing.assert_array_equal(kin.q, session._last_obs.q)
+    assert not np.allclose(kin.q, frame.q)  # the physics moved the robot after the step
+    fresh = session.robot.kinematics(kin.q, session.robot.create_data())
+    np.testing.assert_array_equal(kin.palm_pose().homogeneous, fresh.palm_pose().homogeneous)
+    view = session.robot.kinematics(frame.q, session.robot.create_data())
+    np.testing.assert_array_equal(frame.tip_x, view.x)
+    np.testing.assert_array_equal(frame.palm.homogeneous, view.palm_pose().homogeneous)
+
+
 def test_object_teleports_when_idle_and_is_pulled_by_a_spring_during_a_grasp(session):
     session.set_object(np.array([0.52, 0.01, 0.05]), math.radians(10))
     session.tick()

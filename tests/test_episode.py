@@ -72,7 +72,8 @@ def test_no_robot_link_comes_closer_than_the_margin_during_a_grasp(sim, tmp_path
     run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=30, log=path), sim)
     _, ticks, _ = read_log(path)
     closest = np.inf
+    data, geometry = sim.robot.create_data(), sim.collision.create_data()
     for t in ticks[::5]:
-        sim.robot.update(np.array(t["q"]))
-        closest = min(closest, float(sim.collision.distances(within=0.0).values.min()))
+        kin = sim.robot.kinematics(np.array(t["q"]), data)
+        closest = min(closest, float(sim.collision.distances(kin, geometry, within=0.0).values.min()))
     assert closest > 0.5 * ControllerParams().safety_margin, closest

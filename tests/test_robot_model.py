@@ -16,11 +16,12 @@ def test_mujoco_and_pinocchio_agree_on_fingertips(scene, robot):
     rng = np.random.default_rng(0)
     lo = np.where(np.isfinite(robot.q_min), robot.q_min, -np.pi)
     hi = np.where(np.isfinite(robot.q_max), robot.q_max, np.pi)
+    data = robot.create_data()
     for _ in range(20):
         q = rng.uniform(lo, hi)
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
-        kin = robot.fingertip_kinematics(q)
+        kin = robot.kinematics(q, data)
         for i, tip in enumerate(scene.fingertips):
             sid = m.site(tip.centre_site).id
             jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
@@ -29,6 +30,11 @@ def test_mujoco_and_pinocchio_agree_on_fingertips(scene, robot):
             np.testing.assert_allclose(kin.R[i], d.site_xmat[sid].reshape(3, 3), atol=1e-9)
             np.testing.assert_allclose(kin.Jx[i], jacp, atol=1e-9)
             np.testing.assert_allclose(kin.JR[i], jacr, atol=1e-9)
+        palm = m.site(scene.palm_site).id
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, palm)
+        np.testing.assert_allclose(kin.palm_pose().translation, d.site_xpos[palm], atol=1e-9)
+        np.testing.assert_allclose(kin.palm_jacobian(), np.vstack([jacp, jacr]), atol=1e-9)
 
 
 def test_fingertip_geometry_comes_from_the_model(robot):
@@ -37,11 +43,47 @@ def test_fingertip_geometry_comes_from_the_model(robot):
     assert robot.nv == 15 and robot.num_fingers == 2
 
 
-def test_rejects_bad_configurations(robot):
+def test_rejects_bad_configurations_and_foreign_data(scene, robot):
+    data = robot.create_data()
     with pytest.raises(ValueError, match="shape"):
-        robot.fingertip_kinematics(np.zeros(3))
+        robot.kinematics(np.zeros(3), data)
     with pytest.raises(ValueError, match="NaN"):
-        robot.fingertip_kinematics(np.full(15, np.nan))
+        robot.kinematics(np.full(15, np.nan), data)
+    with pytest.raises(ValueError, match="another RobotModel"):
+        RobotModel(scene).kinematics(scene.home, data)
+
+
+def test_two_datas_on_one_model_are_independent(scene, robot):
+    """Each user's data keeps the configuration it was evaluated at, whatever another user does."""
+    qa = scene.home
+    qb = scene.home + np.random.default_rng(4).normal(scale=0.3, size=robot.nv)
+    ref = robot.kinematics(qa, robot.create_data())
+    ref_palm, ref_J = ref.palm_pose(), ref.palm_jacobian()
+    a = robot.kinematics(qa, robot.create_data())
+    b = robot.kinematics(qb, robot.create_data())
+    assert a.q is qa and b.q is qb
+    assert not np.allclose(a.x, b.x) and not np.allclose(a.palm_pose().translation, b.palm_pose().translation)
+    for got, want in ((a.x, ref.x), (a.R, ref.R), (a.Jx, ref.Jx), (a.JR, ref.JR), (a.palm_jacobian(), ref_J),
+                      (a.palm_pose().homogeneous, ref_palm.homogeneous)):
+        np.testing.assert_array_equal(got, want)
+
+
+def test_kinematics_of_a_data_evaluated_since_are_refused(scene, robot):
+    data = robot.create_data()
+    old = robot.kinematics(scene.home, data)
+    palm = old.palm_pose()
+    at_home = palm.translation.copy()
+    robot.kinematics(scene.home + 0.1, data)
+    np.testing.assert_array_equal(palm.translation, at_home)  # palm_pose is a copy: it stays
+    with pytest.raises(RuntimeError, match="stale"):
+        old.palm_pose()
+    with pytest.raises(RuntimeError, match="stale"):
+        old.palm_jacobian()
+
+
+def test_the_model_is_read_only(robot):
+    with pytest.raises(ValueError, match="read-only"):
+        robot.q_min[0] = 0.0
 
 
 def _write_scene(tmp_path, scene, **changes):

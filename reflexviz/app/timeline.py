@@ -232,7 +232,7 @@ class Timeline:
         """Simulate the other two methods from the session's initial state (in the background),
         then reset the live session and run its method beside them as ghosts."""
         from reflexviz.app.compare import METHODS, run_methods
-        from reflexviz.studies.episode import EpisodeConfig
+        from reflexviz.studies.episode import EpisodeConfig, Simulation
 
         s = self.session
         if s.simulation is None:
@@ -245,9 +245,11 @@ class Timeline:
         others = tuple(m for m in METHODS if m != method)
         self.app.message.content = f"Compare: simulating {', '.join(others)} …"
 
+        sim = Simulation(s.robot, s.collision)  # the scene's one model; each run evaluates its own data
+
         def work() -> None:
             try:
-                results = run_methods(cfg, out, None, others)  # its own models: the live ones belong to the control thread
+                results = run_methods(cfg, out, sim, others)
                 ghosts = [Recording.load(Path(results[m]["log"])) for m in others]
                 with self._lock:
                     self.clear_ghosts()

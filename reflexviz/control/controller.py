@@ -32,7 +32,7 @@ from reflexviz.grasp import (
     with_normal_bias,
 )
 from reflexviz.robot.collision import CollisionModel
-from reflexviz.robot.model import FingertipKinematics, RobotModel
+from reflexviz.robot.model import Kinematics, RobotModel
 
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
@@ -104,6 +104,7 @@ class ControllerState:
 class ReflexController:
     def __init__(self, robot: RobotModel, collision: CollisionModel, params: ControllerParams = ControllerParams()):
         self.robot, self.collision = robot, collision
+        self.data, self.collision_data = robot.create_data(), collision.create_data()  # this controller's own
         self.qp = TrackingQP(robot, collision)
         self.params = validated(params)
         self.state = ControllerState()
@@ -119,13 +120,13 @@ class ReflexController:
         self.state.palm_target = None
         self.state.phase = Phase.CLOSING
 
-    def _start_lift(self) -> None:
+    def _start_lift(self, kin: Kinematics) -> None:
         if self.state.reflex is None:
             self.state.reflex = ReflexState.initial(self.robot.num_fingers)
-        self.state.lift_start_z = float(self.robot.palm_pose().translation[2])
+        self.state.lift_start_z = float(kin.palm_pose().translation[2])
         self.state.phase = Phase.LIFTING
 
-    def _apply(self, request: Request) -> None:
+    def _apply(self, request: Request, kin: Kinematics) -> None:
         s = self.state
         match request:
             case SetParams(params):
@@ -134,7 +135,7 @@ class ReflexController:
                 s.reason, s.phase = "", Phase.IDLE
             case Reach(target, then_grasp):
                 s.reach_target, s.grasp_on_arrival = target, then_grasp
-                s.palm_target = pin.SE3(self.robot.palm_pose())
+                s.palm_target = kin.palm_pose()
                 s.phase = Phase.REACHING
             case MovePalm(target):
                 if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
@@ -142,7 +143,7 @@ class ReflexController:
             case Grasp():
                 self._start_grasp()
             case Lift():
-                self._start_lift()
+                self._start_lift(kin)
             case Release():
                 s.phase = Phase.RELEASING
             case _:
@@ -164,13 +165,11 @@ class ReflexController:
         return touch, c, n, np.where(np.isfinite(force), force, 0.0)
 
     def step(self, obs: Observation, requests: Sequence[Request] = ()) -> tuple[Command, StepInfo]:
-        q = self.robot.check_q(obs.q)
+        kin = self.robot.kinematics(obs.q, self.data)  # requests read the current palm pose
         if not np.isfinite(obs.stamp):
             raise ValueError("observation stamp must be finite")
-        self.robot.update(q)  # requests read the current palm pose
         for request in requests:
-            self._apply(request)
-        kin = self.robot.fingertips()
+            self._apply(request, kin)
         sensed = self._sense(obs, kin)
         self._transition(kin, sensed)
         targets = self._targets(kin, sensed)
@@ -180,13 +179,13 @@ class ReflexController:
         if targets.tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
-        d = self.collision.distances(within=p.collision_activation)
-        res = self.qp.solve(q, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
+        d = self.collision.distances(kin, self.collision_data, within=p.collision_activation)
+        res = self.qp.solve(kin, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _sense(self, obs: Observation, kin: FingertipKinematics) -> Sensed:
+    def _sense(self, obs: Observation, kin: Kinematics) -> Sensed:
         touch, c, n, force = self._tactile(obs, kin)
         m = self.robot.num_fingers
         angles, theta, theta_gradients = np.full(m, np.nan), np.full(m, np.nan), None
@@ -198,7 +197,7 @@ class ReflexController:
         return Sensed(touch, c, n, force, angles, theta, theta_gradients)
 
     # Phase transitions ------------------------------------------------------------------------
-    def _transition(self, kin: FingertipKinematics, sensed: Sensed) -> None:
+    def _transition(self, kin: Kinematics, sensed: Sensed) -> None:
         """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift),
         and the end of the lift; several may follow one another in one step."""
         s, p = self.state, self.params
@@ -206,28 +205,28 @@ class ReflexController:
             if s.grasp_on_arrival:
                 self._start_grasp()
             else:
-                s.phase, s.palm_target = Phase.IDLE, pin.SE3(self.robot.palm_pose())
+                s.phase, s.palm_target = Phase.IDLE, kin.palm_pose()
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
             threshold = np.inf if p.method == "vanilla" else 2 * np.deg2rad(p.stable_threshold_deg)
             touch = sensed.touch
             f = float(np.sum(sensed.angles)) if touch.all() else np.nan
             s.reflex = s.reflex.update(touch, np.where(touch[:, None], sensed.n, np.nan), f, threshold)
             if s.reflex.mode is Phase.STABLE:
-                self._start_lift()
+                self._start_lift(kin)
             else:
                 s.phase = s.reflex.mode
-        if s.phase is Phase.LIFTING and self.robot.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
+        if s.phase is Phase.LIFTING and kin.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
             s.phase = Phase.HOLDING
 
     # Task builders, one per phase ---------------------------------------------------------------
-    def _targets(self, kin: FingertipKinematics, sensed: Sensed) -> Targets:
+    def _targets(self, kin: Kinematics, sensed: Sensed) -> Targets:
         m = self.robot.num_fingers
         zero = np.zeros((m, 3))
         phase = self.state.phase
         if phase is Phase.FAULT:
             return Targets(None, zero, zero.copy())
         if phase is Phase.IDLE:
-            return Targets(self._idle_tasks(), zero, zero.copy())
+            return Targets(self._idle_tasks(kin), zero, zero.copy())
         if phase is Phase.REACHING:
             return Targets(self._reach_tasks(kin), zero, zero.copy())
         if phase is Phase.ADJUSTING:
@@ -242,25 +241,25 @@ class ReflexController:
             raise AssertionError(phase)
         return Targets(fingertip_tasks(kin, linear), linear, zero)
 
-    def _idle_tasks(self) -> list[VelocityTask] | None:
+    def _idle_tasks(self, kin: Kinematics) -> list[VelocityTask] | None:
         """Hold still, or follow the pre-closure pose the user set."""
         s = self.state
         if s.palm_target is None:
             return None
-        return [frame_pose_task(self.robot.palm_jacobian(), self.robot.palm_pose(), s.palm_target, self.params.reach_gain)]
+        return [frame_pose_task(kin.palm_jacobian(), kin.palm_pose(), s.palm_target, self.params.reach_gain)]
 
-    def _reach_tasks(self, kin: FingertipKinematics) -> list[VelocityTask]:
+    def _reach_tasks(self, kin: Kinematics) -> list[VelocityTask]:
         """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
         orientation kept: the palm target moves with the centre's error."""
         s = self.state
         error = s.reach_target - np.mean(kin.x, axis=0)
-        palm = self.robot.palm_pose()
+        palm = kin.palm_pose()
         goal = pin.SE3(s.palm_target.rotation, palm.translation + error)
         fingers = self.robot.finger_selection
-        return [frame_pose_task(self.robot.palm_jacobian(), palm, goal, self.params.reach_gain, max_linear=REACH_SPEED),
+        return [frame_pose_task(kin.palm_jacobian(), palm, goal, self.params.reach_gain, max_linear=REACH_SPEED),
                 VelocityTask(fingers, np.zeros(fingers.shape[0]), 1.0)]
 
-    def _adjusting(self, kin: FingertipKinematics, sensed: Sensed) -> Targets:
+    def _adjusting(self, kin: Kinematics, sensed: Sensed) -> Targets:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
@@ -271,7 +270,7 @@ class ReflexController:
         alpha = (sensed.theta > delta).astype(float)
         return Targets(fingertip_tasks(kin, linear, angular, alpha), linear, angular)
 
-    def _lift_velocities(self, kin: FingertipKinematics, force: np.ndarray) -> np.ndarray:
+    def _lift_velocities(self, kin: Kinematics, force: np.ndarray) -> np.ndarray:
         """Up at the lift speed (while lifting), squeezing along the retained normals regulated
         toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
         12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""

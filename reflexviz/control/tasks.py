@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from reflexviz.robot.model import FingertipKinematics
+from reflexviz.robot.model import Kinematics
 
 
 @dataclass(frozen=True)
@@ -28,7 +28,7 @@ class VelocityTask:
 
 
 def fingertip_tasks(
-    kin: FingertipKinematics, linear: np.ndarray, angular: np.ndarray | None = None, alpha: np.ndarray | None = None
+    kin: Kinematics, linear: np.ndarray, angular: np.ndarray | None = None, alpha: np.ndarray | None = None
 ) -> list[VelocityTask]:
     """Σ_i ‖ẋ_{i,des} − J_i^x q̇‖² + α_i ‖ω_{i,des} − J_i^R q̇‖² of eq. 12 (the linear terms,
     all of weight 1, as one stacked task)."""

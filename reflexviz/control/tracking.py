@@ -8,7 +8,7 @@ from reflexviz.control.limits import CollisionLimit, PositionLimit, VelocityLimi
 from reflexviz.control.qp import JointVelocityQP, QPResult
 from reflexviz.control.tasks import VelocityTask
 from reflexviz.robot.collision import CollisionModel, Distances
-from reflexviz.robot.model import RobotModel
+from reflexviz.robot.model import Kinematics, RobotModel
 
 
 class TrackingQP:
@@ -26,7 +26,7 @@ class TrackingQP:
 
     def solve(
         self,
-        q: np.ndarray,
+        kin: Kinematics,
         tasks: list[VelocityTask],
         distances: Distances,
         horizon: float,
@@ -35,10 +35,11 @@ class TrackingQP:
         damping: float,
         activation: float | None = None,
     ) -> QPResult:
-        """q̇ for ``tasks`` at q under every limit; zero if OSQP does not solve it."""
+        """q̇ for ``tasks`` at the configuration of ``kin`` (the one ``distances`` were evaluated
+        at) under every limit; zero if OSQP does not solve it."""
         rows = [
             self.velocity.rows(velocity_scale),
-            self.position.rows(q, horizon, velocity_scale),
+            self.position.rows(kin.q, horizon, velocity_scale),
             self.collision_limit.rows(distances, horizon, margin, activation),
         ]
         return self.qp.solve(tasks, rows, damping * self.damping_weights, velocity_scale * self.vmax)

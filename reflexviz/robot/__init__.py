@@ -1,13 +1,16 @@
-"""Robot model, kinematics and collision model (Pinocchio + coal), read from ``scenes/``."""
+"""Robot model, kinematics and collision model (Pinocchio + coal), read from ``scenes/``: one
+model per scene, shared; one data per user, evaluated at the configuration it is asked for."""
 
-from reflexviz.robot.collision import CollisionModel, Distances
-from reflexviz.robot.model import FingertipKinematics, RobotModel
+from reflexviz.robot.collision import CollisionData, CollisionModel, Distances
+from reflexviz.robot.model import Kinematics, RobotData, RobotModel
 from reflexviz.robot.scene import SceneError, SceneSpec, default_scene_path, load_scene
 
 __all__ = [
+    "CollisionData",
     "CollisionModel",
     "Distances",
-    "FingertipKinematics",
+    "Kinematics",
+    "RobotData",
     "RobotModel",
     "SceneError",
     "SceneSpec",

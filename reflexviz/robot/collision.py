@@ -2,7 +2,8 @@
 
 Robot geoms come from the robot MJCF through Pinocchio; environment obstacles are the
 world geoms of the MuJoCo scene. The grasped object is not part of it: the controller
-has no object model.
+has no object model. As for the robot, the model is shared (:class:`CollisionModel`, one
+per scene) and each user evaluates it into its own :class:`CollisionData`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from reflexviz.grasp.geometry import cross
-from reflexviz.robot.model import RobotModel
+from reflexviz.robot.model import Kinematics, RobotModel
 from reflexviz.robot.scene import SceneError
 
 
@@ -46,8 +47,25 @@ def _coal_shape(geom_type: int, size: np.ndarray) -> coal.ShapeBase:
     raise SceneError(f"environment geom type {mujoco.mjtGeom(geom_type).name} is not supported (box, sphere, capsule, cylinder, plane)")
 
 
+class CollisionData:
+    """One user's Pinocchio GeometryData (geom placements, coal's distance results) for a
+    :class:`CollisionModel`."""
+
+    __slots__ = ("collision", "pin", "results")
+
+    def __init__(self, collision: CollisionModel):
+        self.collision = collision
+        self.pin = pin.GeometryData(collision.geom_model)
+        for req in self.pin.distanceRequests:
+            req.enable_signed_distance = True
+            req.gjk_tolerance = 1e-9  # the default 1e-6 leaves distance noise that finite differences see
+        # Proxies to the C++ results, which computeDistances overwrites in place.
+        self.results = list(self.pin.distanceResults)
+
+
 class CollisionModel:
-    """The collision pairs of a scene, evaluated for the QP's Γ(q) + dΓ/dq q̇ H ≥ ε_Γ rows."""
+    """The collision pairs of a scene (never changed after construction, shared by every user),
+    evaluated for the QP's Γ(q) + dΓ/dq q̇ H ≥ ε_Γ rows."""
 
     def __init__(self, robot: RobotModel):
         spec = robot.spec
@@ -79,12 +97,6 @@ class CollisionModel:
         pairs = list(dict.fromkeys(tuple(sorted(p)) for p in pairs))
         for a, b in pairs:
             self.geom_model.addCollisionPair(pin.CollisionPair(a, b))
-        self.geom_data = pin.GeometryData(self.geom_model)
-        for req in self.geom_data.distanceRequests:
-            req.enable_signed_distance = True
-            req.gjk_tolerance = 1e-9  # the default 1e-6 leaves distance noise that finite differences see
-        # Proxies to the C++ results, which computeDistances overwrites in place.
-        self._results = list(self.geom_data.distanceResults)
         self.pair_names = [(self.geom_model.geometryObjects[a].name, self.geom_model.geometryObjects[b].name) for a, b in pairs]
         # Which velocity columns move each geom: the supporting joints of its parent joint.
         model = robot.model
@@ -94,6 +106,7 @@ class CollisionModel:
                 support[j, model.joints[k].idx_v] = 1.0
         parents = np.array([[self.geom_model.geometryObjects[i].parentJoint for i in p] for p in pairs])
         self._mask = support[parents]  # (k, 2, n)
+        self._mask.flags.writeable = False
 
     @property
     def pattern(self) -> np.ndarray:
@@ -104,16 +117,22 @@ class CollisionModel:
     def num_pairs(self) -> int:
         return len(self.pair_names)
 
-    def distances(self, within: float = np.inf) -> Distances:
-        """Γ and dΓ/dq at the configuration of the robot's last ``update`` (its FK and Jacobians).
+    def create_data(self) -> CollisionData:
+        """A new geometry data for one user of this model."""
+        return CollisionData(self)
+
+    def distances(self, kin: Kinematics, data: CollisionData, within: float = np.inf) -> Distances:
+        """Γ and dΓ/dq at the configuration of ``kin`` (its FK and joint Jacobians), computed in ``data``.
 
         Witness points and Jacobian rows are read only for pairs closer than ``within``
         (the QP's activation distance): reading the C++ results costs more than coal's
         own distance queries."""
-        model, data = self.robot.model, self.robot.data
-        pin.updateGeometryPlacements(model, data, self.geom_model, self.geom_data)
-        pin.computeDistances(self.geom_model, self.geom_data)
-        results = self._results
+        if kin.robot is not self.robot or data.collision is not self:
+            raise ValueError("kinematics or collision data of another model")
+        model, robot_data = self.robot.model, kin.data
+        pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
+        pin.computeDistances(self.geom_model, data.pin)
+        results = data.results
         values = np.array([r.min_distance for r in results])
         k = values.size
         witness = np.full((k, 2, 3), np.nan)
@@ -132,7 +151,7 @@ class CollisionModel:
             normal[a] = results[near[a]].normal
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
         # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J.
-        J = data.J
+        J = robot_data.J
         nJv = normal @ J[:3]
         mask = self._mask[near]
         k = near.size

@@ -1,24 +1,60 @@
-"""Kinematics from Pinocchio: fingertip poses and Jacobians J_i^x, J_i^R (LOCAL_WORLD_ALIGNED)."""
+"""The robot as Pinocchio splits it: one immutable :class:`RobotModel` per scene, and a
+:class:`RobotData` per user (the controller, the session's view, a replay) that
+:meth:`RobotModel.kinematics` evaluates at one q into a :class:`Kinematics` — fingertip poses
+and Jacobians J_i^x, J_i^R (LOCAL_WORLD_ALIGNED), the palm pose and its Jacobian."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
 from reflexviz.robot.scene import SceneError, SceneSpec
 
+WORLD = pin.LOCAL_WORLD_ALIGNED
 
-@dataclass(frozen=True)
-class FingertipKinematics:
-    """Fingertip centres x (m, 3), tip frames R (m, 3, 3), and J^x, J^R (m, 3, n) with
-    ẋ_i = J_i^x q̇ and ω_i = J_i^R q̇, both in the world frame."""
 
-    x: np.ndarray
-    R: np.ndarray
-    Jx: np.ndarray
-    JR: np.ndarray
+class RobotData:
+    """One user's Pinocchio data (FK, frame placements, joint Jacobians) for a :class:`RobotModel`.
+    ``current`` is the :class:`Kinematics` it holds now; evaluating it again makes that one stale."""
+
+    __slots__ = ("robot", "pin", "current")
+
+    def __init__(self, robot: RobotModel):
+        self.robot = robot
+        self.pin = robot.model.createData()
+        self.current: Kinematics | None = None
+
+
+class Kinematics:
+    """The robot at one configuration q, from the :class:`RobotData` evaluated there: fingertip
+    centres x (m, 3), tip frames R (m, 3, 3), and J^x, J^R (m, 3, n) with ẋ_i = J_i^x q̇ and
+    ω_i = J_i^R q̇, in the world frame. q is held, not copied: it must not change."""
+
+    __slots__ = ("robot", "q", "x", "R", "Jx", "JR", "_data")
+
+    def __init__(self, robot: RobotModel, data: RobotData, q: np.ndarray):
+        self.robot, self.q, self._data = robot, q, data
+        d = data.pin
+        tips = robot.tip_frames
+        T = np.array([d.oMf[f].homogeneous for f in tips])
+        J = np.array([pin.getFrameJacobian(robot.model, d, f, WORLD) for f in tips])
+        # x contiguous: the grasp fields do elementwise arithmetic on it (twice as fast as on a strided view).
+        self.x, self.R, self.Jx, self.JR = T[:, :3, 3].copy(), T[:, :3, :3], J[:, :3], J[:, 3:]
+
+    @property
+    def data(self) -> pin.Data:
+        """The Pinocchio data evaluated at q (refused once it has been evaluated elsewhere)."""
+        if self._data.current is not self:
+            raise RuntimeError("stale kinematics: its RobotData has since been evaluated at another configuration")
+        return self._data.pin
+
+    def palm_pose(self) -> pin.SE3:
+        """The palm frame in the world (a copy)."""
+        return pin.SE3(self.data.oMf[self.robot.palm_frame])
+
+    def palm_jacobian(self) -> np.ndarray:
+        """The palm's 6×n Jacobian (v, ω) in the world frame."""
+        return pin.getFrameJacobian(self.robot.model, self.data, self.robot.palm_frame, WORLD)
 
 
 def _frame_id(model: pin.Model, name: str, spec: SceneSpec) -> int:
@@ -28,7 +64,8 @@ def _frame_id(model: pin.Model, name: str, spec: SceneSpec) -> int:
 
 
 class RobotModel:
-    """The robot of a scene: its Pinocchio model, fingertips and limits."""
+    """The robot of a scene: its Pinocchio model, frames, limits, fingertip geometry and finger
+    selection; never changed after construction, so every user of the scene may share it."""
 
     def __init__(self, spec: SceneSpec):
         self.spec = spec
@@ -36,7 +73,6 @@ class RobotModel:
             self.model = pin.buildModelFromMJCF(str(spec.robot))
         except (RuntimeError, ValueError) as e:
             raise SceneError(f"{spec.robot}: Pinocchio could not read this MJCF file: {e}") from e
-        self.data = self.model.createData()
         self.nv = self.model.nv
         if self.model.nq != self.nv:
             raise SceneError(f"{spec.robot}: only revolute and prismatic joints are supported (nq = {self.model.nq}, nv = {self.nv})")
@@ -55,6 +91,8 @@ class RobotModel:
         self.finger_joints = np.array(sorted(hand))
         self.finger_selection = np.eye(self.nv)[self.finger_joints]
         """Rows selecting the finger joints' velocities (those that move a tip but not the palm)."""
+        for a in (self.q_min, self.q_max, self.reference_directions, self.tip_radii, self.finger_joints, self.finger_selection):
+            a.flags.writeable = False
 
     def _supports(self, frame: int) -> set[int]:
         joint = self.model.frames[frame].parentJoint
@@ -94,31 +132,16 @@ class RobotModel:
             raise ValueError("q contains NaN or infinite values")
         return q
 
-    def update(self, q: np.ndarray) -> None:
-        """Forward kinematics and all joint Jacobians at q (one pass for every query below)."""
-        pin.computeJointJacobians(self.model, self.data, self.check_q(q))
-        pin.updateFramePlacements(self.model, self.data)
+    def create_data(self) -> RobotData:
+        """A new Pinocchio data for one user of this model."""
+        return RobotData(self)
 
-    def frame_jacobian(self, frame: int) -> np.ndarray:
-        return pin.getFrameJacobian(self.model, self.data, frame, pin.LOCAL_WORLD_ALIGNED)
-
-    def fingertips(self) -> FingertipKinematics:
-        """Fingertip kinematics at the configuration of the last ``update``."""
-        J = np.array([self.frame_jacobian(f) for f in self.tip_frames])
-        poses = [self.data.oMf[f] for f in self.tip_frames]
-        return FingertipKinematics(
-            x=np.array([p.translation for p in poses]),
-            R=np.array([p.rotation for p in poses]),
-            Jx=J[:, :3],
-            JR=J[:, 3:],
-        )
-
-    def palm_pose(self) -> pin.SE3:
-        return self.data.oMf[self.palm_frame]
-
-    def palm_jacobian(self) -> np.ndarray:
-        return self.frame_jacobian(self.palm_frame)
-
-    def fingertip_kinematics(self, q: np.ndarray) -> FingertipKinematics:
-        self.update(q)
-        return self.fingertips()
+    def kinematics(self, q: np.ndarray, data: RobotData) -> Kinematics:
+        """Forward kinematics and every joint Jacobian at q into ``data`` (one pass for all queries)."""
+        if data.robot is not self:
+            raise ValueError("this RobotData was created by another RobotModel")
+        q = self.check_q(q)
+        pin.computeJointJacobians(self.model, data.pin, q)
+        pin.updateFramePlacements(self.model, data.pin)
+        data.current = kin = Kinematics(self, data, q)
+        return kin

@@ -122,6 +122,7 @@ class Session:
                  sensor: SensorParams | None = None):
         self.backend, self.robot = backend, robot
         self.collision = collision or CollisionModel(robot)
+        self._view = robot.create_data()  # the frames' own kinematics: never the controller's data
         self.params = validated(params)
         self.seed = seed
         self.record_dir = record_dir
@@ -459,8 +460,7 @@ class Session:
     def _snapshot(self, info: StepInfo | None, tick: int = 0) -> Frame:
         b, r = self.backend, self.robot
         shown = b.display()
-        r.update(shown.q)  # the pose after this tick's physics (the controller's update saw the one before)
-        kin = r.fingertips()
+        kin = r.kinematics(shown.q, self._view)  # the pose after this tick's physics (the controller saw the one before)
         now = time.perf_counter()
         self._rate.append((now, b.time))
         if len(self._rate) > 1:
@@ -475,9 +475,9 @@ class Session:
         return Frame(
             tick=tick, time=b.time, phase=state.phase, info=info,
             q=shown.q, body_xpos=shown.body_xpos, body_xquat=shown.body_xquat,
-            palm=pin.SE3(r.palm_pose()),
+            palm=kin.palm_pose(),
             palm_target=pin.SE3(state.palm_target) if state.palm_target is not None else None,
-            tip_x=kin.x.copy(), tip_R=kin.R.copy(),
+            tip_x=kin.x, tip_R=kin.R,
             object_position=sim.object_position() if sim is not None else np.full(3, np.nan),
             probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),

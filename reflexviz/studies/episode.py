@@ -55,9 +55,10 @@ def config_from_header(header: dict) -> EpisodeConfig:
     return EpisodeConfig(**c)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Simulation:
-    """Everything one episode needs, built once (reusable across episodes of one scene)."""
+    """The scene's models, built once and shared by every episode of that scene (each episode's
+    controller evaluates them into its own data, so episodes may run on several threads)."""
 
     robot: RobotModel
     collision: CollisionModel
