@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import sys
-import threading
 import time
 import zlib
 from collections.abc import Callable, Iterable
@@ -79,21 +78,20 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
     return out
 
 
-_WORKER = threading.local()  # one robot model per worker thread or process, per scene
+_SIMS: dict[str | None, Simulation] = {}  # one model per scene in each worker process, shared by its threads
 
 
 def run_trial(trial: Trial) -> dict:
-    """One episode (the robot model is built once per worker and scene)."""
-    sims = _WORKER.__dict__.setdefault("sims", {})
-    if trial.scene not in sims:
-        sims[trial.scene] = Simulation.for_scene(Path(trial.scene) if trial.scene else None)
+    """One episode (the scene's model is built once per worker process)."""
+    if trial.scene not in _SIMS:
+        _SIMS.setdefault(trial.scene, Simulation.for_scene(Path(trial.scene) if trial.scene else None))
     log = None
     if trial.log_dir is not None:
         log = Path(trial.log_dir) / f"{trial.shape}-{trial.size_index}-{trial.trial:03d}-{trial.method}.jsonl"
     cfg = EpisodeConfig(object=trial.object, method=trial.method, offset=trial.offset,  # type: ignore[arg-type]
                         yaw_deg=trial.yaw_deg, seed=trial.seed, log=log,
                         scene=Path(trial.scene) if trial.scene else None)
-    result = run_episode(cfg, sims[trial.scene])
+    result = run_episode(cfg, _SIMS[trial.scene])
     return {**asdict(trial), **{k: result[k] for k in (
         "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "mean_angle_last_deg", "lifted", "held",
         "object_rise_m", "steps", "sim_time_s", "wall_time_s")}, "log": result.get("log")}
