@@ -1,7 +1,11 @@
-"""The one typed configuration: controller and sensor parameters with their valid ranges.
+"""The one typed configuration: controller, sensor and bridge parameters with their valid ranges.
 
-The CLI (tyro), the GUI (sliders built from the ranges) and preset files (TOML) all
-read and write these dataclasses; ``validated`` refuses a value out of range.
+The CLI (tyro, nested flags such as ``--controller.stable-threshold-deg``), the GUI (fields
+built from the metadata) and preset files (TOML) all read and write these dataclasses;
+``validated`` refuses a value out of range, naming the field by its label.
+
+Each number's metadata holds its ``label`` (the paper's symbol), ``unit``, ``range``, ``doc``
+and whether the GUI shows it as a ``slider``; ``help`` is the text tyro shows for its flag.
 """
 
 from __future__ import annotations
@@ -10,46 +14,59 @@ import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 Method = Literal["vanilla", "pgd", "cfgd"]
+METHODS: tuple[Method, ...] = get_args(Method)
 
 
-def _p(default: float, lo: float, hi: float, unit: str, doc: str):
-    return field(default=default, metadata={"range": (lo, hi), "unit": unit, "doc": doc})
+def _p(default: float, lo: float, hi: float, unit: str, label: str, doc: str, slider: bool = False):
+    """A number in [lo, hi] with its label, unit and doc (and whether the GUI gives it a field)."""
+    return field(default=default, metadata={"label": label, "unit": unit, "range": (lo, hi), "doc": doc,
+                                            "slider": slider, "help": f"{label}: {doc}; in [{lo}, {hi}] {unit}".rstrip()})
+
+
+def _choice(default: str, choices: tuple[str, ...], label: str, doc: str):
+    return field(default=default, metadata={"label": label, "choices": choices, "doc": doc,
+                                            "help": f"{label}: {doc}"})
 
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Parameters of the reflexive controller (paper symbols in brackets)."""
+    """Parameters of the reflexive controller (labels are the paper's symbols)."""
 
-    method: Method = "cfgd"
-    """Grasp adjustment: "cfgd" (eq. 11), "pgd" (eq. 4), or "vanilla" (no reflex: lift on two contacts)."""
-    stable_threshold_deg: float = _p(10.0, 0.5, 90.0, "deg", "lift once the mean angle ½f is below this")
-    delta_deg: float = _p(45.0, 0.0, 180.0, "deg", "valid sensing cap half-angle δ")
-    closing_speed: float = _p(0.03, 0.001, 0.2, "m/s", "gripper-closing speed V_c")
-    adjust_speed: float = _p(0.0015, 0.0, 0.02, "m²/(s·rad)", "grasp-adjustment gain V_a")
-    rotation_speed: float = _p(1.0, 0.0, 5.0, "rad/s", "fingertip rotation speed W")
-    normal_speed: float = _p(0.0, -0.05, 0.05, "m/s", "sticky-skin normal term V_n")
-    horizon: float = _p(0.1, 0.005, 2.0, "s", "limit horizon H")
-    safety_margin: float = _p(0.005, 0.0, 0.05, "m", "minimum collision distance ε_Γ")
-    collision_activation: float = _p(0.05, 0.01, 0.3, "m", "collision pairs closer than this get a QP row")
-    velocity_scale: float = _p(1.0, 0.05, 1.0, "", "fraction of the joint speed limits used")
-    reach_gain: float = _p(2.0, 0.1, 10.0, "1/s", "gain of the reaching / pose task")
-    damping: float = _p(1e-4, 1e-8, 1.0, "", "joint-velocity damping λ of the QP")
-    contact_probability: float = _p(0.5, 0.01, 0.99, "", "a tip is in contact above this probability")
-    grip_force: float = _p(4.0, 0.5, 30.0, "N", "normal force each fingertip holds while lifting")
+    method: Method = _choice("cfgd", METHODS, "Method",
+                             "the grasp adjustment, cfgd (eq. 11) or pgd (eq. 4), or vanilla (no reflex: lift on two contacts)")
+    stable_threshold_deg: float = _p(10.0, 0.5, 90.0, "deg", "Stable threshold",
+                                     "lift once the mean angle ½f is below this", slider=True)
+    delta_deg: float = _p(45.0, 0.0, 180.0, "deg", "δ sensing cap", "valid sensing cap half-angle δ", slider=True)
+    closing_speed: float = _p(0.03, 0.001, 0.2, "m/s", "V_c closing", "gripper-closing speed V_c", slider=True)
+    adjust_speed: float = _p(0.0015, 0.0, 0.02, "m²/(s·rad)", "V_a adjusting", "grasp-adjustment gain V_a", slider=True)
+    rotation_speed: float = _p(1.0, 0.0, 5.0, "rad/s", "W rotation", "fingertip rotation speed W", slider=True)
+    normal_speed: float = _p(0.0, -0.05, 0.05, "m/s", "V_n normal", "sticky-skin normal term V_n", slider=True)
+    horizon: float = _p(0.1, 0.005, 2.0, "s", "H horizon", "limit horizon H", slider=True)
+    safety_margin: float = _p(0.005, 0.0, 0.05, "m", "ε_Γ margin", "minimum collision distance ε_Γ", slider=True)
+    collision_activation: float = _p(0.05, 0.01, 0.3, "m", "Collision rows within",
+                                     "collision pairs closer than this get a QP row", slider=True)
+    velocity_scale: float = _p(1.0, 0.05, 1.0, "", "q̇ limit scale", "fraction of the joint speed limits used", slider=True)
+    reach_gain: float = _p(2.0, 0.1, 10.0, "1/s", "Reach gain", "gain of the reaching / pose task")
+    damping: float = _p(1e-4, 1e-8, 1.0, "", "λ damping", "joint-velocity damping λ of the QP")
+    contact_probability: float = _p(0.5, 0.01, 0.99, "", "Contact probability",
+                                    "a tip is in contact above this probability")
+    grip_force: float = _p(4.0, 0.5, 30.0, "N", "Grip force", "normal force each fingertip holds while lifting",
+                           slider=True)
 
 
 @dataclass(frozen=True)
 class SensorParams:
     """The emulated fingertip sensor (simulation only)."""
 
-    rate_hz: float = _p(200.0, 10.0, 1000.0, "Hz", "tactile sampling rate")
-    noise_m: float = _p(0.0005, 0.0, 0.005, "m", "Gaussian noise on the contact location")
-    latency_ms: float = _p(5.0, 0.0, 100.0, "ms", "reading delay")
-    dropout: float = _p(0.0, 0.0, 0.9, "", "probability that a reading is lost")
-    min_force: float = _p(1.0, 0.0, 10.0, "N", "normal force below which no contact is reported")
+    rate_hz: float = _p(200.0, 10.0, 1000.0, "Hz", "Rate", "tactile sampling rate")
+    noise_m: float = _p(0.0005, 0.0, 0.005, "m", "Noise", "Gaussian noise on the contact location", slider=True)
+    latency_ms: float = _p(5.0, 0.0, 100.0, "ms", "Latency", "reading delay", slider=True)
+    dropout: float = _p(0.0, 0.0, 0.9, "", "Dropout", "probability that a reading is lost", slider=True)
+    min_force: float = _p(1.0, 0.0, 10.0, "N", "Min force", "normal force below which no contact is reported",
+                          slider=True)
     cap_enabled: bool = True
     """No reading outside the tip's valid sensing cap (±45° by -135°..+45° around its forward axis)."""
 
@@ -66,38 +83,45 @@ class BridgeSettings:
     """LCM URL; ttl=0 keeps the traffic on this host."""
     channel_prefix: str = "REFLEXVIZ_"
     """Channels are <prefix>JOINT_STATE, <prefix>JOINT_COMMAND, <prefix>TACTILE, <prefix>STATUS."""
-    watchdog_periods: float = _p(3.0, 1.0, 50.0, "periods", "state or tactile older than this ⇒ fault")
-    motion_max_age_periods: float = _p(2.0, 1.0, 50.0, "periods", "no motion command from a state older than this")
-    joint_margin: float = _p(0.05, 0.0, 0.5, "rad", "accepted overshoot of measured joints past their limits")
+    watchdog_periods: float = _p(3.0, 1.0, 50.0, "periods", "Watchdog", "state or tactile older than this ⇒ fault")
+    motion_max_age_periods: float = _p(2.0, 1.0, 50.0, "periods", "Motion max age",
+                                       "no motion command from a state older than this")
+    joint_margin: float = _p(0.05, 0.0, 0.5, "rad", "Joint margin", "accepted overshoot of measured joints past their limits")
     check_latency: bool = True
     """Also judge age by the sender's utime (wall clock, µs); needs clocks synchronised (same host, PTP, chrony)."""
-    kp: float = _p(0.0, 0.0, 1000.0, "N·m/rad", "advisory position gain sent with each command")
-    kd: float = _p(0.0, 0.0, 100.0, "N·m·s/rad", "advisory velocity gain sent with each command")
+    kp: float = _p(0.0, 0.0, 1000.0, "N·m/rad", "K_p", "advisory position gain sent with each command")
+    kd: float = _p(0.0, 0.0, 100.0, "N·m·s/rad", "K_d", "advisory velocity gain sent with each command")
 
     def channel(self, name: str) -> str:
         return f"{self.channel_prefix}{name}"
 
 
-def parameter_range(cls: type, name: str) -> tuple[float, float] | None:
+def metadata(cls: type, name: str):
+    """The metadata (label, unit, range, doc, …) of the field ``name`` of ``cls``."""
     for f in fields(cls):
         if f.name == name:
-            return f.metadata.get("range")
+            return f.metadata
     raise KeyError(f"{cls.__name__} has no parameter {name!r}")
 
 
+def parameter_range(cls: type, name: str) -> tuple[float, float] | None:
+    return metadata(cls, name).get("range")
+
+
 def validated(params):
-    """Return ``params`` unchanged if every value is finite and inside its range, else raise ValueError."""
+    """Return ``params`` unchanged if every value is a choice offered or a finite number inside its
+    range, else raise ValueError naming the field by its label."""
     for f in fields(params):
-        value = getattr(params, f.name)
-        rng = f.metadata.get("range")
-        if rng is None:
+        value, meta = getattr(params, f.name), f.metadata
+        if "choices" in meta and value not in meta["choices"]:
+            raise ValueError(f"{meta['label']} must be one of {', '.join(meta['choices'])}, got {value!r}")
+        if "range" not in meta:
             continue
+        (lo, hi), label = meta["range"], meta["label"]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ValueError(f"{f.name} must be a finite number, got {value!r}")
-        if not rng[0] <= value <= rng[1]:
-            raise ValueError(f"{f.name} = {value} is outside its range [{rng[0]}, {rng[1]}] {f.metadata['unit']}")
-    if getattr(params, "method", "cfgd") not in ("vanilla", "pgd", "cfgd"):
-        raise ValueError(f"method must be vanilla, pgd or cfgd, got {params.method!r}")
+            raise ValueError(f"{label} must be a finite number, got {value!r}")
+        if not lo <= value <= hi:
+            raise ValueError(f"{label} = {value} is outside its range [{lo}, {hi}] {meta['unit']}".rstrip())
     return params
 
 

@@ -5,12 +5,13 @@ import math
 import numpy as np
 import pytest
 
-from reflexviz.app.app import App
+from reflexviz.app.app import App, gui_fields
 from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
 from reflexviz.app.script import ScenarioError, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
 from reflexviz.app.session import Session
 from reflexviz.cli import with_default_verb
+from reflexviz.config import METHODS, ControllerParams, SensorParams
 from reflexviz.control.controller import Phase
 
 SCENARIOS = __import__("pathlib").Path(__file__).parent / "scenarios"
@@ -75,13 +76,17 @@ def test_reset_rebuilds_and_pause_holds_the_physics(session):
 
 
 def test_the_gui_drives_the_session(app, session):
+    assert app.sliders["closing_speed"].label == "V_c closing (m/s)"  # from the field's metadata
+    assert set(app.sliders) == {f.name for cls in (ControllerParams, SensorParams) for f in gui_fields(cls)}
+    assert tuple(app.method.options) == METHODS
     app.method.value = "pgd"
     app.sliders["delta_deg"].value = 30.0
     app.sliders["noise_m"].value = 0.001
     session.tick()
     assert session.params.method == "pgd" and session.params.delta_deg == 30.0 and session.sensor.noise_m == 0.001
     app.sliders["stable_threshold_deg"].value = 500.0
-    assert "Refused" in app.message.content and app.sliders["stable_threshold_deg"].value == 10.0
+    assert app.message.content == "**Refused:** Stable threshold = 500.0 is outside its range [0.5, 90.0] deg"
+    assert app.sliders["stable_threshold_deg"].value == 10.0
     session.tick()
     assert session.params.stable_threshold_deg == 10.0
     app.btn_grasp.value = True  # a click
@@ -107,7 +112,7 @@ def test_presets_round_trip_through_the_gui(app, session, tmp_path):
     (tmp_path / "bad.toml").write_text("[controller]\nclosing_speed = 9.0\n")
     app.preset_path.value = str(tmp_path / "bad.toml")
     app.btn_load.value = True
-    assert "Refused" in app.message.content and "closing_speed" in app.message.content
+    assert "Refused" in app.message.content and "V_c closing = 9.0 is outside its range [0.001, 0.2] m/s" in app.message.content
 
 
 def test_the_palm_gizmo_moves_the_arm_through_the_qp(app, session):

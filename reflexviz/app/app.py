@@ -24,7 +24,7 @@ from reflexviz.app.overlays import Overlays
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.session import Frame, Session
 from reflexviz.app.timeline import Timeline
-from reflexviz.config import ControllerParams, Preset, SensorParams
+from reflexviz.config import ControllerParams, Preset, SensorParams, metadata
 from reflexviz.control.controller import Phase
 
 PHASE_COLOURS = {
@@ -34,19 +34,10 @@ PHASE_COLOURS = {
 }
 PLOT_EVERY = 3  # render frames per plot update
 
-# Parameters with a field in the GUI, labelled with the paper's symbols.
-LABELS = {
-    "stable_threshold_deg": "Stable threshold", "delta_deg": "δ sensing cap", "closing_speed": "V_c closing",
-    "adjust_speed": "V_a adjusting", "rotation_speed": "W rotation", "normal_speed": "V_n normal",
-    "grip_force": "Grip force", "horizon": "H horizon", "safety_margin": "ε_Γ margin",
-    "collision_activation": "Collision rows within",
-    "velocity_scale": "q̇ limit scale", "noise_m": "Noise", "latency_ms": "Latency", "dropout": "Dropout",
-    "min_force": "Min force",
-}
-CONTROLLER_SLIDERS = ("stable_threshold_deg", "delta_deg", "closing_speed", "adjust_speed", "rotation_speed",
-                      "normal_speed", "grip_force", "horizon", "safety_margin", "collision_activation",
-                      "velocity_scale")
-SENSOR_SLIDERS = ("noise_m", "latency_ms", "dropout", "min_force")
+
+def gui_fields(cls: type) -> tuple:
+    """The parameters of ``cls`` that get a field in the GUI (``slider`` in their metadata)."""
+    return tuple(f for f in fields(cls) if f.metadata.get("slider"))
 
 
 def _step(lo: float, hi: float) -> float:
@@ -113,8 +104,9 @@ class App:
             self.btn_estop.on_click(lambda _: s.estop())
             gui.add_command("E-stop", hotkey="E").on_trigger(lambda _: s.estop())
         with gui.add_folder("Grasp"):
-            self.method = gui.add_dropdown("Method", ("cfgd", "pgd", "vanilla"), initial_value=s.params.method,
-                                           hint="CFGD (eq. 11), PGD (eq. 4), or vanilla: lift on two contacts")
+            method = metadata(ControllerParams, "method")
+            self.method = gui.add_dropdown(method["label"], method["choices"], initial_value=s.params.method,
+                                           hint=method["doc"])
             self.btn_reach = gui.add_button("Reach + grasp", icon=viser.Icon.TARGET,
                                             hint="Reach the object (plus the perception error below), then grasp")
             self.btn_grasp = gui.add_button("Reflexive grasp", color="green", icon=viser.Icon.HAND_GRAB,
@@ -136,13 +128,11 @@ class App:
             self.object_yaw = gui.add_slider("Yaw (deg)", -90.0, 90.0, 1.0, 0.0)
         with gui.add_folder("Controller"):
             self.sliders: dict[str, viser.GuiInputHandle] = {}
-            for f in fields(ControllerParams):
-                if f.name in CONTROLLER_SLIDERS:
-                    self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
+            for f in gui_fields(ControllerParams):
+                self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
         with gui.add_folder("Sensor", expand_by_default=False):
-            for f in fields(SensorParams):
-                if f.name in SENSOR_SLIDERS:
-                    self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
+            for f in gui_fields(SensorParams):
+                self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
         with gui.add_folder("Presets", expand_by_default=False):
             self.preset_path = gui.add_text("File", str(self.presets_dir / "preset.toml"))
             self.btn_save = gui.add_button("Save preset")
@@ -191,7 +181,7 @@ class App:
     def _slider(self, f, value: float, group: str) -> viser.GuiInputHandle:
         lo, hi = f.metadata["range"]
         unit = f.metadata["unit"]
-        label = f"{LABELS[f.name]} ({unit})" if unit else LABELS[f.name]
+        label = f"{f.metadata['label']} ({unit})" if unit else f.metadata["label"]
         handle = self.server.gui.add_number(label, float(value), min=float(lo), max=float(hi), step=_step(lo, hi),
                                             hint=f"{f.metadata['doc']}; range [{lo}, {hi}] {unit}")
         handle.on_update(lambda _, name=f.name, group=group, h=handle: self._set_value(group, name, h))
@@ -242,9 +232,8 @@ class App:
         preset = Preset.load(Path(self.preset_path.value))
         s = self.session
         s.set_params(preset.controller)
-        for f in fields(SensorParams):
-            if f.name in SENSOR_SLIDERS:
-                s.set_sensor_param(f.name, getattr(preset.sensor, f.name))
+        for f in gui_fields(SensorParams):
+            s.set_sensor_param(f.name, getattr(preset.sensor, f.name))
         self.sync_fields()
 
     # Gizmos --------------------------------------------------------------------------------
@@ -279,7 +268,7 @@ class App:
         """Show the session's parameters in the fields (after a preset or a restored mark)."""
         s = self.session
         for name, h in self.sliders.items():
-            h.value = getattr(s.params if name in CONTROLLER_SLIDERS else s.sensor, name)
+            h.value = getattr(s.params if hasattr(s.params, name) else s.sensor, name)
         self.method.value = s.params.method
 
     def render(self, frame: Frame | None = None) -> None:

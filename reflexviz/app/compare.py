@@ -8,9 +8,8 @@ from pathlib import Path
 
 from reflexviz.app.export import angle_curves_png, export_replay
 from reflexviz.app.replay import Recording
+from reflexviz.config import METHODS
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
-
-METHODS = ("vanilla", "pgd", "cfgd")
 
 
 def run_methods(cfg: EpisodeConfig, out: Path, sim: Simulation | None = None,

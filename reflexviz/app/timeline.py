@@ -17,7 +17,7 @@ from reflexviz.app.export import add_ghost
 from reflexviz.app.replay import Recording, ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.session import Frame, Session
-from reflexviz.config import ControllerParams, validated
+from reflexviz.config import METHODS, ControllerParams, validated
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 NONE = "(live)"
@@ -231,7 +231,7 @@ class Timeline:
     def start_compare(self, offset: np.ndarray, done=None) -> threading.Thread:
         """Simulate the other two methods from the session's initial state (in the background),
         then reset the live session and run its method beside them as ghosts."""
-        from reflexviz.app.compare import METHODS, run_methods
+        from reflexviz.app.compare import run_methods
         from reflexviz.studies.episode import EpisodeConfig
 
         s = self.session
