@@ -12,6 +12,7 @@ import numpy as np
 import viser
 
 from reflexviz._data import static_dir
+from reflexviz.app._quiet import quiet_viser
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.replay import Recording, ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
@@ -54,40 +55,41 @@ def summary(rec: Recording) -> str:
 def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = (), fps: float = FPS,
                   title: str | None = None) -> Path:
     """Write ``out/index.html``; ``ghosts`` are drawn translucent beside ``main``, in sync."""
-    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
-    try:
-        server.scene.set_up_direction("+z")
-        server.initial_camera.position = (1.05, -0.55, 0.55)
-        server.initial_camera.look_at = (0.5, 0.0, 0.12)
-        scene = ReplayScene(main)
-        tips = {scene.model.geom(t.geom).id for t in scene.spec.fingertips}
-        view = MujocoSceneView(server, scene.model, always_show=tips)
-        robot = scene.robot
-        overlays = Overlays(server, robot.num_fingers, robot.tip_radii, robot.reference_directions)
-        others = []
-        for k, g in enumerate(ghosts):
-            gs = ReplayScene(g)
-            others.append((g, gs, add_ghost(server, gs, k)))
-        server.scene.add_label("/world/label", main.method, position=(0.5, 0.0, 0.45))
-        if ghosts:
-            server.initial_camera.position = (2.3, -0.3, 1.1)
-            server.initial_camera.look_at = (0.45, 0.0, 0.1)
-        params = main.header.get("params", {})
-        threshold, delta = float(params.get("stable_threshold_deg", 10.0)), float(params.get("delta_deg", 45.0))
-        serializer = server.get_scene_serializer()
-        duration = max([main.duration, *(g.duration for g in ghosts)])
-        for k in range(int(duration * fps) + 1):
-            t = k / fps
-            frame = scene.frame(main.index_at(t))
-            view.update(frame.body_xpos, frame.body_xquat)
-            overlays.update(frame, threshold, delta)
-            for g, gs, gv in others:
-                gf = gs.frame(g.index_at(t))
-                gv.update(gf.body_xpos, gf.body_xquat)
-            serializer.insert_sleep(1.0 / fps)
-        html = serializer.as_html()
-    finally:
-        server.stop()
+    with quiet_viser():
+        server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+        try:
+            server.scene.set_up_direction("+z")
+            server.initial_camera.position = (1.05, -0.55, 0.55)
+            server.initial_camera.look_at = (0.5, 0.0, 0.12)
+            scene = ReplayScene(main)
+            tips = {scene.model.geom(t.geom).id for t in scene.spec.fingertips}
+            view = MujocoSceneView(server, scene.model, always_show=tips)
+            robot = scene.robot
+            overlays = Overlays(server, robot.num_fingers, robot.tip_radii, robot.reference_directions)
+            others = []
+            for k, g in enumerate(ghosts):
+                gs = ReplayScene(g)
+                others.append((g, gs, add_ghost(server, gs, k)))
+            server.scene.add_label("/world/label", main.method, position=(0.5, 0.0, 0.45))
+            if ghosts:
+                server.initial_camera.position = (2.3, -0.3, 1.1)
+                server.initial_camera.look_at = (0.45, 0.0, 0.1)
+            params = main.header.get("params", {})
+            threshold, delta = float(params.get("stable_threshold_deg", 10.0)), float(params.get("delta_deg", 45.0))
+            serializer = server.get_scene_serializer()
+            duration = max([main.duration, *(g.duration for g in ghosts)])
+            for k in range(int(duration * fps) + 1):
+                t = k / fps
+                frame = scene.frame(main.index_at(t))
+                view.update(frame.body_xpos, frame.body_xquat)
+                overlays.update(frame, threshold, delta)
+                for g, gs, gv in others:
+                    gf = gs.frame(g.index_at(t))
+                    gv.update(gf.body_xpos, gf.body_xquat)
+                serializer.insert_sleep(1.0 / fps)
+            html = serializer.as_html()
+        finally:
+            server.stop()
     banner = Template((static_dir() / "export_banner.html").read_text()).safe_substitute(
         title=title or f"{main.path.name}", summary=summary(main) + "".join(
             f"<br><span style='color:rgb{GHOST_COLOURS.get(g.method, (150, 150, 150))}'>ghost</span> {summary(g)}"
