@@ -195,7 +195,7 @@ def _lcm() -> dict:
     stop.set()
     responder.join()
 
-    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--channel-prefix", "BENCHSIM_"],
+    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.channel-prefix", "BENCHSIM_"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     stamps: list[float] = []
     try:

@@ -1,27 +1,63 @@
-"""The ``reflexviz`` command: one verb per job."""
+"""The ``reflexviz`` command: one verb per job.
+
+The verbs that run the controller take its typed parameters (:mod:`reflexviz.config`) as nested
+flags — ``--controller.stable-threshold-deg 8``, ``--sensor.noise-m 0.001``,
+``--bridge.watchdog-periods 5`` — and ``--preset FILE.toml``. A value comes from the defaults,
+then the preset, then the flags: the preset becomes the verb's defaults before the flags are read.
+Bad input, a flag's value out of range included, is ``error: …`` on stderr and exit status 2.
+"""
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, Union
 
 import tyro
 
+from reflexviz.backends.objects import SPEC_HELP
+from reflexviz.config import METHODS, BridgeSettings, ControllerParams, Method, Preset, SensorParams, validated
+
+DEFAULT_OBJECT = "box:0.05x0.07x0.10"
+ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
+SceneArg = Annotated[Path | None, tyro.conf.arg(
+    help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
+PresetArg = Annotated[Path | None, tyro.conf.arg(
+    help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
+SECTIONS = ("controller", "sensor", "bridge")  # a verb's typed parameters, by field name
+
+
+class BadInput(Exception):
+    """Input the verb refuses: ``main`` prints ``error: …`` and returns 2, as for a parse error."""
+
 
 def parse_offset(text: str) -> tuple[float, float, float]:
-    """--offset x,y,z in metres; anything else exits with a message."""
+    """--offset x,y,z in metres."""
     try:
         offset = tuple(float(v) for v in text.split(","))
         if len(offset) != 3 or not all(map(math.isfinite, offset)):
             raise ValueError
     except ValueError:
-        raise SystemExit(f"--offset must be three finite numbers x,y,z, got {text!r}") from None
+        raise BadInput(f"--offset must be three finite numbers x,y,z, got {text!r}") from None
     return offset  # type: ignore[return-value]
+
+
+DECIMALS = {"_s": 3, "_deg": 2, "_m": 4}  # by the unit a result's name ends with
+
+
+def rounded(key: str, value: Any) -> str:
+    """A result for people: floats to a fixed precision by unit (else 4 significant digits)."""
+    if value is None:
+        return "–"
+    if not isinstance(value, float):
+        return str(value)
+    decimals = next((d for suffix, d in DECIMALS.items() if key.endswith(suffix)), None)
+    return f"{value:.{decimals}f}" if decimals is not None else f"{value:.4g}"
 
 
 @dataclass
@@ -31,11 +67,13 @@ class Table1:
     trials: int = 100
     """Random shapes (and start points) per shape kind."""
     seed: int = 0
+    """Seed of the random shapes and start points."""
     json: bool = False
     """Print one JSON object instead of the table."""
     out: Path = Path("out/table1")
     """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
     figures: bool = True
+    """Write the figures."""
     literal: bool = False
     """Also run eq. 11 read literally (n₁ inside φ₂), to show that it does not reproduce Table I."""
 
@@ -43,7 +81,7 @@ class Table1:
         from reflexviz.studies.table1 import convergence_table, format_table
 
         if self.trials < 1:
-            raise SystemExit("--trials must be at least 1")
+            raise BadInput("--trials must be at least 1")
         methods = ("pgd", "cfgd", "cfgd_literal") if self.literal else ("pgd", "cfgd")
         result = convergence_table(self.trials, self.seed, methods=methods)
         if self.figures:
@@ -81,37 +119,39 @@ class Bench:
 class Episode:
     """Run one simulated reflexive-grasp episode (reach, close, adjust, lift 10 cm, hold 2 s)."""
 
-    object: Annotated[str, tyro.conf.arg(help="Object spec: " + "box:XxYxZ (full sizes), cylinder:RxH, "
-                                          "ellipsoid:AxBxC (semi-axes), sphere:R, capsule:RxL, mesh:FILE[:SCALE]; metres")] = "box:0.05x0.07x0.10"
-    method: Literal["vanilla", "pgd", "cfgd"] = "cfgd"
+    object: ObjectArg = DEFAULT_OBJECT
     offset: str = "0,0,0"
     """Perception error x* − object centre, metres, as x,y,z."""
     yaw: float = 0.0
     """Object yaw about the vertical, degrees."""
     seed: int = 0
+    """Seed of the sensor's noise and dropouts."""
+    controller: ControllerParams = ControllerParams()
+    sensor: SensorParams = SensorParams()
+    preset: PresetArg = None
     ideal_sensor: bool = False
-    """No noise, latency, dropouts or sensing cap."""
+    """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
     json: bool = False
+    """Print the result as one JSON object (full precision) instead of a rounded table."""
     log: Path = Path("out/episode.jsonl")
     """Where the episode log (replayable) is written."""
-    scene: Path | None = None
+    scene: SceneArg = None
 
     def run(self) -> int:
-        from reflexviz.config import SensorParams
         from reflexviz.studies.episode import EpisodeConfig, run_episode
 
-        offset = parse_offset(self.offset)
-        cfg = EpisodeConfig(object=self.object, method=self.method, offset=offset, yaw_deg=self.yaw, seed=self.seed,
-                            sensor=SensorParams.ideal() if self.ideal_sensor else SensorParams(), scene=self.scene, log=self.log)
+        cfg = EpisodeConfig(object=self.object, method=self.controller.method, offset=parse_offset(self.offset),
+                            yaw_deg=self.yaw, seed=self.seed, controller=self.controller, sensor=self.sensor,
+                            scene=self.scene, log=self.log)
         try:
             result = run_episode(cfg)
         except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
+            raise BadInput(str(e)) from None
         if self.json:
             print(json.dumps(result))
         else:
             for key, value in result.items():
-                print(f"{key:24s} {value}")
+                print(f"{key:24s} {rounded(key, value)}")
         return 0
 
 
@@ -122,49 +162,65 @@ class Study:
     trials: int = 10
     """Trials per (shape, size, method) cell; the methods of one trial share its perturbation."""
     seed: int = 0
+    """Seed of the perturbations (and of each trial's sensor)."""
     workers: int | None = None
     """Worker processes (default: one per core)."""
     shapes: tuple[Literal["box", "cylinder", "ellipsoid"], ...] = ("box", "cylinder", "ellipsoid")
-    methods: tuple[Literal["vanilla", "pgd", "cfgd"], ...] = ("vanilla", "pgd", "cfgd")
+    """Shapes to run (five sizes each)."""
+    methods: tuple[Method, ...] = METHODS
+    """Methods to run on every trial's initial state."""
+    controller: ControllerParams = ControllerParams()
+    """Controller parameters of every trial (--methods sets each trial's method)."""
+    sensor: SensorParams = SensorParams()
+    preset: PresetArg = None
     out: Path = Path("out/study")
     """Folder for results.json, results.csv and fig9.png."""
     json: bool = False
     """Print the per-shape summary as one JSON object instead of tables."""
     progress: bool = True
-    scene: Path | None = None
-    """Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack."""
+    """Show a progress bar on stderr."""
+    scene: SceneArg = None
     logs: bool = False
     """Also write every trial's episode log to OUT/logs (replayable with reflexviz replay)."""
 
-    def run(self) -> int:
-        from reflexviz.studies.study import by_shape, format_table, progress_bar, run_study, summarise, trials, write_results
+    def todo(self) -> list:
+        """The trials this study runs, each with the study's controller and sensor parameters."""
+        from reflexviz.studies.study import trials
 
         try:
-            todo = trials(self.trials, self.seed, self.shapes, self.methods, str(self.scene) if self.scene else None,
-                          str(self.out / "logs") if self.logs else None)
+            return trials(self.trials, self.seed, self.shapes, self.methods, str(self.scene) if self.scene else None,
+                          str(self.out / "logs") if self.logs else None, self.controller, self.sensor)
         except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
+            raise BadInput(str(e)) from None
+
+    def run(self) -> int:
+        from reflexviz.studies.study import by_shape, format_table, progress_bar, run_study, summarise, write_results
+
+        todo = self.todo()
         if self.workers is not None and self.workers < 1:
-            raise SystemExit("--workers must be at least 1")
+            raise BadInput("--workers must be at least 1")
         if self.scene is not None:
             from reflexviz.robot import load_scene
 
             try:
                 load_scene(self.scene)
             except ValueError as e:
-                raise SystemExit(f"error: {e}") from None
+                raise BadInput(str(e)) from None
         t0 = time.perf_counter()
         results = run_study(todo, workers=self.workers, progress=progress_bar(len(todo)) if self.progress else None)
         wall = time.perf_counter() - t0
+        threshold = self.controller.stable_threshold_deg
         config = {"trials": self.trials, "seed": self.seed, "shapes": list(self.shapes), "methods": list(self.methods),
-                  "episodes": len(todo), "wall_time_s": wall, "scene": str(self.scene) if self.scene else "table"}
-        paths = write_results(self.out, config, results)
+                  "episodes": len(todo), "wall_time_s": wall, "scene": str(self.scene) if self.scene else "table",
+                  "controller": asdict(self.controller), "sensor": asdict(self.sensor)}
+        paths = write_results(self.out, config, results, threshold)
         if self.json:
-            print(json.dumps({"config": config, "shapes": by_shape(results), "files": {k: str(v) for k, v in paths.items()}}))
+            print(json.dumps({"config": config, "shapes": by_shape(results, threshold),
+                              "files": {k: str(v) for k, v in paths.items()}}))
         else:
-            print(format_table(summarise(results)))
+            print(format_table(summarise(results, threshold)))
             print()
-            print(format_table(by_shape(results)))
+            print(format_table(by_shape(results, threshold)))
             print(f"\n{len(todo)} episodes in {wall:.0f} s; wrote " + ", ".join(str(p) for p in paths.values()))
         return 0
 
@@ -177,20 +233,19 @@ class App:
     """First port to try; the next free one is used if it is taken."""
     host: str = "127.0.0.1"
     """Interface to serve on; 0.0.0.0 exposes the app (and the robot) to the network."""
-    scene: Path | None = None
-    object: str = "box:0.05x0.07x0.10"
-    method: Literal["vanilla", "pgd", "cfgd"] = "cfgd"
-    preset: Path | None = None
-    """Controller and sensor parameters from a preset file (TOML)."""
+    scene: SceneArg = None
+    object: ObjectArg = DEFAULT_OBJECT
+    seed: int = 0
+    """Seed of the simulated sensor's noise and dropouts."""
+    controller: ControllerParams = ControllerParams()
+    sensor: SensorParams = SensorParams()
+    preset: PresetArg = None
     record: Path = Path("out/app")
     """Folder for the episode logs of the session."""
-    seed: int = 0
-    headless: bool = True
-    """Always on: the app is served to browsers, there is no desktop window."""
     backend: Literal["sim", "lcm"] = "sim"
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
-    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
-    channel_prefix: str = "REFLEXVIZ_"
+    bridge: BridgeSettings = BridgeSettings()
+    """The LCM bridge (with --backend lcm)."""
 
     def run(self) -> int:
         from reflexviz.app.server import serve
@@ -203,14 +258,15 @@ class Hw(App):
     """The app driving a robot over LCM (same as ``app --backend lcm``)."""
 
     backend: Literal["sim", "lcm"] = "lcm"
+    """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
 
 
 @dataclass
 class SimServer:
     """A stand-in robot: the MuJoCo simulation behind the LCM protocol, as its own process."""
 
-    scene: Path | None = None
-    object: str = "box:0.05x0.07x0.10"
+    scene: SceneArg = None
+    object: ObjectArg = DEFAULT_OBJECT
     yaw: float = 0.0
     """Object yaw about the vertical, degrees."""
     latency_ms: float = 0.0
@@ -220,9 +276,13 @@ class SimServer:
     loss: float = 0.0
     """Probability that a message is lost."""
     seed: int = 0
+    """Seed of the sensor's noise and of the link's delays and losses."""
+    sensor: SensorParams = SensorParams()
+    preset: Annotated[Path | None, tyro.conf.arg(
+        help="Sensor parameters from a preset file (TOML; its controller section is not used); flags beside it win.")] = None
     ideal_sensor: bool = False
-    lcm_url: str = "udpm://239.255.76.67:7667?ttl=0"
-    channel_prefix: str = "REFLEXVIZ_"
+    """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
+    bridge: BridgeSettings = BridgeSettings()
     duration: float | None = None
     """Stop after this many seconds (default: run until Ctrl-C or SIGTERM)."""
 
@@ -230,15 +290,12 @@ class SimServer:
         from reflexviz.backends.sim_server import LinkQuality
         from reflexviz.backends.sim_server import SimServer as Server
         from reflexviz.backends.sim_server import serve
-        from reflexviz.config import BridgeSettings, SensorParams
 
         try:
-            server = Server(BridgeSettings(url=self.lcm_url, channel_prefix=self.channel_prefix),
-                            str(self.scene) if self.scene else None, self.object, self.yaw,
-                            SensorParams.ideal() if self.ideal_sensor else SensorParams(),
+            server = Server(self.bridge, str(self.scene) if self.scene else None, self.object, self.yaw, self.sensor,
                             LinkQuality(self.latency_ms, self.jitter_ms, self.loss), self.seed)
         except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
+            raise BadInput(str(e)) from None
         return serve(server, self.duration)
 
 
@@ -247,8 +304,11 @@ class Replay:
     """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
 
     file: tyro.conf.Positional[Path]
+    """The episode log (JSONL) to open."""
     port: int = 8080
+    """First port to try; the next free one is used if it is taken."""
     host: str = "127.0.0.1"
+    """Interface to serve on; 0.0.0.0 exposes the app to the network."""
     ghost: tuple[Path, ...] = ()
     """Logs to show as translucent ghosts beside it (e.g. the other methods of a compare run)."""
     verify: bool = False
@@ -279,7 +339,9 @@ class Export:
     """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it)."""
 
     file: tyro.conf.Positional[Path]
+    """The episode log (JSONL) to export."""
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/export")
+    """Folder for index.html."""
     ghost: tuple[Path, ...] = ()
     """Logs to draw as translucent ghosts beside it."""
 
@@ -301,27 +363,34 @@ class Export:
 class Compare:
     """Vanilla, PGD and CFGD from one initial state: logs, a replay with ghosts, and their angle curves."""
 
-    object: str = "box:0.05x0.07x0.10"
-    method: Literal["vanilla", "pgd", "cfgd"] = "cfgd"
-    """The run shown solid; the other two are ghosts."""
+    object: ObjectArg = DEFAULT_OBJECT
     offset: str = "0,0,0"
     """Perception error x* − object centre, metres, as x,y,z."""
     yaw: float = 0.0
+    """Object yaw about the vertical, degrees."""
     seed: int = 0
-    scene: Path | None = None
+    """Seed of the sensor's noise and dropouts (the same for the three runs)."""
+    controller: ControllerParams = ControllerParams()
+    """Controller parameters of the three runs; its method is the run shown solid, the other two are ghosts."""
+    sensor: SensorParams = SensorParams()
+    preset: PresetArg = None
+    scene: SceneArg = None
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/compare")
+    """Folder for the three logs, the replay (index.html) and angles.png."""
     json: bool = False
+    """Print the results as one JSON object (full precision)."""
 
     def run(self) -> int:
         from reflexviz.app.compare import compare
         from reflexviz.studies.episode import EpisodeConfig
 
-        offset = parse_offset(self.offset)
+        cfg = EpisodeConfig(object=self.object, method=self.controller.method, offset=parse_offset(self.offset),
+                            yaw_deg=self.yaw, seed=self.seed, controller=self.controller, sensor=self.sensor,
+                            scene=self.scene)
         try:
-            result = compare(EpisodeConfig(object=self.object, method=self.method, offset=offset, yaw_deg=self.yaw,
-                                           seed=self.seed, scene=self.scene), self.out)
+            result = compare(cfg, self.out)
         except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
+            raise BadInput(str(e)) from None
         if self.json:
             print(json.dumps(result))
         else:
@@ -334,21 +403,27 @@ class Compare:
 
 @dataclass
 class Script:
-    """Run a UI scenario (TOML: actions and expectations) against the app, headless; non-zero exit on failure."""
+    """Run a UI scenario (TOML: actions and expectations) against the app, headless.
+
+    Exit status 1 if an expectation fails, 2 if the scenario file is bad."""
 
     file: tyro.conf.Positional[Path]
-    scene: Path | None = None
+    """The scenario (TOML)."""
+    scene: SceneArg = None
     port: int = 8080
     """First port to try for the (unattended) viser server."""
+    controller: ControllerParams = ControllerParams()
+    """Controller parameters the session starts with (the scenario's steps may change them)."""
+    sensor: SensorParams = SensorParams()
+    preset: PresetArg = None
 
     def run(self) -> int:
-        from reflexviz.app.script import ScenarioError, run_scenario_file
+        from reflexviz.app.script import run_scenario_file
 
-        try:
-            report = run_scenario_file(self.file, self.scene, self.port)
-        except ScenarioError as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
+        try:  # a ScenarioError names the file and the step; a bad --scene is a ValueError too
+            report = run_scenario_file(self.file, self.scene, self.port, self.controller, self.sensor)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
         print(report.text())
         return 0 if report.ok else 1
 
@@ -375,10 +450,63 @@ def with_default_verb(args: list[str]) -> list[str]:
     return args
 
 
+def preset_defaults(cls: type, args: list[str]):
+    """``cls`` with ``--preset FILE`` (and ``--ideal-sensor``) from ``args`` as its defaults, so that the
+    flags, read after, still win: defaults < preset < flags. None if ``args`` names neither."""
+    names = {f.name for f in fields(cls)}
+    if "preset" not in names:
+        return None
+    early = argparse.ArgumentParser(add_help=False, allow_abbrev=False, exit_on_error=False)
+    early.add_argument("--preset", type=Path)
+    early.add_argument("--ideal-sensor", "--ideal_sensor", action=argparse.BooleanOptionalAction, default=False)
+    try:
+        known, _ = early.parse_known_args(args)
+    except argparse.ArgumentError:  # e.g. --preset without a file: tyro's parse says so
+        return None
+    values: dict[str, Any] = {}
+    if known.preset is not None:
+        try:
+            preset = Preset.load(known.preset)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+        values = {"controller": preset.controller, "sensor": preset.sensor}
+    if known.ideal_sensor and "ideal_sensor" in names:
+        values["sensor"] = SensorParams.ideal()
+    if not values:
+        return None
+    required = {f.name: tyro.MISSING for f in fields(cls)
+                if f.default is MISSING and f.default_factory is MISSING}
+    return cls(**required, **{k: v for k, v in values.items() if k in names})
+
+
+def checked(verb):
+    """``verb`` if its typed parameters are in range; the message names the parameter by its label."""
+    for name in SECTIONS:
+        if hasattr(verb, name):
+            try:
+                validated(getattr(verb, name))
+            except ValueError as e:
+                raise BadInput(str(e)) from None
+    return verb
+
+
+def parse(args: list[str]):
+    """The verb named by ``args`` with its options (tyro: a parse error exits 2 with its message)."""
+    args = with_default_verb(args)
+    union = []
+    for name, cls in VERBS.items():
+        default = preset_defaults(cls, args[1:]) if name == args[0] else None
+        extra = {} if default is None else {"default": default}
+        union.append(Annotated[Any, tyro.conf.subcommand(name=name, constructor=cls, **extra)])
+    return checked(tyro.cli(Union[tuple(union)], args=args, prog="reflexviz"))  # type: ignore[arg-type]
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = with_default_verb(list(sys.argv[1:] if argv is None else argv))
-    verb = tyro.extras.subcommand_cli_from_dict(VERBS, args=args, prog="reflexviz")
-    return verb.run()
+    try:
+        return parse(list(sys.argv[1:] if argv is None else argv)).run()
+    except BadInput as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -148,6 +148,12 @@ def test_malformed_scenarios_name_file_and_step(tmp_path):
     f.write_text("name = 'x'\n")
     with pytest.raises(ScenarioError, match="at least one"):
         load_scenario(f)
+    f.write_text("object = 'cylinder:abc'\n[[step]]\npress = 'reach'\n")
+    with pytest.raises(ScenarioError, match=r"s.toml: object 'cylinder:abc': sizes must be numbers"):
+        load_scenario(f)
+    f.write_text("object = 3\n[[step]]\npress = 'reach'\n")
+    with pytest.raises(ScenarioError, match=r"s.toml: object must be a spec string, got 3"):
+        load_scenario(f)
 
 
 def test_overlay_geometry():

@@ -193,7 +193,7 @@ def test_stale_or_delayed_input_faults_and_stops_motion(bridge, robot):
 
 
 def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "reflexviz.cli", "sim-server", "--lcm-url", s.url, "--channel-prefix",
+    cmd = [sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.url", s.url, "--bridge.channel-prefix",
            s.channel_prefix, *extra]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 

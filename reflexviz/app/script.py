@@ -40,8 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
+from reflexviz.app._quiet import quiet_viser
 from reflexviz.app.app import App
 from reflexviz.app.session import Session
+from reflexviz.backends.objects import parse_object
+from reflexviz.config import ControllerParams, SensorParams
 from reflexviz.control.controller import Phase
 
 RENDER_EVERY = 7  # ticks per rendered frame (about 30 Hz of simulated time)
@@ -85,6 +88,13 @@ def load_scenario(path: Path) -> dict:
         raise ScenarioError(f"{path}: cannot read scenario: {e}") from e
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from e
+    if "object" in raw:
+        if not isinstance(raw["object"], str):
+            raise ScenarioError(f"{path}: object must be a spec string, got {raw['object']!r}")
+        try:
+            parse_object(raw["object"])
+        except ValueError as e:
+            raise ScenarioError(f"{path}: {e}") from None
     steps = raw.get("step")
     if not isinstance(steps, list) or not steps:
         raise ScenarioError(f"{path}: a scenario needs at least one [[step]]")
@@ -208,12 +218,17 @@ class ScenarioRunner:
         return report
 
 
-def run_scenario_file(path: Path, scene: Path | None = None, port: int = 8080) -> Report:
+def run_scenario_file(path: Path, scene: Path | None = None, port: int = 8080,
+                      params: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams()) -> Report:
+    """Run the scenario at ``path`` on a fresh session with ``params`` and ``sensor`` (its viser
+    server serves no one and prints nothing)."""
     scenario = load_scenario(path)
-    session = Session(scene=scene, object_spec=scenario.get("object", "box:0.05x0.07x0.10"), record_dir=None)
-    app = App(session, port=port)
-    try:
-        return ScenarioRunner(app).run(scenario)
-    finally:
-        app.close()
-        session.close()
+    session = Session(scene=scene, object_spec=scenario.get("object", "box:0.05x0.07x0.10"), params=params,
+                      sensor=sensor, record_dir=None)
+    with quiet_viser():
+        app = App(session, port=port)
+        try:
+            return ScenarioRunner(app).run(scenario)
+        finally:
+            app.close()
+            session.close()

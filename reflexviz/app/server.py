@@ -5,11 +5,9 @@ from __future__ import annotations
 import signal
 import sys
 import threading
-from dataclasses import replace
 
 from reflexviz.app.app import App
 from reflexviz.app.session import Session
-from reflexviz.config import BridgeSettings, ControllerParams, Preset, SensorParams
 
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
@@ -22,14 +20,10 @@ def host_warning(host: str) -> str | None:
 
 
 def build_session(args) -> Session:
-    params, sensor = ControllerParams(), SensorParams()
-    if args.preset is not None:
-        preset = Preset.load(args.preset)
-        params, sensor = preset.controller, preset.sensor
-    params = replace(params, method=args.method)
-    bridge = BridgeSettings(url=args.lcm_url, channel_prefix=args.channel_prefix)
-    return Session(scene=args.scene, object_spec=args.object, params=params, sensor=sensor, seed=args.seed,
-                   record_dir=args.record, backend=args.backend, bridge=bridge)
+    """The session of ``reflexviz app`` / ``hw``: ``args.controller``, ``.sensor`` and ``.bridge`` are the
+    typed parameters with any preset and flags already applied."""
+    return Session(scene=args.scene, object_spec=args.object, params=args.controller, sensor=args.sensor,
+                   seed=args.seed, record_dir=args.record, backend=args.backend, bridge=args.bridge)
 
 
 def _run_until_stopped(app: App, session: Session) -> int:
@@ -70,8 +64,9 @@ def serve(args) -> int:
         print(warning, file=sys.stderr, flush=True)
     try:
         session = build_session(args)
-    except ValueError as e:  # bad scene, object spec or preset
-        raise SystemExit(f"error: {e}") from None
+    except ValueError as e:  # bad scene or object spec
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     app = App(session, host=args.host, port=args.port)
     session.start()
     app.start()

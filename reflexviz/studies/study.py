@@ -17,15 +17,15 @@ import time
 import zlib
 from collections.abc import Callable, Iterable
 from concurrent.futures import Executor, ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
+from reflexviz.config import METHODS, ControllerParams, SensorParams
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
 SHAPES = ("box", "cylinder", "ellipsoid")
-METHODS = ("vanilla", "pgd", "cfgd")
 
 SIZES: dict[str, tuple[str, ...]] = {
     # Full sizes; y is the closing direction of the hand at the reach pose.
@@ -54,6 +54,13 @@ class Trial:
     """Scene TOML (None: the built-in table scene; e.g. the rack scene)."""
     log_dir: str | None = None
     """Write the episode log here (replayable with ``reflexviz replay``)."""
+    controller: ControllerParams = field(default_factory=ControllerParams)
+    """The study's controller parameters, with this trial's method."""
+    sensor: SensorParams = field(default_factory=SensorParams)
+
+
+ROW = tuple(f.name for f in fields(Trial) if f.name not in ("controller", "sensor"))
+"""A trial's columns in the results (the parameters, one set per study, are in its config)."""
 
 
 def perturbation(shape: str, spec: str, rng: np.random.Generator) -> tuple[tuple[float, float, float], float]:
@@ -73,8 +80,10 @@ def perturbation(shape: str, spec: str, rng: np.random.Generator) -> tuple[tuple
 
 
 def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Iterable[str] = METHODS,
-           scene: str | None = None, log_dir: str | None = None) -> list[Trial]:
-    """Every (shape, size, trial, method), the perturbation shared by the methods of a trial."""
+           scene: str | None = None, log_dir: str | None = None,
+           controller: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams()) -> list[Trial]:
+    """Every (shape, size, trial, method), the perturbation shared by the methods of a trial; each
+    trial runs with ``controller`` (its method set to the trial's) and ``sensor``."""
     if n < 1:
         raise ValueError(f"trials per cell must be at least 1, got {n}")
     out = []
@@ -87,7 +96,8 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
                 rng = np.random.default_rng([seed, key])
                 offset, yaw = perturbation(shape, spec, rng)
                 episode_seed = int(rng.integers(2**31))
-                out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene, log_dir) for m in methods]
+                out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene, log_dir,
+                              replace(controller, method=m), sensor) for m in methods]
     return out
 
 
@@ -103,10 +113,10 @@ def run_trial(trial: Trial) -> dict:
     if trial.log_dir is not None:
         log = Path(trial.log_dir) / f"{trial.shape}-{trial.size_index}-{trial.trial:03d}-{trial.method}.jsonl"
     cfg = EpisodeConfig(object=trial.object, method=trial.method, offset=trial.offset,  # type: ignore[arg-type]
-                        yaw_deg=trial.yaw_deg, seed=trial.seed, log=log,
-                        scene=Path(trial.scene) if trial.scene else None)
+                        yaw_deg=trial.yaw_deg, seed=trial.seed, controller=trial.controller, sensor=trial.sensor,
+                        log=log, scene=Path(trial.scene) if trial.scene else None)
     result = run_episode(cfg, sims[trial.scene])
-    return {**asdict(trial), **{k: result[k] for k in (
+    return {**{k: getattr(trial, k) for k in ROW}, **{k: result[k] for k in (
         "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "mean_angle_last_deg", "lifted", "held",
         "object_rise_m", "steps", "sim_time_s", "wall_time_s")}, "log": result.get("log")}
 
