@@ -17,7 +17,7 @@ from reflexviz.app.export import add_ghost
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.runtime.session import Frame, Session
-from reflexviz.config import ControllerParams, validated
+from reflexviz.config import METHODS, ControllerParams, validated
 from reflexviz.recording import Recording
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
@@ -232,7 +232,7 @@ class Timeline:
     def start_compare(self, offset: np.ndarray, done=None) -> threading.Thread:
         """Simulate the other two methods from the session's initial state (in the background),
         then reset the live session and run its method beside them as ghosts."""
-        from reflexviz.studies.compare import METHODS, run_methods
+        from reflexviz.studies.compare import run_methods
         from reflexviz.studies.episode import EpisodeConfig, Simulation
 
         s = self.session

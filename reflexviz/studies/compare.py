@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from reflexviz.recording import Recording
+from reflexviz.config import METHODS
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
-METHODS = ("vanilla", "pgd", "cfgd")
 METHOD_COLOURS = {"vanilla": (140, 140, 140), "pgd": (224, 138, 44), "cfgd": (43, 123, 186)}
 
 
