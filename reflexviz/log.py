@@ -51,13 +51,14 @@ class LogError(ValueError):
 def header(*, source: Source, backend: Literal["sim", "lcm"], scene: Path, object_spec: str, obj: ObjectSpec,
            method: str, seed: int, yaw_deg: float, offset: tuple[float, float, float] | None,
            params: ControllerParams, sensor: SensorParams, object_start: np.ndarray, q_start: np.ndarray,
-           request: Request | None) -> dict:
+           request: Request | None, sim_state: dict | None = None) -> dict:
     """The header every writer puts first: what is needed to rebuild the scene and, for a
-    simulated log, to run the episode again from the same state."""
+    simulated log, to run the episode again from the same state (``sim_state``: the
+    simulation's snapshot when the episode began mid-session, as the app's do)."""
     return {"format": FORMAT, "source": source, "backend": backend, "scene": str(scene),
             "config": {"object": object_spec, "method": method, "offset": offset, "yaw_deg": yaw_deg, "seed": seed},
             "object": asdict(obj) if obj is not None else None, "params": asdict(params), "sensor": asdict(sensor),
-            "object_start": object_start, "q_start": q_start, "request": request}
+            "object_start": object_start, "q_start": q_start, "request": request, "sim_state": sim_state}
 
 
 def tactile_record(r: TactileReading) -> dict:

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from reflexviz.app.app import App
@@ -243,18 +244,36 @@ def test_an_app_log_re_runs_bit_for_bit_as_a_simulated_episode(tmp_path, start):
         verify_replay(robot)
 
 
-def test_an_app_log_that_starts_into_its_session_says_why_it_does_not_re_run(tmp_path):
+def test_an_app_episode_begun_mid_session_and_tuned_while_it_runs_re_runs_bit_for_bit(tmp_path):
+    """The session runs, the user drags the hand and the object, then grasps and changes a gain
+    and the sensor noise while it adjusts: the log holds the simulation's snapshot and the
+    changes, and re-runs exactly."""
     session = Session.simulated(record_dir=tmp_path)
     try:
-        for _ in range(20):  # the session runs before the grasp: its state is no longer the header's start
+        palm = session.frame.palm
+        for k in range(60):
+            session.move_palm(pin.SE3(palm.rotation, palm.translation + np.array([0.0, 0.0005 * k, -0.0005 * k])))
+            session.tick()
+        session.set_object(np.array([0.505, 0.01, 0.05]), 0.2)
+        for _ in range(40):
             session.tick()
         session.grasp()
-        for _ in range(50):
+        for _ in range(30):
+            session.tick()
+        session.set_param("closing_speed", 0.04)  # while it closes
+        for _ in range(120):
+            session.tick()
+        session.set_sensor_param("noise_m", 0.001)  # while it touches
+        for _ in range(300):
             session.tick()
     finally:
         session.close()
-    same, report = verify_replay(session.logs[-1])
-    assert not same and "the log starts 0.100 s into its session" in report, report
+    log = session.logs[-1]
+    header, ticks, events = read_log(log)
+    assert header["sim_state"] is not None and ticks[0]["t"] == pytest.approx(0.5)
+    assert sum("params" in e for e in events) == 1 and sum("sensor" in e for e in events) == 1
+    same, report = verify_replay(log)
+    assert same and report.startswith("450 ticks re-run"), report
 
 
 def test_the_log_the_recording_the_re_run_check_and_compare_need_no_app():

@@ -27,13 +27,13 @@ def test_a_drag_and_a_grasp_in_one_tick_both_take_effect_in_order(session):
     frame = session.tick()
     assert frame.phase is Phase.CLOSING  # the drag did not replace the grasp
     names = [a.what for a in session.journal]
-    assert names == ["MovePalm", "record", "Grasp"]
+    assert names == ["MovePalm", "new episode", "Grasp"]
     session.stop()
     session.tick()
     session.grasp()
     session.move_palm(target)  # a drag after the grasp: applied (ignored outside idle), the grasp stands
     assert session.tick().phase is Phase.CLOSING
-    assert [a.what for a in session.journal][-3:] == ["record", "Grasp", "MovePalm"]
+    assert [a.what for a in session.journal][-3:] == ["new episode", "Grasp", "MovePalm"]
 
 
 def test_requests_from_many_threads_are_all_applied_in_each_threads_order(session):
@@ -88,4 +88,4 @@ def test_a_reset_drops_the_requests_queued_before_it_and_keeps_those_after(sessi
     session.lift()
     frame = session.tick()
     assert frame.phase is Phase.LIFTING  # the lift after the reset went to the new controller
-    assert [a.what for a in session.journal] == ["record", "Grasp", "reset", "Lift"]
+    assert [a.what for a in session.journal] == ["new episode", "Grasp", "reset", "Lift"]

@@ -61,6 +61,14 @@ class Simulation(Protocol):
         """New sensor parameters; the rate applies at the next reset."""
         ...
 
+    def snapshot(self) -> dict:
+        """Everything the next period depends on, as plain numbers (JSON)."""
+        ...
+
+    def restore(self, snap: dict) -> None:
+        """Back to a snapshot taken of this simulation's model."""
+        ...
+
 
 class Safety(Protocol):
     """What only a link to a real robot has: nothing moves until armed."""

@@ -3,6 +3,8 @@ the sensor rate, all in simulated time and deterministic for a seed."""
 
 from __future__ import annotations
 
+from collections import deque
+
 import mujoco
 import numpy as np
 
@@ -10,7 +12,7 @@ from reflexviz.backends.base import Display, ObjectPose
 from reflexviz.backends.objects import ObjectSpec
 from reflexviz.backends.sensor import TactileEmulator, tip_contact
 from reflexviz.config import SensorParams
-from reflexviz.control.signals import Command, Observation
+from reflexviz.control.signals import Command, Observation, TactileReading
 from reflexviz.robot.model import RobotModel
 from reflexviz.robot.scene import SceneError, SceneSpec
 
@@ -21,6 +23,7 @@ OBJECT_XY = np.array([0.5, 0.0])  # where the object stands on the table by defa
 SPRING_STIFFNESS = 60.0  # N/m of the object drag spring, as in MuJoCo's simulate viewer
 SPRING_DAMPING = 4.0  # N·s/m
 SPRING_MAX_FORCE = 20.0  # N per axis
+STATE = mujoco.mjtState.mjSTATE_INTEGRATION  # everything mj_step reads, warm start included
 
 
 def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
@@ -53,6 +56,15 @@ def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
         return slice(int(index[0]), int(index[0]) + index.size)
     return index
+
+
+def _reading(r: TactileReading) -> list:
+    return [r.stamp, r.probability, *np.asarray(r.point_tip, dtype=float).tolist(), r.force]
+
+
+def _unreading(v: list) -> TactileReading:
+    nan = lambda x: np.nan if x is None else float(x)  # noqa: E731 (JSON writes NaN as null)
+    return TactileReading(nan(v[0]), nan(v[1]), np.array([nan(x) for x in v[2:5]]), nan(v[5]))
 
 
 def default_pose(obj: ObjectSpec | None, yaw: float = 0.0) -> ObjectPose:
@@ -109,6 +121,8 @@ class MujocoSim:
         self.target = np.array(q, dtype=float)
         self.qdot_des = np.zeros(self.robot.nv)
         self._pull: np.ndarray | None = None
+        self._before_last_step = np.empty(mujoco.mj_stateSize(self.model, STATE))
+        self._stepped = False  # derived data (contacts, site poses) are those of the last mj_step, not of a forward pass
         if self.object is not None:
             self._teleport(self.start_pose)
         self.data.ctrl[self.act] = self.target
@@ -145,6 +159,45 @@ class MujocoSim:
 
     def object_quat(self) -> np.ndarray:
         return self.data.xquat[self.object_body].copy() if self.object_body >= 0 else np.full(4, np.nan)
+
+    # Snapshots: an episode begun mid-session can be run again exactly ----------------------------
+    def snapshot(self) -> dict:
+        """Everything the next period depends on, as plain numbers: the physics state (and the
+        one before the last physics step, whose derived data the sensors read), the position
+        targets, the commanded velocity, the drag, and the sensor's random state and queue."""
+        state = np.empty(mujoco.mj_stateSize(self.model, STATE))
+        mujoco.mj_getState(self.model, self.data, state, STATE)
+        sensor = self.sensor
+        return {"state": state.tolist(), "before_last_step": self._before_last_step.tolist() if self._stepped else None,
+                "target": self.target.tolist(), "qdot_des": self.qdot_des.tolist(),
+                "pull": None if self._pull is None else self._pull.tolist(),
+                "sensor_rng": sensor.rng.bit_generator.state,
+                "sensor_queue": [[t, [_reading(r) for r in rs]] for t, rs in sensor._queue],
+                "sensor_delivered": [_reading(r) for r in sensor._delivered]}
+
+    def restore(self, snap: dict) -> None:
+        """Back to a :meth:`snapshot` of this model (raises ValueError if it is not one)."""
+        m, d = self.model, self.data
+        state = np.asarray(snap["state"], dtype=float)
+        if state.shape != (mujoco.mj_stateSize(m, STATE),):
+            raise ValueError(f"a snapshot of {state.size} numbers does not fit this model's state")
+        if snap["before_last_step"] is not None:
+            mujoco.mj_setState(m, d, np.asarray(snap["before_last_step"], dtype=float), STATE)
+            mujoco.mj_step(m, d)  # the same step again: state and derived data as they were
+            now = np.empty_like(state)
+            mujoco.mj_getState(m, d, now, STATE)
+            if not np.array_equal(now, state):
+                raise ValueError("the snapshot's last physics step does not lead to its state")
+        else:
+            mujoco.mj_setState(m, d, state, STATE)
+            mujoco.mj_forward(m, d)
+        self.target = np.array(snap["target"], dtype=float)
+        self.qdot_des = np.array(snap["qdot_des"], dtype=float)
+        self._pull = None if snap["pull"] is None else np.array(snap["pull"], dtype=float)
+        sensor = self.sensor
+        sensor.rng.bit_generator.state = snap["sensor_rng"]
+        sensor._queue = deque((t, tuple(_unreading(r) for r in rs)) for t, rs in snap["sensor_queue"])
+        sensor._delivered = tuple(_unreading(r) for r in snap["sensor_delivered"])
 
     def display(self) -> Display:
         d = self.data
@@ -203,4 +256,7 @@ class MujocoSim:
             np.minimum(target, q_max, out=target)
             np.maximum(target, q_min, out=target)
             ctrl[act] = target
+            if _ == self.substeps - 1:
+                mujoco.mj_getState(m, d, self._before_last_step, STATE)
             mujoco.mj_step(m, d)
+        self._stepped = True

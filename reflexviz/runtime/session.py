@@ -209,6 +209,15 @@ class Session:
             self._log.close()
             self._log = None
 
+    def _begin_episode(self, request: str, offset: np.ndarray | None = None) -> None:
+        """A grasp episode starts from a fresh controller (no warm start or state from before it;
+        requests queued before it in this tick still reach it, in order, and their effect is
+        superseded by the grasp), and is recorded with the simulation's snapshot, so that it
+        can be run again exactly."""
+        self.controller = ReflexController(self.robot, self.collision, self.params)
+        self.loop.controller = self.controller
+        self._open_log(request, offset)
+
     def _open_log(self, request: str, offset: np.ndarray | None = None) -> None:
         self._close_log()
         if self.record_dir is None:
@@ -223,7 +232,8 @@ class Session:
             object_spec=self.object_spec, obj=self.object, method=self.params.method, seed=self.seed,
             yaw_deg=math.degrees(pose.yaw) if pose else 0.0, offset=None if offset is None else tuple(offset),
             params=self.params, sensor=self.sensor, object_start=sim.object_position() if sim else None,
-            q_start=self.frame.q, request=request))
+            q_start=self.frame.q, request=request,
+            sim_state=sim.snapshot() if sim is not None else None))
         self.logs.append(path)
 
     # Requests (any thread): validated now, applied in order inside the next tick; each returns
@@ -239,7 +249,7 @@ class Session:
 
     def grasp(self) -> int:
         """Reflexive grasp from the current pose: close → adjust → stable → lift."""
-        self._act("record", lambda: self._open_log("grasp"))
+        self._act("new episode", lambda: self._begin_episode("grasp"))
         return self._put(Grasp())
 
     def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> int:
@@ -256,7 +266,7 @@ class Session:
             goal = (self.simulation.object_position() if fixed is None else fixed.copy()) + offset
             goal[2] = max(goal[2], 0.03)  # keep the fingertips off the table
             if then_grasp:
-                self._open_log("reach", offset)
+                self._begin_episode("reach", offset)
             return Reach(goal, then_grasp)
         return self._act("reach", act)
 

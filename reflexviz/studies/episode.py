@@ -14,7 +14,7 @@ from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
 from reflexviz.config import ControllerParams, Method, SensorParams, validated
 from reflexviz.control.controller import ReflexController
-from reflexviz.control.requests import Grasp, Reach
+from reflexviz.control.requests import Grasp, Reach, SetParams
 from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog, Request, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
@@ -54,6 +54,10 @@ class InitialState:
     object_position: np.ndarray
     request: Request = "reach"
     """"grasp": close from ``q`` without reaching, as the app's Reflexive grasp does."""
+    sim_state: dict | None = None
+    """The simulation's snapshot to start from (an app episode begun mid-session), else a reset to ``q``."""
+    changes: tuple[tuple[float, str, dict], ...] = ()
+    """Parameter changes made during the episode, (t, "params" | "sensor", values), applied at time t."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,7 @@ class Outcome:
         self._phase, self._phase_start = Phase.IDLE, 0.0
         self._had_contact, self._last_contact = False, 0.0
         self._qp_fail_since: float | None = None
+        self._t0: float | None = None
 
     def _end(self, outcome: str = "") -> None:
         self.outcome, self.done = outcome, True
@@ -95,7 +100,9 @@ class Outcome:
     def __call__(self, tick: Tick) -> None:
         info = tick.info
         self.steps += 1
-        t = tick.observation.stamp
+        if self._t0 is None:
+            self._t0 = tick.observation.stamp
+        t = tick.observation.stamp - self._t0  # from the episode's start
         if info.phase is not self._phase:
             self._phase_start = t
             if info.phase is Phase.LIFTING:
@@ -138,7 +145,9 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     start = np.array(initial.object_position, dtype=float) if initial else default_pose(obj).position
     backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed, ObjectPose(start, np.deg2rad(cfg.yaw_deg)))
     q_start = np.array(initial.q, dtype=float) if initial else sim.robot.spec.home
-    if initial:
+    if initial and initial.sim_state is not None:
+        backend.restore(initial.sim_state)
+    elif initial:
         backend.reset(q_start)
     request = initial.request if initial else "reach"
     controller = ReflexController(sim.robot, sim.collision, params)
@@ -154,12 +163,23 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     log = EpisodeLog(cfg.log, header(
         source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
         seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
-        sensor=cfg.sensor, object_start=start, q_start=q_start, request=request)) if cfg.log else None
+        sensor=cfg.sensor, object_start=start, q_start=q_start, request=request,
+        sim_state=initial.sim_state if initial else None)) if cfg.log else None
     if log:
         loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
                                                                 backend.object_position(), backend.object_quat())))
-    loop.tick([first])
-    loop.run(lambda _: outcome.done, REACH_TIMEOUT + GRASP_TIMEOUT + 6.0 - backend.time)
+    changes = sorted(initial.changes, key=lambda c: c[0]) if initial else []
+    requests: list = [first]
+    end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
+    while backend.time < end and not outcome.done:
+        while changes and changes[0][0] <= backend.time:
+            _, kind, values = changes.pop(0)
+            if kind == "params":
+                requests.append(SetParams(ControllerParams(**values)))
+            else:
+                backend.set_sensor(SensorParams(**values))
+        loop.tick(requests)
+        requests = []
     rise = float(backend.object_position()[2] - start[2])
     lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
     result = {

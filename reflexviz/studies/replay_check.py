@@ -1,6 +1,8 @@
 """Does a simulated log re-run to what it recorded? The episode is run again from the log's
-header (scene, object and its start pose, start joint positions, method, parameters, sensor,
-seed, the request that opened it) and every joint position is compared, bit for bit."""
+header (scene, object and its start pose, start joint positions — or the simulation's whole
+snapshot, for an episode begun mid-session in the app — method, parameters, sensor, seed,
+the request that opened it), with the parameter changes made during it applied at their
+times, and every joint position is compared, bit for bit."""
 
 from __future__ import annotations
 
@@ -30,7 +32,8 @@ def episode_from_header(rec: Recording) -> tuple[EpisodeConfig, InitialState, Si
     sim = Simulation.for_scene(cfg.scene)
     q = sim.robot.spec.home if h["q_start"] is None else np.array(h["q_start"], dtype=float)
     request = h["request"] or ("reach" if rec.phase[0] == "reaching" else "grasp")
-    return cfg, InitialState(q, np.array(h["object_start"], dtype=float), request), sim
+    changes = tuple((float(e["t"]), kind, e[kind]) for e in rec.events for kind in ("params", "sensor") if kind in e)
+    return cfg, InitialState(q, np.array(h["object_start"], dtype=float), request, h.get("sim_state"), changes), sim
 
 
 def verify_replay(path: Path) -> tuple[bool, str]:
