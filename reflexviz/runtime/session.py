@@ -17,7 +17,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 from datetime import datetime
 from pathlib import Path
 
@@ -36,10 +36,14 @@ from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Re
 from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
+from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
 
-HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
 JOURNAL = 200  # applied requests remembered
+HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
+RELEASE_RECORDED_S = 1.0  # … or into the release
+FAULT_RECORDED_S = 0.5  # … or after a fault
+MAX_RECORDED_S = 60.0  # and is never longer than this
 WAITING = "waiting for the robot"
 
 
@@ -72,28 +76,6 @@ class Frame:
     dropped: int = 0  # received messages that failed validation (hardware)
     clamped: int = 0  # commands clamped into the limits (hardware)
     message: str = ""
-
-
-@dataclass
-class History:
-    """Plot series: time, mean angle ½(φ₁+φ₂), both-in-contact flag, f and QP time."""
-
-    t: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    mean_angle_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    both_contact: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    f_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-    qp_us: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
-
-    def arrays(self) -> tuple[np.ndarray, ...]:
-        return tuple(np.array(s, dtype=float) for s in (self.t, self.mean_angle_deg, self.both_contact, self.f_deg, self.qp_us))
-
-    def record(self, t: float, info: StepInfo) -> None:
-        both = bool(info.in_contact.all())
-        self.t.append(t)
-        self.mean_angle_deg.append(math.degrees(info.mean_angle) if both else math.nan)
-        self.both_contact.append(1.0 if both else 0.0)
-        self.f_deg.append(math.degrees(float(np.sum(info.angles))) if both else math.nan)
-        self.qp_us.append(info.qp_time_s * 1e6)
 
 
 @dataclass(frozen=True)
@@ -137,6 +119,8 @@ class Session:
         self._single_steps = 0
         self._episode = 0
         self._log: EpisodeLog | None = None
+        self._log_phase: Phase | None = None  # the recorded episode's mode, and since when
+        self._log_phase_since = 0.0
         self._message = ""
         self._listeners: list[Callable[[Frame], None]] = []
         self.logs: list[Path] = []
@@ -190,28 +174,31 @@ class Session:
         return "" if obj is None else obj.spec
 
     # Construction and reset (control thread, or before it starts) --------------------------
-    def _restart(self) -> None:
-        """A new controller and loop on the backend as it is now."""
+    def _restart(self, why: str = "object changed") -> None:
+        """A new controller and loop on the backend as it is now (ending the recording, saying ``why``)."""
         self.controller = ReflexController(self.robot, self.collision, self.params)
         self.loop = Loop(self.backend, self.controller, [self._observe_tick])
         self.history = History()
         self._last_obs = None
-        self._close_log()
+        self._close_log(why)
 
     def _reset(self) -> None:
+        self._close_log("reset")  # at the time it came, before the clock restarts
         self.backend.reset()
         self._restart()
 
-    def _close_log(self) -> None:
+    def _close_log(self, reason: str) -> None:
+        """End the recording, saying why (held, released, stopped, fault, length cap, reset, new grasp, closed)."""
         if self._log is not None:
-            self._log.event({"t": self.backend.time, "closed": True})
+            self._log.event({"t": self.backend.time, "closed": reason})
             self._log.close()
             self._log = None
 
     def _open_log(self) -> None:
-        self._close_log()
+        self._close_log("new grasp")
         if self.record_dir is None:
             return
+        self._log_phase, self._log_phase_since = None, self.backend.time
         self._episode += 1
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         path = Path(self.record_dir) / f"episode-{stamp}-{self._episode:03d}.jsonl"
@@ -273,7 +260,13 @@ class Session:
         self._act("reset", self._reset, resets=True)
 
     def set_paused(self, paused: bool) -> None:
+        """Hold (or resume) the control loop; the frame says so at once."""
         self._paused = bool(paused)
+        self.frame = replace(self.frame, paused=self._paused, control_rate_hz=0.0, realtime_factor=0.0)
+
+    @property
+    def paused(self) -> bool:
+        return self._paused
 
     def step_once(self) -> None:
         """One control tick while paused."""
@@ -441,7 +434,28 @@ class Session:
                 self._log.tick(tick_record(obs, tick.command, info,
                                            sim.object_position() if sim else np.full(3, np.nan),
                                            sim.object_quat() if sim else np.full(4, np.nan)))
-            self.history.record(obs.stamp, info)
+                ended = self._episode_over(info.phase, obs.stamp)
+                if ended:
+                    self._close_log(ended)
+            self.history.record(obs.stamp, info, self.controller.params)
+
+    def _episode_over(self, phase: Phase, t: float) -> str | None:
+        """Why the recorded episode is over, if it is: its hold or release has lasted long enough,
+        the controller stopped or faulted, or the recording reached its length cap."""
+        if phase is not self._log_phase:
+            self._log_phase, self._log_phase_since = phase, t
+        lasted = t - self._log_phase_since
+        if phase is Phase.HOLDING and lasted >= HOLD_RECORDED_S:
+            return "held"
+        if phase is Phase.RELEASING and lasted >= RELEASE_RECORDED_S:
+            return "released"
+        if phase is Phase.FAULT and lasted >= FAULT_RECORDED_S:
+            return "fault"
+        if phase is Phase.IDLE:
+            return "stopped"
+        if self._log.ticks * self.backend.control_period >= MAX_RECORDED_S:
+            return "length cap"
+        return None
 
     def _check_link(self, safety) -> None:
         """The watchdog: stale input while armed faults once (until a re-arm); before arming it is a message."""
@@ -496,6 +510,9 @@ class Session:
         while self._running.is_set():
             if self._paused and self._single_steps == 0:
                 # Requests wait for the next tick (Step one tick, or resume).
+                self._rate.clear()  # the rate restarts when the loop does
+                if not self.frame.paused:  # a tick that ended as the pause came must not say "running"
+                    self.frame = replace(self.frame, paused=True, control_rate_hz=0.0, realtime_factor=0.0)
                 time.sleep(0.01)
                 deadline.reset()
                 continue
@@ -521,7 +538,7 @@ class Session:
         if self._thread is not None:
             self._thread.join(timeout=2.0)
             self._thread = None
-        self._close_log()
+        self._close_log("closed")
         self.backend.close()
 
     def run_until(self, predicate: Callable[[Frame], bool], timeout_s: float) -> bool:

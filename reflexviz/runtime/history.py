@@ -1,0 +1,76 @@
+"""The plot series of a live session, written by its control thread once per tick and read
+whole by any view: ½(φ₁+φ₂) (Fig. 11), f = φ₁ + φ₂ (eq. 10), the stable threshold in force
+and the QP's solve time."""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from reflexviz.config import ControllerParams
+from reflexviz.control.controller import StepInfo
+
+HISTORY = 2000  # ticks kept (10 s at 200 Hz)
+
+
+@dataclass(frozen=True)
+class PlotSeries:
+    """What the plots draw, in time order. NaN where a series has no value (a gap): the angles
+    exist only while every fingertip touches."""
+
+    t: np.ndarray  # s
+    mean_angle_deg: np.ndarray  # ½ Σ φ_i
+    f_deg: np.ndarray  # f = Σ φ_i
+    threshold_deg: np.ndarray  # the stable threshold in force at each tick (the mean angle's; f's is twice it)
+    qp: np.ndarray  # the QP's solve time (µs), or what a log has in its place
+    marks: tuple[float, ...] = ()  # times the controller parameters changed
+    qp_label: str = "QP solve (µs)"
+
+    def __post_init__(self) -> None:
+        n = self.t.shape
+        for name in ("mean_angle_deg", "f_deg", "threshold_deg", "qp"):
+            if getattr(self, name).shape != n:
+                raise ValueError(f"PlotSeries.{name} has shape {getattr(self, name).shape}, t has {n}")
+
+    @staticmethod
+    def empty() -> "PlotSeries":
+        e = np.zeros(0)
+        return PlotSeries(e, e, e, e, e)
+
+
+class History:
+    """A ring buffer of the last ``size`` ticks (one lock: the control thread writes, views copy)."""
+
+    def __init__(self, size: int = HISTORY):
+        self._data = np.full((5, size), np.nan)
+        self._n = 0
+        self._marks: list[float] = []
+        self._params: ControllerParams | None = None
+        self._lock = threading.Lock()
+
+    def record(self, t: float, info: StepInfo, params: ControllerParams) -> None:
+        """One tick: the angles as the controller saw them, under the parameters it ran with."""
+        both = bool(info.in_contact.all())
+        f = float(np.sum(info.angles)) if both else math.nan
+        row = (t, math.degrees(f) / len(info.angles), math.degrees(f), params.stable_threshold_deg,
+               info.qp_time_s * 1e6)
+        with self._lock:
+            if self._params is not None and params is not self._params:
+                self._marks.append(t)
+            self._params = params
+            self._data[:, self._n % self._data.shape[1]] = row
+            self._n += 1
+
+    def series(self) -> PlotSeries:
+        """A copy of the kept ticks, oldest first."""
+        with self._lock:
+            size = self._data.shape[1]
+            if self._n <= size:
+                d = self._data[:, :self._n].copy()
+            else:
+                d = np.roll(self._data, -(self._n % size), axis=1)
+            marks = tuple(m for m in self._marks if d.shape[1] and m >= d[0, 0])
+        return PlotSeries(d[0], d[1], d[2], d[3], d[4], marks)
