@@ -115,13 +115,19 @@ def test_the_app_timeline_replays_a_tuning_session_and_restores_its_settings(tmp
         session.tick()
         app.timeline.poll_new_logs()
         log = session.logs[-1]
-        assert app.timeline.episode.options[-1] == log.name
-        app.timeline.episode.value = log.name  # pick it in the dropdown
-        assert app.timeline.replay is not None
+        entry = app.timeline.episode.options[-1]  # method · object · outcome · angle at lift · length
+        assert entry.startswith("cfgd · box:0.05x0.07x0.1 · reset · ") and "° at lift" in entry, entry
+        app.timeline.episode.value = entry  # pick it in the dropdown
+        assert app.timeline.replay is not None and app.timeline.replay.rec.path == log
         app.timeline.time.value = 2.0
         app.render()
         assert "data-replay='true'" in app.banner.content
+        assert "**replay** · t = 2.000 s of" in app.readout.content  # the readout follows the scrubber
+        rec = app.timeline.replay.rec
         assert app.timeline.replay.rec.index_at(2.0) > 0
+        # The plots show the replayed episode, with the cursor at the time shown.
+        t, mean = app.plots.last[0], app.plots.last[1]
+        assert t[-1] == pytest.approx(rec.duration, abs=0.01) and np.nanmin(mean) < 10
         assert "adjust_speed=0.0018" in app.timeline.history.content
         app.timeline.mark.value = app.timeline.mark.options[0]
         app.timeline.btn_restore.value = True
@@ -146,11 +152,14 @@ def test_live_compare_shows_the_other_methods_as_ghosts(tmp_path):
         thread = app.timeline.start_compare(np.zeros(3))
         thread.join(timeout=60)
         assert [g.rec.method for g in app.timeline.live_ghosts] == ["vanilla", "pgd"], app.message.content
-        session.tick()
-        session.tick()
+        for _ in range(60):
+            session.tick()
         assert session.frame.phase is Phase.REACHING
         app.render()
-        assert app._angle_ghosts == ("vanilla", "pgd")  # their curves overlaid in the angle plot
+        # their curves overlaid in the angle plot, on the live run's time axis
+        assert app.plots.last_labels[-2:] == ("vanilla_mean_angle_deg", "pgd_mean_angle_deg")
+        app.btn_reset.value = True  # a reset leaves the state they started from: they go
+        assert app.timeline.live_ghosts == [] and app.timeline.ghost_curves() == ()
     finally:
         app.close()
         session.close()

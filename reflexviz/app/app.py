@@ -1,8 +1,12 @@
 """The web app: a viser view on a :class:`~reflexviz.runtime.session.Session`.
 
-It owns no control state. GUI callbacks validate and forward requests to the session;
-a render thread reads the session's latest frame at ``fps`` and moves body frames,
-overlays, the mode banner, readouts and plots.
+It owns no control state. GUI callbacks validate and forward requests to the session and
+answer in place (:mod:`reflexviz.app.feedback`); a render thread reads the session's latest
+frame at ``fps`` and moves body frames, overlays, the mode banner, readouts and plots.
+
+Layout: the controls dock on the right in tabs (Grasp · Tune · Plots · Replay, and Hardware
+on a robot); the mode banner, the status line and the readouts float over the 3D view, so
+they stay in sight whatever tab is open. ``?`` lists the keyboard shortcuts.
 """
 
 from __future__ import annotations
@@ -11,21 +15,25 @@ import math
 import threading
 import time
 from dataclasses import fields
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import viser
-import viser.uplot
 
 from reflexviz._pacing import Deadline
+from reflexviz.app.camera import DEFAULT, VIEWS, Follow, focus, place
+from reflexviz.app.export import GHOST_COLOURS, GHOST_SPACING
+from reflexviz.app.feedback import Feedback
 from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
+from reflexviz.app.plots import Plots
 from reflexviz.app.scene_view import MujocoSceneView
-from reflexviz.runtime.session import Frame, Session
 from reflexviz.app.timeline import Timeline
 from reflexviz.config import ControllerParams, Preset, SensorParams
 from reflexviz.control.controller import Phase
+from reflexviz.runtime.session import Frame, Session
 
 PHASE_COLOURS = {
     Phase.IDLE: "#6c757d", Phase.REACHING: "#0d6efd", Phase.CLOSING: "#fd7e14", Phase.ADJUSTING: "#d63384",
@@ -33,6 +41,11 @@ PHASE_COLOURS = {
     Phase.FAULT: "#dc3545",
 }
 PLOT_EVERY = 3  # render frames per plot update
+PANEL_WIDTH = 370  # px of the docked control panel
+STATUS_WIDTH = 350  # px of the floating status panel
+SEE_THROUGH = 0.2  # the object's opacity during a grasp (when "See-through object" is on)
+GRASPING = (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE, Phase.LIFTING, Phase.HOLDING, Phase.RELEASING)
+GIZMO_ABOVE = 0.06  # m: the object gizmo floats this far above the object's top, clear of the contacts
 
 # Parameters with a field in the GUI, labelled with the paper's symbols.
 LABELS = {
@@ -47,6 +60,19 @@ CONTROLLER_SLIDERS = ("stable_threshold_deg", "delta_deg", "closing_speed", "adj
                       "normal_speed", "grip_force", "horizon", "safety_margin", "collision_activation",
                       "velocity_scale")
 SENSOR_SLIDERS = ("noise_m", "latency_ms", "dropout", "min_force")
+SHORTCUTS = (("G", "Reflexive grasp"), ("R", "Reset"), ("P", "Pause / resume"), ("S", "Step one tick (pauses)"),
+             ("1 · 2 · 3", "Camera: hand · side · overview"), ("F", "Follow the hand"), ("E", "E-stop (robot only)"),
+             ("Ctrl+K", "All commands"), ("?", "This help"))
+
+
+def gui_fields(cls: type) -> tuple:
+    """The parameters of ``cls`` that get a field in the GUI."""
+    return tuple(f for f in fields(cls) if f.name in CONTROLLER_SLIDERS + SENSOR_SLIDERS)
+
+
+def field_label(f) -> str:
+    unit = f.metadata["unit"]
+    return f"{LABELS[f.name]} ({unit})" if unit else LABELS[f.name]
 
 
 def _step(lo: float, hi: float) -> float:
@@ -64,6 +90,12 @@ def banner_html(phase: Phase, reason: str = "", replay: bool = False) -> str:
             f"{'REPLAY · ' if replay else ''}{phase.value.upper()}{extra}</div>")
 
 
+def help_markdown() -> str:
+    rows = "\n".join(f"| **{k}** | {what} |" for k, what in SHORTCUTS)
+    return ("| Key | Does |\n|---|---|\n" + rows +
+            "\n\nKeys act when the 3D view (not a field) has the focus. Plots: drag to zoom, double-click to reset.")
+
+
 class App:
     """One viser server showing one session."""
 
@@ -72,189 +104,316 @@ class App:
         self.session = session
         self.fps = fps
         self.presets_dir = presets_dir
+        self.out_dir = presets_dir.parent
         self.server = viser.ViserServer(host=host, port=port, label="reflexviz", verbose=False)
         self.server.scene.set_up_direction("+z")
-        self.server.initial_camera.position = (1.05, -0.55, 0.55)
-        self.server.initial_camera.look_at = (0.5, 0.0, 0.12)
+        self.server.gui.configure_theme(show_share_button=False)
+        self.server.gui.main_panel.dock_right()  # beside the 3D view, not over it
+        self.server.gui.main_panel.set_width(PANEL_WIDTH)
+        self.hardware = session.safety is not None  # a robot link: the Hardware tab, no object controls
+        place(self.server.initial_camera, VIEWS[DEFAULT], self._focus(session.frame))
         self._model = None
+        self._object_body: int | None = None
         self.view: MujocoSceneView | None = None
         robot = session.robot
         self.overlays = Overlays(self.server, robot.num_fingers, robot.tip_radii, robot.reference_directions)
+        self.follow = Follow(self.server)
         self._rendered = 0
         self._render_times: list[float] = []
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
         self._dragging_palm = False
-        self._reverting = False
         self._dragging_object = False
-        self._build_gui()
+        self._reverting = False
+        self._plotted: tuple | None = None
+        self._build_status()
+        self.feedback = Feedback(self.server, self.message)
+        self._build_tabs()
         self._build_gizmos()
-        self.timeline = Timeline(self, out_dir=presets_dir.parent)
-        self.btn_compare.on_click(lambda _: self._guard(
-            lambda: self.timeline.start_compare(np.array(self.perception_error.value))))
+        self._build_shortcuts()
 
     # GUI -----------------------------------------------------------------------------------
-    def _build_gui(self) -> None:
+    def _build_status(self) -> None:
+        """The mode banner, the status line and the readouts, floating over the 3D view."""
         gui = self.server.gui
-        s = self.session
-        self.banner = gui.add_html(banner_html(Phase.IDLE))
-        self.message = gui.add_markdown("")
-        self.hardware = s.safety is not None  # a robot link: the Safety panel, no object controls
-        if self.hardware:
-            with gui.add_folder("Safety"):
+        self.status_panel = gui.add_panel()
+        with self.status_panel.add_tab("Status", viser.Icon.ACTIVITY):
+            self.banner = gui.add_html(banner_html(Phase.IDLE))
+            self.message = gui.add_markdown("")
+            self.readout = gui.add_markdown("")
+            if self.hardware:
                 self.safety = gui.add_markdown("")
+                self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
+                                                hint="Zero velocity, held; disarms (E)")
+                self.btn_estop.on_click(lambda _: self.session.estop())
+        self.status_panel.float(x=-12, y=12, width=STATUS_WIDTH)
+
+    def _build_tabs(self) -> None:
+        gui, s = self.server.gui, self.session
+        tabs = gui.add_tab_group()
+        self.tab_grasp = tabs.add_tab("Grasp", viser.Icon.HAND_GRAB)
+        self.tab_tune = tabs.add_tab("Tune", viser.Icon.ADJUSTMENTS)
+        self.tab_plots = tabs.add_tab("Plots", viser.Icon.CHART_LINE)
+        self.tab_replay = tabs.add_tab("Replay", viser.Icon.PLAYER_TRACK_PREV)
+        if self.hardware:
+            self.tab_hardware = tabs.add_tab("Hardware", viser.Icon.SHIELD)
+            with self.tab_hardware:
                 self.btn_arm = gui.add_button("Arm", color="green", icon=viser.Icon.PLAYER_PLAY,
                                               hint="Allow motion commands (clears a fault)")
                 self.btn_disarm = gui.add_button("Disarm", icon=viser.Icon.PLAYER_PAUSE)
-                self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
-                                                hint="Zero velocity, held; disarms (E)")
-            self.btn_arm.on_click(lambda _: self._guard(s.arm))
-            self.btn_disarm.on_click(lambda _: s.disarm())
-            self.btn_estop.on_click(lambda _: s.estop())
-            gui.add_command("E-stop", hotkey="E").on_trigger(lambda _: s.estop())
-        with gui.add_folder("Grasp"):
-            self.method = gui.add_dropdown("Method", ("cfgd", "pgd", "vanilla"), initial_value=s.params.method,
-                                           hint="CFGD (eq. 11), PGD (eq. 4), or vanilla: lift on two contacts")
-            self.btn_reach = gui.add_button("Reach + grasp", icon=viser.Icon.TARGET,
-                                            hint="Reach the object (plus the perception error below), then grasp")
-            self.btn_grasp = gui.add_button("Reflexive grasp", color="green", icon=viser.Icon.HAND_GRAB,
-                                            hint="Close → adjust → stable → lift, from the current pose (g)")
-            self.btn_lift = gui.add_button("Lift", icon=viser.Icon.ARROW_UP)
-            self.btn_release = gui.add_button("Release", icon=viser.Icon.HAND_STOP)
-            self.btn_reset = gui.add_button("Reset", color="red", icon=viser.Icon.REFRESH, hint="(r)")
-            self.pause = gui.add_checkbox("Pause", False, hint="(p)")
-            self.btn_step = gui.add_button("Step one tick", icon=viser.Icon.PLAYER_TRACK_NEXT)
-            self.btn_compare = gui.add_button("Compare methods", icon=viser.Icon.LAYERS_SUBTRACT,
-                                              hint="Simulate the other two methods from this initial state and "
-                                                   "show them as ghosts beside the live one")
-            self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
-                                                    hint="Reach target minus object centre, as in Sec. IV-C")
-        with gui.add_folder("Object", visible=not self.hardware):
-            self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, sphere:R, capsule:RxL, mesh:FILE[:SCALE]")
+                self.link = gui.add_markdown("")
+        with self.tab_grasp:
+            self._build_grasp_tab()
+        with self.tab_tune:
+            self._build_tune_tab()
+        with self.tab_plots:
+            self.plots = Plots(gui, GHOST_COLOURS, float(np.max(s.robot.spec.velocity_limits)))
+            self.btn_csv = gui.add_button("Download CSV", icon=viser.Icon.FILE_SPREADSHEET,
+                                          hint="The plotted series, one row per sample (also written on the server)")
+        with self.tab_replay:
+            self.timeline = Timeline(self.server, s, self.feedback, self.sync_fields, out_dir=self.out_dir)
+        self._wire()
+
+    def _build_grasp_tab(self) -> None:
+        gui, s = self.server.gui, self.session
+        self.method = gui.add_dropdown("Method", ("cfgd", "pgd", "vanilla"), initial_value=s.params.method,
+                                       hint="CFGD (eq. 11), PGD (eq. 4), or vanilla: lift on two contacts")
+        self.btn_reach = gui.add_button("Reach + grasp", icon=viser.Icon.TARGET,
+                                        hint="Reach the object (plus the perception error below), then grasp",
+                                        visible=not self.hardware)
+        self.btn_grasp = gui.add_button("Reflexive grasp", color="green", icon=viser.Icon.HAND_GRAB,
+                                        hint="Close → adjust → stable → lift, from the current pose (G)")
+        self.btn_lift = gui.add_button("Lift", icon=viser.Icon.ARROW_UP)
+        self.btn_release = gui.add_button("Release", icon=viser.Icon.HAND_STOP)
+        self.btn_reset = gui.add_button("Reset", color="red", icon=viser.Icon.REFRESH,
+                                        hint="Robot home, object back, compared ghosts cleared (R)")
+        self.pause = gui.add_checkbox("Pause", False, hint="Hold the control loop (P)")
+        self.btn_step = gui.add_button("Step one tick", icon=viser.Icon.PLAYER_TRACK_NEXT,
+                                       hint="One control tick (5 ms); pauses first (S)")
+        self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
+                                                hint="Reach target minus object centre, as in Sec. IV-C",
+                                                visible=not self.hardware)
+        with gui.add_form("Object", visible=not self.hardware) as self.object_form:
+            self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, "
+                                            "sphere:R, capsule:RxL, mesh:FILE[:SCALE] (m); Enter applies")
             self.btn_object = gui.add_button("Apply object")
             self.btn_randomise = gui.add_button("Randomise object", icon=viser.Icon.DICE)
-            self.object_yaw = gui.add_slider("Yaw (deg)", -90.0, 90.0, 1.0, 0.0)
-        with gui.add_folder("Controller"):
-            self.sliders: dict[str, viser.GuiInputHandle] = {}
-            for f in fields(ControllerParams):
-                if f.name in CONTROLLER_SLIDERS:
-                    self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
-        with gui.add_folder("Sensor", expand_by_default=False):
-            for f in fields(SensorParams):
-                if f.name in SENSOR_SLIDERS:
-                    self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
-        with gui.add_folder("Presets", expand_by_default=False):
-            self.preset_path = gui.add_text("File", str(self.presets_dir / "preset.toml"))
-            self.btn_save = gui.add_button("Save preset")
-            self.btn_load = gui.add_button("Load preset")
+            yaw = math.degrees(s.simulation.start_pose.yaw) if s.simulation is not None else 0.0
+            self.object_yaw = gui.add_slider("Yaw (deg)", -90.0, 90.0, 1.0, round(yaw))
+        with gui.add_folder("View"):
+            self.camera_views = gui.add_button_group("Camera", tuple(VIEWS),
+                                                     hint="; ".join(f"{k}: {v.hint}" for k, v in VIEWS.items()))
+            self.follow_hand = gui.add_checkbox("Follow hand", False, hint="The camera keeps its offset from the hand (F)")
+            self.see_through = gui.add_checkbox("See-through object", True,
+                                                hint="Draw the object translucent during a grasp, so the contacts, "
+                                                     "normals and arcs inside it show")
+            self.show_collision = gui.add_checkbox("Collision geoms", False)
         with gui.add_folder("Overlays", expand_by_default=False):
             self.overlay_toggles = {n: gui.add_checkbox(n, True) for n in OVERLAY_NAMES}
-            self.show_collision = gui.add_checkbox("collision geoms", False)
-        with gui.add_folder("Readouts"):
-            self.readout = gui.add_markdown("")
-        with gui.add_folder("Plots") as self.plots_folder:
-            empty = (np.zeros(1), np.full(1, np.nan), np.full(1, np.nan))
-            self._angle_ghosts: tuple[str, ...] | None = None
-            self.angle_plot = self._angle_plot(())
-            self.f_plot = gui.add_uplot(
-                empty, (viser.uplot.Series(label="t (s)"),
-                        viser.uplot.Series(label="f (deg)", stroke="#0d6efd", width=2),
-                        viser.uplot.Series(label="threshold 2·thr (deg)", stroke="#198754", dash=[6, 4])),
-                title="Stability f and threshold", aspect=1.6)
-            self.qp_plot = gui.add_uplot(
-                (np.zeros(1), np.zeros(1)),
-                (viser.uplot.Series(label="t (s)"), viser.uplot.Series(label="QP solve (µs)", stroke="#6f42c1")),
-                title="QP solve time", aspect=1.6)
 
-        self.method.on_update(lambda _: self._guard(lambda: s.set_param("method", self.method.value)))
-        self.btn_reach.on_click(lambda _: self._guard(lambda: s.reach(np.array(self.perception_error.value))))
-        self.btn_grasp.on_click(lambda _: self._guard(s.grasp))
-        self.btn_lift.on_click(lambda _: self._guard(s.lift))
-        self.btn_release.on_click(lambda _: self._guard(s.release))
-        self.btn_reset.on_click(lambda _: self._guard(s.reset))
+    def _build_tune_tab(self) -> None:
+        gui, s = self.server.gui, self.session
+        self.sliders: dict[str, viser.GuiInputHandle] = {}
+        self._fields = {f.name: f for f in gui_fields(ControllerParams) + gui_fields(SensorParams)}
+        for f in gui_fields(ControllerParams):
+            self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
+        with gui.add_folder("Sensor", expand_by_default=False, visible=not self.hardware):
+            for f in gui_fields(SensorParams):
+                self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
+        with gui.add_folder("Presets", expand_by_default=False):
+            self.preset_path = gui.add_text("File", str(self.presets_dir / "preset.toml"))
+            self.btn_save = gui.add_button("Save preset", icon=viser.Icon.DEVICE_FLOPPY,
+                                           hint="Written on the server and downloaded")
+            self.btn_load = gui.add_button("Load preset", icon=viser.Icon.FOLDER_OPEN)
+
+    def _wire(self) -> None:
+        s, fb = self.session, self.feedback
+        self.method.on_update(lambda e: fb.guard(lambda: s.set_param("method", self.method.value), e.client))
+        self.btn_reach.on_click(lambda e: fb.guard(lambda: s.reach(np.array(self.perception_error.value)), e.client))
+        self.btn_grasp.on_click(lambda e: fb.guard(s.grasp, e.client))
+        self.btn_lift.on_click(lambda e: fb.guard(s.lift, e.client))
+        self.btn_release.on_click(lambda e: fb.guard(s.release, e.client))
+        self.btn_reset.on_click(lambda e: fb.guard(self._reset, e.client))
         self.pause.on_update(lambda _: s.set_paused(self.pause.value))
-        self.btn_step.on_click(lambda _: s.step_once())
-        self.btn_object.on_click(lambda _: self._guard(lambda: s.set_object_spec(self.object_spec.value)))
-        self.btn_randomise.on_click(lambda _: self._guard(self._randomise))
-        self.object_yaw.on_update(lambda _: self._guard(self._set_yaw))
-        self.btn_save.on_click(lambda _: self._guard(self._save_preset))
-        self.btn_load.on_click(lambda _: self._guard(self._load_preset))
+        self.btn_step.on_click(lambda _: self._step())
+        self.object_form.on_submit(lambda e: self._apply_object(e.client))
+        self.btn_object.on_click(lambda e: self._apply_object(e.client))
+        self.btn_randomise.on_click(lambda e: fb.guard(self._randomise, e.client))
+        self.object_yaw.on_update(lambda e: fb.guard(self._set_yaw, e.client))
+        self.camera_views.on_click(lambda e: self.set_camera(e.target.value, e.client))
+        self.follow_hand.on_update(lambda _: setattr(self.follow, "on", bool(self.follow_hand.value)))
+        self.show_collision.on_update(lambda _: self.view and self.view.show_collision(self.show_collision.value))
         for name, toggle in self.overlay_toggles.items():
             toggle.on_update(lambda e, name=name: self.overlays.set_enabled(name, e.target.value))
-        self.show_collision.on_update(lambda _: self.view and self.view.show_collision(self.show_collision.value))
-        # Keyboard shortcuts (viser commands with hotkeys).
-        for label, key, fn in (("Reflexive grasp", "G", s.grasp), ("Reset", "R", s.reset),
-                               ("Pause / resume", "P", lambda: setattr(self.pause, "value", not self.pause.value))):
-            cmd = gui.add_command(label, hotkey=key)  # type: ignore[arg-type]
-            cmd.on_trigger(lambda _, fn=fn: self._guard(fn))
+        self.btn_save.on_click(lambda e: fb.guard(lambda: self._save_preset(e.client), e.client))
+        self.btn_load.on_click(lambda e: fb.guard(self._load_preset, e.client))
+        self.btn_csv.on_click(lambda e: fb.guard(lambda: self._download_csv(e.client), e.client))
+        self.timeline.btn_compare.on_click(lambda e: fb.guard(
+            lambda: self.timeline.start_compare(np.array(self.perception_error.value), e.client), e.client))
+        if self.hardware:
+            self.btn_arm.on_click(lambda e: fb.guard(s.arm, e.client, done="Armed"))
+            self.btn_disarm.on_click(lambda _: s.disarm())
 
+    def _build_shortcuts(self) -> None:
+        gui, s, fb = self.server.gui, self.session, self.feedback
+        commands = [("Reflexive grasp", "G", None, lambda e: fb.guard(s.grasp, e.client)),
+                    ("Reset", "R", None, lambda e: fb.guard(self._reset, e.client)),
+                    ("Pause / resume", "P", None, lambda _: setattr(self.pause, "value", not self.pause.value)),
+                    ("Step one tick", "S", None, lambda _: self._step()),
+                    ("Follow the hand", "F", None, lambda _: setattr(self.follow_hand, "value", not self.follow_hand.value)),
+                    ("Keyboard shortcuts", "?", "shift", lambda e: self.show_help(e.client))]
+        commands += [(f"Camera: {name.lower()}", str(k), None, lambda e, name=name: self.set_camera(name, e.client))
+                     for k, name in enumerate(VIEWS, 1)]
+        if self.hardware:
+            commands.append(("E-stop", "E", None, lambda _: s.estop()))
+        for label, key, modifier, fn in commands:
+            gui.add_command(label, hotkey=key, modifier=modifier).on_trigger(fn)  # type: ignore[arg-type]
+
+    def show_help(self, client: viser.ClientHandle | None) -> None:
+        """The keyboard shortcuts, in a dialog in the browser that asked."""
+        if client is None:
+            return
+        with client.gui.add_modal("Keyboard shortcuts") as modal:
+            client.gui.add_markdown(help_markdown())
+            client.gui.add_button("Close").on_click(lambda _: modal.close())
+
+    def set_camera(self, name: str, client: viser.ClientHandle | None) -> None:
+        """A camera preset, around the hand and the object (the overview takes in the ghosts)."""
+        view = VIEWS[name]
+        target = self._focus(self.session.frame)
+        ghosts = len(self.timeline.ghost_curves())
+        if name == "Overview" and ghosts:
+            target = target + np.array([0.0, 0.5 * GHOST_SPACING * ghosts, 0.0])
+            view = type(view)(tuple(1.0 + 0.6 * ghosts * v for v in view.offset), view.hint)
+        for c in [client] if client is not None else self.server.get_clients().values():
+            place(c.camera, view, target)
+
+    @staticmethod
+    def _focus(frame: Frame) -> np.ndarray:
+        return focus(frame.tip_x, frame.object_position)
+
+    # Fields --------------------------------------------------------------------------------
     def _slider(self, f, value: float, group: str) -> viser.GuiInputHandle:
         lo, hi = f.metadata["range"]
         unit = f.metadata["unit"]
-        label = f"{LABELS[f.name]} ({unit})" if unit else LABELS[f.name]
-        handle = self.server.gui.add_number(label, float(value), min=float(lo), max=float(hi), step=_step(lo, hi),
-                                            hint=f"{f.metadata['doc']}; range [{lo}, {hi}] {unit}")
-        handle.on_update(lambda _, name=f.name, group=group, h=handle: self._set_value(group, name, h))
+        handle = self.server.gui.add_number(field_label(f), float(value), min=float(lo), max=float(hi),
+                                            step=_step(lo, hi), hint=f"{f.metadata['doc']}; range [{lo}, {hi}] {unit}")
+        handle.on_update(lambda e, name=f.name, group=group, h=handle: self._set_value(group, name, h, e.client))
         return handle
 
-    def _set_value(self, group: str, name: str, handle: viser.GuiInputHandle) -> None:
-        """Validate a typed or slid value; out of range is refused with a message and the field reverts."""
+    def _set_value(self, group: str, name: str, handle: viser.GuiInputHandle,
+                   client: viser.ClientHandle | None = None) -> None:
+        """Validate a typed or slid value; out of range is refused with the field's label and
+        range, and the field shows the value in force again."""
         s = self.session
         current = getattr(s.params if group == "controller" else s.sensor, name)
         if self._reverting or handle.value == current:
             return
+        f = self._fields[name]
         try:
             if group == "controller":
                 s.set_param(name, float(handle.value))
             else:
                 s.set_sensor_param(name, float(handle.value))
-            self.message.content = ""
-        except (ValueError, TypeError) as e:
-            self.message.content = f"**Refused:** {e}"
+            self.feedback.clear()
+        except (ValueError, TypeError):
+            lo, hi = f.metadata["range"]
+            unit = f.metadata["unit"]
+            self.feedback.refused(f"{LABELS[name]} = {handle.value} {unit} is outside its range [{lo}, {hi}] {unit}; "
+                                  f"it stays {current} {unit}", client, title=f"Refused: {LABELS[name]}")
             self._reverting = True
             try:
                 handle.value = current  # the field shows the value in force
             finally:
                 self._reverting = False
 
-    def _guard(self, fn) -> None:
+    def sync_fields(self) -> None:
+        """Show the session's parameters in the fields (after a preset or a restored mark)."""
+        s = self.session
+        self._reverting = True
         try:
-            fn()
-            self.message.content = ""
-        except (ValueError, OSError) as e:
-            self.message.content = f"**Refused:** {e}"
+            for name, h in self.sliders.items():
+                h.value = getattr(s.params if name in CONTROLLER_SLIDERS else s.sensor, name)
+            self.method.value = s.params.method
+        finally:
+            self._reverting = False
+
+    # Actions -------------------------------------------------------------------------------
+    def _reset(self) -> None:
+        self.timeline.clear_ghosts()  # compared runs started from the state being left
+        self.session.reset()
+
+    def _step(self) -> None:
+        if not self.pause.value:
+            self.pause.value = True  # stepping a running loop means nothing: pause it first
+        self.session.step_once()
+
+    def _apply_object(self, client: viser.ClientHandle | None) -> None:
+        """Apply the Spec field (its button, or Enter in it); a refused spec puts the object's back."""
+        spec = self.object_spec.value.strip()
+        if spec == self.session.object_spec:
+            return
+        if self.feedback.guard(lambda: self.session.set_object_spec(spec), client, done=f"Object {spec}"):
+            self.timeline.clear_ghosts()
+        else:
+            self.object_spec.value = self.session.object_spec
 
     def _randomise(self) -> None:
         spec = self.session.randomise(np.random.default_rng())
+        self.timeline.clear_ghosts()
         self.object_spec.value = spec
 
     def _set_yaw(self) -> None:
         s = self.session
         s.set_object(s.frame.object_position, math.radians(float(self.object_yaw.value)))
 
-    def _save_preset(self) -> None:
+    def _download(self, client: viser.ClientHandle | None, path: Path, content: bytes) -> str:
+        """Write ``content`` on the server and send it to the browser that asked; says where it went."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_bytes(content)
+        if client is None:
+            return f"written {path}"
+        client.send_file_download(path.name, content, save_immediately=True)
+        return f"downloaded {path.name} (also written {path})"
+
+    def _save_preset(self, client: viser.ClientHandle | None) -> None:
         path = Path(self.preset_path.value)
         path.parent.mkdir(parents=True, exist_ok=True)
         Preset(self.session.params, self.session.sensor).save(path)
-        self.message.content = f"Saved {path}"
+        where = self._download(client, path, path.read_bytes())
+        self.feedback.ok(f"Preset saved: {where}", client)
 
     def _load_preset(self) -> None:
-        preset = Preset.load(Path(self.preset_path.value))
+        path = Path(self.preset_path.value)
+        preset = Preset.load(path)
         s = self.session
         s.set_params(preset.controller)
-        for f in fields(SensorParams):
-            if f.name in SENSOR_SLIDERS:
+        if s.simulation is not None:
+            for f in gui_fields(SensorParams):
                 s.set_sensor_param(f.name, getattr(preset.sensor, f.name))
         self.sync_fields()
+        self.feedback.ok(f"Preset loaded: {path}")
+
+    def _download_csv(self, client: viser.ClientHandle | None) -> None:
+        if not self.plots.last:
+            raise ValueError("nothing plotted yet: run a grasp or open an episode")
+        kind = "replay" if self.timeline.replaying else "live"
+        path = self.out_dir / "plots" / f"plots-{kind}-{datetime.now().strftime('%Y%m%d-%H%M%S')}.csv"
+        self.feedback.ok(f"Plot data {self._download(client, path, self.plots.csv().encode())}", client)
 
     # Gizmos --------------------------------------------------------------------------------
+    def _gizmo_lift(self) -> np.ndarray:
+        obj = self.session.object
+        return np.array([0.0, 0.0, (obj.half_height() if obj is not None else 0.0) + GIZMO_ABOVE])
+
     def _build_gizmos(self) -> None:
         f = self.session.frame
         self.palm_gizmo = self.server.scene.add_transform_controls(
             "/gizmos/pre_closure", scale=0.12, position=f.palm.translation, wxyz=pin.Quaternion(f.palm.rotation).coeffs()[[3, 0, 1, 2]])
         self.object_gizmo = self.server.scene.add_transform_controls(
-            "/gizmos/object", scale=0.08, disable_rotations=True,
-            position=np.nan_to_num(f.object_position), visible=not self.hardware)  # no object pose on hardware
+            "/gizmos/object", scale=0.06, disable_rotations=True,
+            position=np.nan_to_num(f.object_position) + self._gizmo_lift(), visible=not self.hardware)
+        self._pull: np.ndarray | None = None  # where the object is pulled to, while dragged
 
         @self.palm_gizmo.on_update
         def _(event) -> None:
@@ -262,29 +421,25 @@ class App:
             g = self.palm_gizmo
             w, x, y, z = g.wxyz
             target = pin.SE3(pin.Quaternion(w, x, y, z).normalized().matrix(), np.array(g.position))
-            self._guard(lambda: self.session.move_palm(target))
+            self.feedback.guard(lambda: self.session.move_palm(target), event.client)
 
         @self.object_gizmo.on_update
         def _(event) -> None:
             s = self.session
             if event.phase == "end":
                 self._dragging_object = False
+                self._pull = None
                 s.release_object()  # the spring lets go when the drag ends
                 return
             self._dragging_object = True
-            self._guard(lambda: s.set_object(np.array(self.object_gizmo.position), math.radians(float(self.object_yaw.value))))
+            target = np.array(self.object_gizmo.position) - self._gizmo_lift()
+            self._pull = target
+            self.feedback.guard(lambda: s.set_object(target, math.radians(float(self.object_yaw.value))), event.client)
 
     # Rendering -------------------------------------------------------------------------------
-    def sync_fields(self) -> None:
-        """Show the session's parameters in the fields (after a preset or a restored mark)."""
-        s = self.session
-        for name, h in self.sliders.items():
-            h.value = getattr(s.params if name in CONTROLLER_SLIDERS else s.sensor, name)
-        self.method.value = s.params.method
-
     def render(self, frame: Frame | None = None) -> None:
         """Show one frame: the replayed one if the timeline is replaying, else the session's
-        (the render thread calls this at ``fps``)."""
+        (the render thread calls this at ``fps``; a scenario passes the live frame)."""
         replaying = False
         if frame is None:
             replayed = self.timeline.current()
@@ -293,101 +448,88 @@ class App:
         if not replaying:
             self.timeline.follow_live(frame)
         with self.server.atomic():
-            if frame.model is not self._model:
-                if self.view is not None:
-                    self.view.remove()
-                tips = {frame.model.geom(t.geom).id for t in self.session.robot.spec.fingertips}
-                self.view = MujocoSceneView(self.server, frame.model, always_show=tips)
-                self.view.show_collision(self.show_collision.value)
-                self._model = frame.model
-            assert self.view is not None
-            self.view.update(frame.body_xpos, frame.body_xquat)
-            p = self.session.params
-            self.overlays.update(frame, p.stable_threshold_deg, p.delta_deg)
+            self._show_scene(frame, replaying)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
             html = banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
                 self.banner.content = html
-            # The pre-closure gizmo is a tool for the idle robot; during a grasp it would hide the hand.
-            self.palm_gizmo.visible = frame.phase is Phase.IDLE or self._dragging_palm
-            if not self._dragging_palm and (frame.phase is not Phase.IDLE or frame.palm_target is None):
-                self.palm_gizmo.position = frame.palm.translation
-                self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
-            if not self._dragging_object and not self.hardware:
-                self.object_gizmo.position = frame.object_position
+            self._show_gizmos(frame, replaying)
             if self._rendered % PLOT_EVERY == 0:
-                self._update_readouts(frame)
+                self._update_readouts(frame, replaying)
                 self._update_plots()
                 self.timeline.poll_new_logs()
+        self.follow.update(np.mean(frame.tip_x, axis=0))
         self._rendered += 1
         self._render_times.append(time.perf_counter())
-        if frame.message and not self.message.content:
+        if frame.message and not replaying and not self.message.content:
             self.message.content = f"**{frame.message}**"
 
-    def _update_readouts(self, frame: Frame) -> None:
+    def _show_scene(self, frame: Frame, replaying: bool) -> None:
+        if frame.model is not self._model:
+            if self.view is not None:
+                self.view.remove()
+            tips = {frame.model.geom(t.geom).id for t in self.session.robot.spec.fingertips}
+            self.view = MujocoSceneView(self.server, frame.model, always_show=tips)
+            self.view.show_collision(self.show_collision.value)
+            self._model = frame.model
+            self._object_body = next((b for b in range(frame.model.nbody) if frame.model.body(b).name == "object"), None)
+        assert self.view is not None
+        self.view.update(frame.body_xpos, frame.body_xquat)
+        if self._object_body is not None:
+            self.view.see_through(self._object_body,
+                                  SEE_THROUGH if self.see_through.value and frame.phase in GRASPING else None)
+        params = self.timeline.overlay_params() if replaying else None
+        p = self.session.params
+        threshold, delta = params if params is not None else (p.stable_threshold_deg, p.delta_deg)
+        self.overlays.update(frame, threshold, delta)
+        pulling = self._dragging_object and frame.phase not in (Phase.IDLE, Phase.REACHING) and not replaying
+        self.overlays.show_spring(frame.object_position if pulling else None, self._pull)
+
+    def _show_gizmos(self, frame: Frame, replaying: bool) -> None:
+        # The pre-closure gizmo is a tool for the idle robot; during a grasp it would hide the hand.
+        self.palm_gizmo.visible = (frame.phase is Phase.IDLE and not replaying) or self._dragging_palm
+        if not self._dragging_palm and (frame.phase is not Phase.IDLE or frame.palm_target is None):
+            self.palm_gizmo.position = frame.palm.translation
+            self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
+        self.object_gizmo.visible = not self.hardware and not replaying
+        if not self._dragging_object and not self.hardware and np.all(np.isfinite(frame.object_position)):
+            self.object_gizmo.position = frame.object_position + self._gizmo_lift()
+
+    def _update_readouts(self, frame: Frame, replaying: bool) -> None:
         info = frame.info
         tips = " · ".join(f"tip {i + 1}: p={frame.probabilities[i]:.2f}, F={frame.forces[i]:.1f} N"
                           for i in range(len(frame.probabilities)))
         mean = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.all(np.isfinite(info.angles)) else "–"
+        if replaying:
+            first = self.timeline.readout(frame)
+        else:
+            first = f"t = {frame.time:.3f} s · tick {frame.tick} · " + (
+                f"**paused** (Step one tick: +{1000 * self.session.backend.control_period:.0f} ms)" if frame.paused else
+                f"running · control {frame.control_rate_hz:.0f} Hz · real time ×{frame.realtime_factor:.2f}")
+        gizmo = "" if replaying or self.hardware or frame.phase is Phase.IDLE else \
+            "  \n*The hand's pre-closure gizmo shows when the robot is idle.*"
         self.readout.content = (
-            f"t = {frame.time:.2f} s · episode {frame.episode} · {'paused' if frame.paused else 'running'}  \n"
-            f"control {frame.control_rate_hz:.0f} Hz · real time × {frame.realtime_factor:.2f} · "
-            f"render {self.render_rate_hz():.0f} Hz  \n"
-            f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs  \n"
-            f"½(φ₁+φ₂) = {mean}  \n{tips}")
+            f"{first}  \n"
+            f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs · render {self.render_rate_hz():.0f} Hz  \n"
+            f"½(φ₁+φ₂) = {mean} · {tips}{gizmo}")
         if self.hardware:
             state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
-            self.safety.content = (f"**{state}** · dropped messages {frame.dropped} · clamped commands {frame.clamped}"
-                                   + (f"  \n{frame.message}" if frame.message else ""))
-
-    def _angle_plot(self, ghosts: tuple[str, ...]) -> viser.GuiUplotHandle:
-        """The mean-angle plot (Fig. 11): the run, its both-contact marks, tuning marks, and one
-        curve per compared method (rebuilt when that set changes)."""
-        from reflexviz.app.export import GHOST_COLOURS
-
-        first = self._angle_ghosts is None  # built inside the Plots folder's own with-block
-        order = None if first else self.angle_plot.order
-        if not first:
-            self.angle_plot.remove()
-        self._angle_ghosts = ghosts
-        series = [viser.uplot.Series(label="t (s)"),
-                  viser.uplot.Series(label="½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
-                  viser.uplot.Series(label="both in contact", stroke="#198754", width=0, points={"show": True, "size": 3}),
-                  viser.uplot.Series(label="tuning mark", stroke="#000000", width=0, points={"show": True, "size": 9})]
-        series += [viser.uplot.Series(label=f"{m} (ghost)", stroke="#%02x%02x%02x" % GHOST_COLOURS.get(m, (120, 120, 120)),
-                                      width=1.5) for m in ghosts]
-        data = tuple(np.full(1, np.nan) if k else np.zeros(1) for k in range(len(series)))
-        if first:
-            return self.server.gui.add_uplot(data, tuple(series), title="Mean angle (Fig. 11)", aspect=1.6)
-        with self.plots_folder:
-            return self.server.gui.add_uplot(data, tuple(series), title="Mean angle (Fig. 11)", aspect=1.6, order=order)
+            self.safety.content = f"**{state}**" + (f" · {frame.message}" if frame.message else "")
+            self.link.content = f"dropped messages {frame.dropped} · clamped commands {frame.clamped}"
 
     def _update_plots(self) -> None:
-        r = self.timeline.replay
-        ghosts = r.ghosts if r is not None else self.timeline.live_ghosts
-        methods = tuple(g.rec.method for g in ghosts)
-        if methods != self._angle_ghosts:
-            self.angle_plot = self._angle_plot(methods)
-        replay = self.timeline.plot_series()
-        if replay is not None:
-            t, mean, marks, f = replay
-            tuning = np.full_like(t, np.nan)
-            for tm, _ in r.rec.param_marks:
-                k = int(np.clip(np.searchsorted(t, tm), 0, t.size - 1))
-                tuning[k] = mean[k] if np.isfinite(mean[k]) else self.session.params.stable_threshold_deg
-            curves = [np.interp(t, g.rec.t - g.rec.t[0], g.rec.mean_angle_deg(), left=np.nan, right=np.nan) for g in ghosts]
-            self.angle_plot.data = (t, mean, marks, tuning, *curves)
-            self.f_plot.data = (t, f, np.full_like(t, 2 * self.session.params.stable_threshold_deg))
+        replayed = self.timeline.plot_series()
+        cursor = self.timeline.cursor
+        ghosts = self.timeline.ghost_curves()
+        if replayed is not None:
+            key = (id(replayed), cursor, tuple(m for m, _, _ in ghosts))
+            if key == self._plotted:
+                return  # a paused replay: nothing new to draw
+            self._plotted = key
+            self.plots.show(replayed, cursor, ghosts)
             return
-        t, mean, both, f, qp = self.session.history.arrays()
-        if t.size == 0:
-            return
-        marks = np.where(both > 0, mean, np.nan)
-        curves = [np.interp(t, g.rec.t, g.rec.mean_angle_deg(), left=np.nan, right=np.nan) for g in ghosts]
-        self.angle_plot.data = (t, mean, marks, np.full_like(t, np.nan), *curves)
-        thr = np.full_like(t, 2 * self.session.params.stable_threshold_deg)
-        self.f_plot.data = (t, f, thr)
-        self.qp_plot.data = (t, qp)
+        self._plotted = None
+        self.plots.show(self.session.history.series(), None, ghosts)
 
     def render_rate_hz(self) -> float:
         times = self._render_times[-60:]

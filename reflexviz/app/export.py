@@ -17,13 +17,13 @@ from reflexviz.app.replay import Recording, ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 
 GHOST_COLOURS = {"vanilla": (140, 140, 140), "pgd": (224, 138, 44), "cfgd": (43, 123, 186)}
-GHOST_SPACING = 0.75  # m along y between the main scene and each ghost scene
+GHOST_SPACING = 1.25  # m along y between the main scene and each ghost scene: a table's width and a gap
 
 
 def ghost_offset(k: int) -> tuple[float, float, float]:
-    """Ghost k stands beside the main scene: +y, −y, +2y, …"""
-    side = 1 if k % 2 == 0 else -1
-    return (0.0, side * GHOST_SPACING * (k // 2 + 1), 0.0)
+    """Ghost k stands on its own copy of the table beside the main scene, on the side away from
+    the default cameras (+y), one after another."""
+    return (0.0, GHOST_SPACING * (k + 1), 0.0)
 FPS = 30.0
 
 
@@ -70,8 +70,9 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
             others.append((g, gs, add_ghost(server, gs, k)))
         server.scene.add_label("/world/label", main.method, position=(0.5, 0.0, 0.45))
         if ghosts:
-            server.initial_camera.position = (2.3, -0.3, 1.1)
-            server.initial_camera.look_at = (0.45, 0.0, 0.1)
+            middle = 0.5 * GHOST_SPACING * len(ghosts)
+            server.initial_camera.position = (2.6, middle - 1.6, 1.5)
+            server.initial_camera.look_at = (0.45, middle, 0.1)
         params = main.header.get("params", {})
         threshold, delta = float(params.get("stable_threshold_deg", 10.0)), float(params.get("delta_deg", 45.0))
         serializer = server.get_scene_serializer()

@@ -1,5 +1,11 @@
-"""What the controller sees, drawn in the scene: contact points, normals, the contact line,
-the angle arcs φ_i (eq. 10), the sensing caps and θ_i (eq. 5), the desired velocities."""
+"""What the controller sees, drawn in the scene from the step's own :class:`StepInfo`: contact
+points, normals n_i, the contact line, the angle arcs φ_i (eq. 10), the sensing caps and θ_i
+(eq. 5), the sensed forces and the desired velocities; one label per finger.
+
+Everything here lies at or inside the object (the normals point into it, toward the other
+contact), so the app draws the object translucent during a grasp. Labels are screen-space
+text placed outside the fingertips, clear of one another.
+"""
 
 from __future__ import annotations
 
@@ -8,17 +14,28 @@ import math
 import numpy as np
 import viser
 
-from reflexviz.runtime.session import Frame
 from reflexviz.grasp.geometry import angle
+from reflexviz.runtime.session import Frame
 
-ARROW_LENGTH = 0.03  # m, for unit normals
+NORMAL_LENGTH = 0.03  # m, for unit normals: the arcs close on their tips
+FORCE_SCALE = 0.01  # m per N of sensed normal force (MuJoCo's viewer scales its contact forces likewise)
 VELOCITY_SCALE = 1.0  # s: a desired velocity v is drawn as the arrow v · this
-ARC_RADIUS = 0.02
+ARC_RADIUS = 0.03
 ARC_POINTS = 16
 DASHES = 12
-HIDDEN = np.zeros((1, 2, 3))
+LABEL_OFFSET = 0.03  # m beyond the fingertip, away from the object
+HIDDEN = np.zeros((1, 2, 3))  # the points of a handle not shown yet
 
-NAMES = ("contacts", "normals", "contact line", "angle arcs", "sensing caps", "desired velocities")
+CONTACT = (0, 220, 255)  # not the fingertips' yellow
+NORMAL = (255, 220, 0)
+FORCE = (235, 70, 20)
+LINE = (0, 0, 0)
+CAP = (40, 90, 255)
+CAP_OUT = (255, 120, 40)
+VELOCITY = (230, 60, 230)
+SPRING = (20, 160, 220)
+
+NAMES = ("contacts", "normals", "forces", "contact line", "angle arcs", "sensing caps", "desired velocities")
 
 
 def angle_colour(phi: float, threshold: float) -> tuple[int, int, int]:
@@ -39,9 +56,14 @@ def arc_points(centre: np.ndarray, a: np.ndarray, b: np.ndarray, radius: float =
     return centre + radius * dirs
 
 
-def _coloured(points: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
-    """Per-vertex colours for segments or arrows of shape (k, 2, 3)."""
-    return np.broadcast_to(np.array(rgb, dtype=np.uint8), points.shape).copy()
+def turned(a: np.ndarray, toward: np.ndarray, phi: float) -> np.ndarray:
+    """The unit direction at angle ``phi`` from ``a`` in the plane of a and ``toward``, on toward's side."""
+    a = a / np.linalg.norm(a)
+    w = toward - np.dot(toward, a) * a
+    if np.linalg.norm(w) < 1e-12:
+        return a
+    w /= np.linalg.norm(w)
+    return math.cos(phi) * a + math.sin(phi) * w
 
 
 def polyline_segments(points: np.ndarray) -> np.ndarray:
@@ -65,6 +87,39 @@ def cap_circle(centre: np.ndarray, axis: np.ndarray, radius: float, half_angle: 
     return centre + radius * (math.cos(half_angle) * axis + math.sin(half_angle) * (np.cos(s) * u + np.sin(s) * v))
 
 
+def _segments(server: viser.ViserServer, name: str, rgb: tuple[int, int, int], thickness: float):
+    """Line segments with per-vertex colours from the start: a handle created with one colour
+    and given per-vertex colours later draws white in the browser (its material keeps the
+    shader it was built with)."""
+    return server.scene.add_line_segments(name, HIDDEN, segment_colours(HIDDEN, rgb), thickness=thickness,
+                                          thickness_units="screen", visible=False)
+
+
+def _arrows(server: viser.ViserServer, name: str, rgb: tuple[int, int, int], shaft: float, head: float, length: float):
+    return server.scene.add_arrows(name, HIDDEN, arrow_colours(HIDDEN, rgb), shaft_radius=shaft, head_radius=head,
+                                   head_length=length, visible=False)
+
+
+def segment_colours(points: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
+    """Per-vertex colours of line segments (k, 2, 3), as viser expects them."""
+    return np.broadcast_to(np.array(rgb, dtype=np.uint8), points.shape).copy()
+
+
+def arrow_colours(points: np.ndarray, rgb: tuple[int, int, int]) -> np.ndarray:
+    """One colour per arrow (k, 3) for arrows of shape (k, 2, 3), as viser expects them."""
+    return np.broadcast_to(np.array(rgb, dtype=np.uint8), (points.shape[0], 3)).copy()
+
+
+def finger_label(i: int, phi: float, theta: float, force: float) -> str:
+    """φ_i (when every finger touches), θ_i (when known) and the sensed force F_i of finger i."""
+    parts = [f"F{i + 1} {force:.1f} N"]
+    if math.isfinite(phi):
+        parts.insert(0, f"φ{i + 1} {math.degrees(phi):.1f}°")
+    if math.isfinite(theta):
+        parts.append(f"θ{i + 1} {math.degrees(theta):.0f}°")
+    return " · ".join(parts)
+
+
 class Overlays:
     """Handles created once; every update changes their points, colours and visibility."""
 
@@ -75,89 +130,102 @@ class Overlays:
         self.reference_dirs = reference_dirs
         sc = server.scene
         self.enabled = {n: True for n in NAMES}
-        self.contact_points = [sc.add_icosphere(f"/overlays/contact{i}", radius=0.004, color=(255, 220, 0), visible=False)
+        self.contact_points = [sc.add_icosphere(f"/overlays/contact{i}", radius=0.004, color=CONTACT, visible=False)
                                for i in range(num_tips)]
-        self.normals = sc.add_arrows("/overlays/normals", HIDDEN, (255, 220, 0), shaft_radius=0.0012,
-                                     head_radius=0.003, head_length=0.006, visible=False)
-        self.line = sc.add_line_segments("/overlays/contact_line", HIDDEN, (240, 240, 240), thickness=2.0,
-                                         thickness_units="screen", visible=False)
-        self.arcs = [sc.add_line_segments(f"/overlays/arc{i}", HIDDEN, (255, 0, 0), thickness=4.0,
-                                          thickness_units="screen", visible=False) for i in range(num_tips)]
-        self.arc_labels = [sc.add_label(f"/overlays/arc_label{i}", "", visible=False, font_screen_scale=0.8)
-                           for i in range(num_tips)]
-        self.caps = [sc.add_line_segments(f"/overlays/cap{i}", HIDDEN, (80, 170, 255), thickness=2.0,
-                                          thickness_units="screen", visible=False) for i in range(num_tips)]
-        self.cap_labels = [sc.add_label(f"/overlays/cap_label{i}", "", visible=False, font_screen_scale=0.7)
-                           for i in range(num_tips)]
-        self.velocities = sc.add_arrows("/overlays/velocities", HIDDEN, (230, 60, 230), shaft_radius=0.001,
-                                        head_radius=0.0025, head_length=0.005, visible=False)
+        self.normals = _arrows(server, "/overlays/normals", NORMAL, 0.0008, 0.0025, 0.005)
+        self.forces = _arrows(server, "/overlays/forces", FORCE, 0.0018, 0.0035, 0.006)
+        self.line = _segments(server, "/overlays/contact_line", LINE, 3.0)
+        self.arcs = [_segments(server, f"/overlays/arc{i}", (255, 0, 0), 7.0) for i in range(num_tips)]
+        self.caps = [_segments(server, f"/overlays/cap{i}", CAP, 2.0) for i in range(num_tips)]
+        self.labels = [sc.add_label(f"/overlays/label{i}", "", visible=False, font_screen_scale=1.3,
+                                    anchor="center-center") for i in range(num_tips)]
+        self.velocities = _arrows(server, "/overlays/velocities", VELOCITY, 0.001, 0.0025, 0.005)
+        self.spring = _segments(server, "/overlays/spring", SPRING, 3.0)
 
     def set_enabled(self, name: str, on: bool) -> None:
         if name not in self.enabled:
             raise ValueError(f"unknown overlay {name!r}; expected one of {NAMES}")
         self.enabled[name] = bool(on)
 
+    def show_spring(self, start: np.ndarray | None, end: np.ndarray | None) -> None:
+        """The drag spring from the object to where it is pulled (None: no pull)."""
+        if start is None or end is None or not np.all(np.isfinite(start)):
+            self.spring.visible = False
+            return
+        pts = dashed_segments(np.asarray(start, dtype=float), np.asarray(end, dtype=float), 8)
+        self.spring.points = pts
+        self.spring.colors = segment_colours(pts, SPRING)
+        self.spring.visible = True
+
     def update(self, frame: Frame, threshold_deg: float, delta_deg: float) -> None:
+        """Draw ``frame``'s step; arcs are coloured against ``threshold_deg`` and caps against
+        ``delta_deg`` (the parameters the step ran with: the live ones, or a log's)."""
         info = frame.info
-        touch = info.in_contact if info is not None else np.zeros(self.m, dtype=bool)
-        c = info.contacts if info is not None else np.full((self.m, 3), np.nan)
-        n = info.normals if info is not None else np.full((self.m, 3), np.nan)
         on = self.enabled
+        if info is None:
+            for h in (*self.contact_points, self.normals, self.forces, self.line, *self.arcs, *self.labels,
+                      self.velocities):
+                h.visible = False
+            self._caps(frame, None, math.radians(delta_deg))
+            return
+        touch, c, n = info.in_contact, info.contacts, info.normals
         for i, h in enumerate(self.contact_points):
             h.visible = bool(on["contacts"] and touch[i])
             if touch[i]:
                 h.position = c[i]
-        if on["normals"] and touch.any():
-            # n_i, the tip's outward normal, points into the object: at an antipodal grasp
-            # the arrows lie on the contact line, pointing at each other.
-            k = np.flatnonzero(touch)
-            pts = np.stack([c[k], c[k] + ARROW_LENGTH * n[k]], axis=1)
-            self.normals.points = pts
-            self.normals.colors = _coloured(pts, (255, 220, 0))
-            self.normals.visible = True
-        else:
-            self.normals.visible = False
-        both = bool(touch.all()) and info is not None
+        k = np.flatnonzero(touch)
+        self._arrows(self.normals, np.stack([c[k], c[k] + NORMAL_LENGTH * n[k]], axis=1)
+                     if on["normals"] and k.size else None, NORMAL)
+        force = np.nan_to_num(frame.forces)
+        k = k[force[k] > 1e-3]
+        self._arrows(self.forces, np.stack([c[k], c[k] + FORCE_SCALE * force[k, None] * n[k]], axis=1)
+                     if on["forces"] and k.size else None, FORCE)
+        both = bool(touch.all())
         self.line.visible = bool(on["contact line"] and both)
         if self.line.visible:
             pts = dashed_segments(c[0], c[1]) if self.m == 2 else polyline_segments(np.vstack([c, c[:1]]))
             self.line.points = pts
-            self.line.colors = _coloured(pts, (240, 240, 240))
+            self.line.colors = segment_colours(pts, LINE)
         threshold = math.radians(threshold_deg)
         for i in range(self.m):
-            show = bool(on["angle arcs"] and both)
-            self.arcs[i].visible = self.arc_labels[i].visible = show
+            show = bool(on["angle arcs"] and both and math.isfinite(float(info.angles[i])))
+            self.arcs[i].visible = show
             if show:
-                others = (np.sum(c, axis=0) - c[i]) / (self.m - 1)
-                d = others - c[i]
-                if np.linalg.norm(d) > 1e-9:
-                    phi = float(info.angles[i])
-                    pts = polyline_segments(arc_points(c[i], n[i], d))
-                    self.arcs[i].points = pts
-                    self.arcs[i].colors = _coloured(pts, angle_colour(phi, threshold))
-                    self.arc_labels[i].text = f"φ{i + 1} {math.degrees(phi):.1f}°"
-                    self.arc_labels[i].position = c[i] + 1.3 * ARC_RADIUS * (n[i] + d / np.linalg.norm(d)) / 2
-        delta = math.radians(delta_deg)
-        for i in range(self.m):
-            show = bool(on["sensing caps"])
-            self.caps[i].visible = show
-            self.cap_labels[i].visible = bool(show and touch[i] and info is not None)
-            if show:
-                axis = frame.tip_R[i] @ self.reference_dirs[i]
-                r = 1.02 * self.tip_radius[i]
-                pts = polyline_segments(cap_circle(frame.tip_x[i], axis, r, min(delta, math.pi - 1e-3)))
-                self.caps[i].points = pts
-                if self.cap_labels[i].visible:
-                    theta = float(info.sensing_angles[i]) if math.isfinite(float(info.sensing_angles[i])) else \
-                        float(angle(axis, c[i] - frame.tip_x[i]))
-                    self.cap_labels[i].text = f"θ{i + 1} {math.degrees(theta):.0f}°"
-                    self.cap_labels[i].position = frame.tip_x[i] + 1.6 * self.tip_radius[i] * axis
-                    self.caps[i].colors = _coloured(pts, (80, 170, 255) if theta <= delta else (255, 120, 40))
-        if on["desired velocities"] and info is not None and np.any(np.abs(info.linear) > 0):
-            start = np.where(touch[:, None], c, frame.tip_x)
-            pts = np.stack([start, start + VELOCITY_SCALE * info.linear], axis=1)
-            self.velocities.points = pts
-            self.velocities.colors = _coloured(pts, (230, 60, 230))
-            self.velocities.visible = True
-        else:
-            self.velocities.visible = False
+                phi = float(info.angles[i])
+                others = (np.sum(c, axis=0) - c[i]) / (self.m - 1)  # the side of n_i the arc opens to
+                pts = polyline_segments(arc_points(c[i], n[i], turned(n[i], others - c[i], phi)))
+                self.arcs[i].points = pts
+                self.arcs[i].colors = segment_colours(pts, angle_colour(phi, threshold))
+        self._caps(frame, info, math.radians(delta_deg))
+        centre = np.mean(frame.tip_x, axis=0)
+        for i, label in enumerate(self.labels):
+            label.visible = bool(touch[i] and (on["angle arcs"] or on["sensing caps"] or on["forces"]))
+            if label.visible:
+                out = frame.tip_x[i] - centre
+                out = out / max(float(np.linalg.norm(out)), 1e-9)
+                label.position = frame.tip_x[i] + (self.tip_radius[i] + LABEL_OFFSET) * out + np.array([0, 0, 0.012])
+                label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
+        start = np.where(touch[:, None], c, frame.tip_x)
+        self._arrows(self.velocities, np.stack([start, start + VELOCITY_SCALE * info.linear], axis=1)
+                     if on["desired velocities"] and np.any(np.abs(info.linear) > 0) else None, VELOCITY)
+
+    @staticmethod
+    def _arrows(handle, points: np.ndarray | None, rgb: tuple[int, int, int]) -> None:
+        """Show arrows (k, 2, 3), or hide them (None)."""
+        handle.visible = points is not None
+        if points is not None:
+            handle.points = points
+            handle.colors = arrow_colours(points, rgb)
+
+    def _caps(self, frame: Frame, info, delta: float) -> None:
+        """The caps θ ≤ δ on the tip spheres, orange on a finger whose θ_i (the step's) is past δ."""
+        for i, cap in enumerate(self.caps):
+            cap.visible = bool(self.enabled["sensing caps"])
+            if not cap.visible:
+                continue
+            axis = frame.tip_R[i] @ self.reference_dirs[i]
+            pts = polyline_segments(cap_circle(frame.tip_x[i], axis, 1.02 * self.tip_radius[i],
+                                               min(delta, math.pi - 1e-3)))
+            theta = float(info.sensing_angles[i]) if info is not None else math.nan
+            cap.points = pts
+            cap.colors = segment_colours(pts, CAP_OUT if math.isfinite(theta) and theta > delta else CAP)

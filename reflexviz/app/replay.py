@@ -1,6 +1,6 @@
 """Recorded episodes as something to look at again: a log loaded into arrays, its frames
-rebuilt on the episode's own MuJoCo model, and a check that a simulated log re-runs to
-bit-identical states."""
+rebuilt on the episode's own MuJoCo model, what its plots and its list entry show, and a check
+that a simulated log re-runs to bit-identical states."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from reflexviz.runtime.history import PlotSeries
 from reflexviz.runtime.session import Frame
 from reflexviz.backends.mujoco_sim import OBJECT_BODY, build_model
 from reflexviz.backends.objects import parse_object
@@ -147,8 +148,57 @@ class ReplayScene:
             body_xpos=d.xpos.copy(), body_xquat=d.xquat.copy(), palm=pin.SE3(self.robot.palm_pose()), palm_target=None,
             tip_x=kin.x.copy(), tip_R=kin.R.copy(), object_position=r.object_position[i].copy(),
             probabilities=np.nan_to_num(r.probability[i]), forces=np.nan_to_num(r.force[i]), paused=True,
-            control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model,
-            message=f"replay {r.path.name}: t = {r.t[i] - r.t[0]:.2f} s of {r.duration:.2f} s")
+            control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model)
+
+
+def params_at(rec: Recording, t: float) -> dict:
+    """The controller parameters the episode ran with at ``t`` seconds from its first tick (its
+    header's, then each recorded change)."""
+    params = dict(rec.header.get("params", {}))
+    for tm, p in rec.param_marks:
+        if tm <= t:
+            params.update(p)
+    return params
+
+
+def replay_series(rec: Recording) -> PlotSeries:
+    """The plots of a recorded episode: its angles, the threshold it ran with over time, and the
+    QP's output, the commanded joint speed (a log keeps no solve times)."""
+    t = rec.t - rec.t[0]
+    mean = rec.mean_angle_deg()
+    threshold = np.full(t.size, float(rec.header.get("params", {}).get("stable_threshold_deg", np.nan)))
+    for tm, p in rec.param_marks:
+        if "stable_threshold_deg" in p:
+            threshold[t >= tm] = float(p["stable_threshold_deg"])
+    speed = np.max(np.abs(np.nan_to_num(rec.qdot_cmd)), axis=1) if rec.qdot_cmd.shape[1] else np.zeros(t.size)
+    return PlotSeries(t, mean, 2 * mean, threshold, np.full(t.size, np.nan), speed,
+                      marks=tuple(tm for tm, _ in rec.param_marks))
+
+
+def outcome(rec: Recording) -> str:
+    """How the episode ended: its result (episode and study logs), else lifted once it held,
+    else why its recording ended (app logs), else its last mode."""
+    for e in reversed(rec.events):
+        if isinstance(e.get("result"), dict) and "outcome" in e["result"]:
+            return str(e["result"]["outcome"])
+    if "holding" in rec.phase:
+        return "lifted"
+    closed = next((e["closed"] for e in reversed(rec.events) if isinstance(e.get("closed"), str)), None)
+    return closed or rec.phase[-1]
+
+
+def angle_at_lift(rec: Recording) -> float:
+    """½(φ₁+φ₂) in degrees when the lift began (NaN without a lift or without both contacts)."""
+    lift = next((i for i, p in enumerate(rec.phase) if p == "lifting"), None)
+    return float(rec.mean_angle_deg()[lift]) if lift is not None else float("nan")
+
+
+def describe(rec: Recording) -> str:
+    """One line for a list of episodes: method, object, outcome, angle at lift, length."""
+    angle = angle_at_lift(rec)
+    obj = rec.header.get("config", {}).get("object") or "robot"
+    return (f"{rec.method} · {obj} · {outcome(rec)} · "
+            f"{f'{angle:.1f}°' if np.isfinite(angle) else 'no'} at lift · {rec.duration:.1f} s")
 
 
 def verify_replay(path: Path) -> tuple[bool, str]:

@@ -63,19 +63,18 @@ class MujocoSceneView:
     def __init__(self, server: viser.ViserServer, model: mujoco.MjModel, always_show: set[int] = frozenset(),
                  root: str = "/world", ghost: tuple[int, int, int] | None = None,
                  offset: tuple[float, float, float] = (0.0, 0.0, 0.0)):
-        """``ghost``: draw every visible geom translucent in this colour (a compared run),
-        the whole scene shifted by ``offset`` so that it stands beside the main one."""
+        """``ghost``: draw every visible geom translucent in this colour (a compared run), its
+        table fainter, the whole scene shifted by ``offset`` so that it stands beside the main one."""
         self.server, self.model, self.root, self.ghost = server, model, root, ghost
         self.root_frame = server.scene.add_frame(root, show_axes=False, position=offset)
         self.bodies: dict[int, viser.FrameHandle] = {}
+        self.visual: dict[int, list[tuple[viser.MeshHandle, float]]] = {}  # per body: its drawn geoms, their alpha
         self.collision_handles: list[viser.MeshHandle] = []
         self.build(always_show)
 
     def build(self, always_show: set[int] = frozenset()) -> None:
         m = self.model
         for b in range(m.nbody):
-            if b == 0 and self.ghost is not None:
-                continue  # a ghost is the robot and its object; the table is the main scene's
             geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == b]
             if not geoms:
                 continue
@@ -91,17 +90,25 @@ class MujocoSceneView:
                 if collision:
                     colour, alpha = (230, 120, 60), 0.35
                 elif self.ghost is not None:
-                    colour, alpha = self.ghost, 0.3
+                    colour, alpha = self.ghost, (0.15 if b == 0 else 0.3)
                 handle = self.server.scene.add_mesh_simple(
                     f"{self.root}/{name}/geom{g}", mesh.vertices, mesh.faces, color=colour,
                     opacity=alpha if alpha < 1 else None, position=m.geom_pos[g], wxyz=m.geom_quat[g],
                     visible=not collision, flat_shading=False)
                 if collision:
                     self.collision_handles.append(handle)
+                else:
+                    self.visual.setdefault(b, []).append((handle, alpha))
 
     def show_collision(self, show: bool) -> None:
         for h in self.collision_handles:
             h.visible = show
+
+    def see_through(self, body: int, opacity: float | None) -> None:
+        """Draw a body's geoms at ``opacity`` (None: as the model has them)."""
+        for handle, alpha in self.visual.get(body, ()):
+            value = alpha if opacity is None else min(alpha, opacity)
+            handle.opacity = value if value < 1 else None
 
     def update(self, xpos: np.ndarray, xquat: np.ndarray) -> None:
         """Move the body frames (no geometry is re-sent)."""
@@ -114,4 +121,5 @@ class MujocoSceneView:
             frame.remove()
         self.root_frame.remove()
         self.bodies.clear()
+        self.visual.clear()
         self.collision_handles.clear()

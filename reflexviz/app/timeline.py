@@ -1,11 +1,18 @@
 """The app's timeline: replay any recent or loaded episode log in the scene (robot, object,
 overlays and plots in sync, play/pause/speed), its tuning marks with "restore", export, and
-the compare run whose other methods follow the live one as ghosts."""
+the compare run whose other methods follow the live one as ghosts.
+
+What the app asks of it: :meth:`Timeline.current` (the replayed frame, or None when live),
+:meth:`plot_series`, :attr:`cursor`, :meth:`ghost_curves`, :meth:`overlay_params`,
+:meth:`readout`, :meth:`follow_live`, :meth:`poll_new_logs` and :meth:`clear_ghosts`. What it
+asks of the app: a :class:`Feedback` to answer with, and ``on_restored`` (the fields show the
+session's parameters again)."""
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -14,13 +21,17 @@ import numpy as np
 import viser
 
 from reflexviz.app.export import add_ghost
-from reflexviz.app.replay import Recording, ReplayScene
+from reflexviz.app.feedback import Feedback
+from reflexviz.app.replay import Recording, ReplayScene, describe, params_at, replay_series
 from reflexviz.app.scene_view import MujocoSceneView
-from reflexviz.runtime.session import Frame, Session
 from reflexviz.config import ControllerParams, validated
+from reflexviz.log import LogError
+from reflexviz.runtime.history import PlotSeries
+from reflexviz.runtime.session import Frame, Session
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 NONE = "(live)"
+TICK = 0.005  # s: the scrubber's step, one control tick
 
 
 @dataclass
@@ -29,54 +40,71 @@ class Ghost:
     scene: ReplayScene
     view: MujocoSceneView
 
+    def curve(self) -> tuple[str, np.ndarray, np.ndarray]:
+        """(method, t from its first tick, ½(φ₁+φ₂)) for the angle plot."""
+        return self.rec.method, self.rec.t - self.rec.t[0], self.rec.mean_angle_deg()
+
 
 @dataclass
 class ReplayState:
     rec: Recording
     scene: ReplayScene
+    series: PlotSeries
     t: float = 0.0
     playing: bool = False
     ghosts: list[Ghost] = field(default_factory=list)
 
 
 class Timeline:
-    def __init__(self, app, out_dir: Path = Path("out")):
+    """Builds its controls in the current GUI container (the app's Replay tab)."""
 
-        self.app = app
-        self.session: Session = app.session
-        self.server: viser.ViserServer = app.server
+    def __init__(self, server: viser.ViserServer, session: Session, feedback: Feedback,
+                 on_restored: Callable[[], None], out_dir: Path = Path("out")):
+        self.server, self.session, self.feedback, self.on_restored = server, session, feedback, on_restored
         self.out_dir = out_dir
         self.replay: ReplayState | None = None
         self.live_ghosts: list[Ghost] = []
         # GUI callbacks (viser's thread pool), the compare worker and the render thread all
         # touch the replay state and the ghosts.
         self._lock = threading.RLock()
-        self._known: list[Path] = []
+        self._labels: dict[str, Path] = {}  # the episode list: label → log
+        self._described: dict[Path, str] = {}
         self._last_wall = time.perf_counter()
-        gui = self.server.gui
-        with gui.add_folder("Replay", expand_by_default=False):
-            self.episode = gui.add_dropdown("Episode", (NONE,), initial_value=NONE,
-                                            hint="Recent episodes of this session, and opened logs")
+        gui = server.gui
+        self.episode = gui.add_dropdown("Episode", (NONE,), initial_value=NONE,
+                                        hint="This session's episodes (method · object · outcome · angle at lift), "
+                                             "and opened logs")
+        self.time = gui.add_slider("Time (s)", 0.0, 1.0, TICK, 0.0, hint="Scrub the replayed episode")
+        self.play = gui.add_checkbox("Play", False)
+        self.speed = gui.add_dropdown("Speed", SPEEDS, initial_value="1")
+        self.btn_live = gui.add_button("Back to live", icon=viser.Icon.PLAYER_PLAY)
+        self.btn_export = gui.add_button("Export replay", icon=viser.Icon.DOWNLOAD,
+                                         hint="A self-contained HTML viewer (no Python needed), downloaded "
+                                              "and written on the server")
+        with gui.add_folder("Open a log", expand_by_default=False):
             self.path = gui.add_text("Log file", "", hint="An episode log from reflexviz episode, study or this app")
             self.btn_open = gui.add_button("Open log file")
             self.upload = gui.add_upload_button("Upload a log", mime_type="*/*")
-            self.time = gui.add_slider("Time (s)", 0.0, 1.0, 0.005, 0.0)
-            self.play = gui.add_checkbox("Play", False)
-            self.speed = gui.add_dropdown("Speed", SPEEDS, initial_value="1")
-            self.btn_live = gui.add_button("Back to live", icon=viser.Icon.PLAYER_PLAY)
-            self.btn_export = gui.add_button("Export replay", icon=viser.Icon.DOWNLOAD,
-                                             hint="A self-contained HTML viewer, no Python needed")
+        with gui.add_folder("Tuning marks", expand_by_default=False):
             self.history = gui.add_markdown("")
             self.mark = gui.add_dropdown("Tuning mark", ("–",), initial_value="–")
             self.btn_restore = gui.add_button("Restore settings at mark")
-        self.episode.on_update(lambda _: app._guard(self._pick_episode))
-        self.btn_open.on_click(lambda _: app._guard(lambda: self.open(Path(self.path.value))))
-        self.upload.on_upload(lambda _: app._guard(self._uploaded))
+        with gui.add_folder("Compare methods"):
+            self.btn_compare = gui.add_button(
+                "Compare methods", icon=viser.Icon.LAYERS_SUBTRACT,
+                hint="Simulate the other two methods from this initial state, then run this one live "
+                     "beside them as ghosts (each on its own table)")
+            self.btn_clear = gui.add_button("Clear ghosts", icon=viser.Icon.ERASER)
+        fb = feedback
+        self.episode.on_update(lambda e: fb.guard(self._pick_episode, e.client))
+        self.btn_open.on_click(lambda e: fb.guard(lambda: self.open(Path(self.path.value)), e.client))
+        self.upload.on_upload(lambda e: fb.guard(self._uploaded, e.client))
         self.time.on_update(lambda _: self._scrub())
         self.play.on_update(lambda _: self._set_playing())
         self.btn_live.on_click(lambda _: self.back_to_live())
-        self.btn_export.on_click(lambda _: app._guard(self._export))
-        self.btn_restore.on_click(lambda _: app._guard(self._restore))
+        self.btn_export.on_click(lambda e: self._export(e.client))
+        self.btn_restore.on_click(lambda e: fb.guard(self._restore, e.client))
+        self.btn_clear.on_click(lambda e: fb.guard(self.clear_ghosts, e.client, done="Ghosts cleared"))
 
     # Loading ----------------------------------------------------------------------------------
     def open(self, path: Path, ghosts: tuple[Path, ...] = ()) -> Recording:
@@ -87,47 +115,54 @@ class Timeline:
         with self._lock:
             self.clear_ghosts()
             self._drop_replay_ghosts()
-            self.replay = ReplayState(rec, scene)
+            self.replay = ReplayState(rec, scene, replay_series(rec))
             for k, g in enumerate(ghost_recs):
                 self.replay.ghosts.append(self._ghost(g, k))
-            self.time.max = max(rec.duration, 0.005)
+            self.time.max = max(round(rec.duration / TICK) * TICK, TICK)
             self.time.value = 0.0
-            if path not in self._known:
-                self._known.append(path)
-                self._refresh_episodes()
-            self.episode.value = self._label(path)
+            label = self._add(path, rec)
+            if self.episode.value != label:
+                self.episode.value = label
             marks = rec.param_marks
             self.history.content = ("**Tuning history**  \n" + "  \n".join(
-                f"{t:.2f} s: " + ", ".join(f"{k}={v}" for k, v in p.items() if rec.header.get("params", {}).get(k) != v)
+                f"{t:.3f} s: " + ", ".join(f"{k}={v}" for k, v in p.items() if rec.header.get("params", {}).get(k) != v)
                 for t, p in marks)) if marks else "No parameter changes in this episode."
-            self.mark.options = tuple(f"{t:.2f} s" for t, _ in marks) or ("–",)
+            self.mark.options = tuple(f"{t:.3f} s" for t, _ in marks) or ("–",)
             return rec
 
     def _ghost(self, rec: Recording, k: int) -> Ghost:
         scene = ReplayScene(rec)
         return Ghost(rec, scene, add_ghost(self.server, scene, k))
 
-    def _label(self, path: Path) -> str:
-        return path.name
-
-    def _refresh_episodes(self) -> None:
-        for p in self.session.logs:
-            if p not in self._known:
-                self._known.append(p)
-        self.episode.options = (NONE, *(self._label(p) for p in self._known))
+    def _add(self, path: Path, rec: Recording | None = None) -> str:
+        """The episode's entry in the list (added if new)."""
+        if path not in self._described:
+            text = describe(rec if rec is not None else Recording.load(path))
+            label = text if text not in self._labels else f"{text} ({path.stem})"
+            self._described[path], self._labels[label] = label, path
+            self.episode.options = (NONE, *self._labels)
+        return self._described[path]
 
     def poll_new_logs(self) -> None:
-        if any(p not in self._known for p in self.session.logs):
-            self._refresh_episodes()
+        """List the session's episodes whose recording has ended (a log being written is not yet)."""
+        for p in self.session.logs:
+            if p not in self._described and p not in self._recording():
+                try:
+                    self._add(p)
+                except (LogError, OSError):  # an episode that recorded nothing: nothing to list
+                    self._described[p] = ""
+
+    def _recording(self) -> tuple[Path, ...]:
+        log = self.session.recording
+        return () if log is None else (log,)
 
     def _pick_episode(self) -> None:
         if self.episode.value == NONE:
             self.back_to_live()
             return
-        for p in self._known:
-            if self._label(p) == self.episode.value and (self.replay is None or self.replay.rec.path != p):
-                self.open(p)
-                return
+        path = self._labels.get(self.episode.value)
+        if path is not None and (self.replay is None or self.replay.rec.path != path):
+            self.open(path)
 
     def _uploaded(self) -> None:
         f = self.upload.value
@@ -160,6 +195,10 @@ class Timeline:
                 g.view.remove()
             self.replay.ghosts.clear()
 
+    @property
+    def replaying(self) -> bool:
+        return self.replay is not None
+
     def current(self) -> Frame | None:
         """The replay frame to show now, or None when live (advances the playback clock)."""
         with self._lock:
@@ -170,7 +209,7 @@ class Timeline:
                 return None
             if r.playing:
                 r.t = min(r.t + dt * float(self.speed.value), r.rec.duration)
-                self.time.value = round(r.t / 0.005) * 0.005
+                self.time.value = round(r.t / TICK) * TICK
                 if r.t >= r.rec.duration:
                     r.playing = False
                     self.play.value = False
@@ -189,37 +228,69 @@ class Timeline:
             for g in self.live_ghosts:
                 self._pose_ghost(g, frame.time)
 
-    def plot_series(self) -> tuple[np.ndarray, ...] | None:
-        """(t, mean angle, both-contact marks, f) of the replayed episode, or None when live."""
-        if self.replay is None:
+    # What the app shows -------------------------------------------------------------------------
+    def plot_series(self) -> PlotSeries | None:
+        """The replayed episode's plots, or None when live."""
+        r = self.replay
+        return None if r is None else r.series
+
+    @property
+    def cursor(self) -> float | None:
+        """The replayed time (s from the first tick), None when live."""
+        r = self.replay
+        return None if r is None else r.t
+
+    def ghost_curves(self) -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
+        with self._lock:
+            ghosts = self.replay.ghosts if self.replay is not None else self.live_ghosts
+            return tuple(g.curve() for g in ghosts)
+
+    def overlay_params(self) -> tuple[float, float] | None:
+        """(stable threshold, δ) in degrees that the replayed episode ran with at the time shown
+        (its log's own), None when live."""
+        r = self.replay
+        if r is None:
             return None
-        rec = self.replay.rec
-        t = rec.t - rec.t[0]
-        mean = rec.mean_angle_deg()
-        return t, mean, np.where(np.isfinite(mean), mean, np.nan), 2 * mean
+        p = params_at(r.rec, r.t)
+        return float(p.get("stable_threshold_deg", np.nan)), float(p.get("delta_deg", np.nan))
+
+    def readout(self, frame: Frame) -> str:
+        """The replay's line of the readouts: where in the episode the frame is."""
+        r = self.replay
+        assert r is not None
+        return (f"**replay** · t = {frame.time - r.rec.t[0]:.3f} s of {r.rec.duration:.3f} s · "
+                f"tick {frame.tick + 1} of {len(r.rec.t)} · {r.rec.path.name}")
 
     # Tuning marks, export, compare -------------------------------------------------------------
     def _restore(self) -> None:
         if self.replay is None or not self.replay.rec.param_marks:
             raise ValueError("no tuning mark to restore: open an episode with parameter changes")
-        labels = [f"{t:.2f} s" for t, _ in self.replay.rec.param_marks]
+        labels = [f"{t:.3f} s" for t, _ in self.replay.rec.param_marks]
         if self.mark.value not in labels:
             raise ValueError("pick a tuning mark first")
         params = self.replay.rec.param_marks[labels.index(self.mark.value)][1]
         p = validated(ControllerParams(**params))
         self.session.set_params(p)
-        self.app.sync_fields()
-        self.app.message.content = f"Restored the settings of {self.mark.value}"
+        self.on_restored()
+        self.feedback.ok(f"Restored the settings of {self.mark.value}")
 
-    def _export(self) -> Path:
+    def _export(self, client: viser.ClientHandle | None) -> Path | None:
         from reflexviz.app.export import export_replay
 
         if self.replay is None:
-            raise ValueError("open an episode to export first")
+            self.feedback.refused("open an episode to export first (Episode, above)", client)
+            return None
         r = self.replay
-        out = self.out_dir / "exports" / r.rec.path.stem
-        path = export_replay(r.rec, out, tuple(g.rec for g in r.ghosts))
-        self.app.message.content = f"Exported {path}"
+        progress = self.feedback.progress("Export replay", f"writing {r.rec.path.stem} …", client)
+        try:
+            out = self.out_dir / "exports" / r.rec.path.stem
+            path = export_replay(r.rec, out, tuple(g.rec for g in r.ghosts))
+        except (ValueError, OSError) as e:
+            progress.failed(str(e))
+            return None
+        if client is not None:
+            client.send_file_download(f"{r.rec.path.stem}.html", path.read_bytes(), save_immediately=True)
+        progress.done(f"Exported {path}" + (" (downloaded)" if client is not None else ""))
         return path
 
     def clear_ghosts(self) -> None:
@@ -228,11 +299,12 @@ class Timeline:
                 g.view.remove()
             self.live_ghosts.clear()
 
-    def start_compare(self, offset: np.ndarray, done=None) -> threading.Thread:
+    def start_compare(self, offset: np.ndarray, client: viser.ClientHandle | None = None,
+                      done: Callable[[], None] | None = None) -> threading.Thread:
         """Simulate the other two methods from the session's initial state (in the background),
         then reset the live session and run its method beside them as ghosts."""
         from reflexviz.app.compare import METHODS, run_methods
-        from reflexviz.studies.episode import EpisodeConfig
+        from reflexviz.studies.episode import EpisodeConfig, Simulation
 
         s = self.session
         if s.simulation is None:
@@ -243,25 +315,28 @@ class Timeline:
                             sensor=s.sensor, scene=s.robot.spec.path)
         out = self.out_dir / "compare" / datetime.now().strftime("%Y%m%d-%H%M%S")
         others = tuple(m for m in METHODS if m != method)
-        self.app.message.content = f"Compare: simulating {', '.join(others)} …"
+        progress = self.feedback.progress("Compare methods", f"simulating {others[0]} (1 of {len(others)}) …", client)
 
         def work() -> None:
             try:
-                results = run_methods(cfg, out, None, others)  # its own models: the live ones belong to the control thread
-                ghosts = [Recording.load(Path(results[m]["log"])) for m in others]
+                sim = Simulation.for_scene(cfg.scene)  # its own models: the live ones belong to the control thread
+                logs = []
+                for k, m in enumerate(others):
+                    progress.update(f"simulating {m} ({k + 1} of {len(others)}) …")
+                    logs.append(Path(run_methods(cfg, out, sim, (m,))[m]["log"]))
+                ghosts = [Recording.load(p) for p in logs]
                 with self._lock:
                     self.clear_ghosts()
                     for k, rec in enumerate(ghosts):
                         self.live_ghosts.append(self._ghost(rec, k))
                 s.reset()
                 s.reach(offset)
-                self.app.message.content = f"Compare: {method} live, {', '.join(others)} as ghosts ({out})"
+                progress.done(f"{method} live, {', '.join(others)} as ghosts beside it ({out})")
             except Exception as e:  # shown, never raised into viser's thread pool
-                self.app.message.content = f"**Compare failed:** {e}"
+                progress.failed(str(e))
             if done:
                 done()
 
         thread = threading.Thread(target=work, daemon=True)
         thread.start()
         return thread
-

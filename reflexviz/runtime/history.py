@@ -1,6 +1,6 @@
 """The plot series of a live session, written by its control thread once per tick and read
-whole by any view: ½(φ₁+φ₂) (Fig. 11), f = φ₁ + φ₂ (eq. 10), the stable threshold in force
-and the QP's solve time."""
+whole by any view: ½(φ₁+φ₂) (Fig. 11), f = φ₁ + φ₂ (eq. 10), the stable threshold in force,
+the QP's solve time and its output (the largest commanded joint speed)."""
 
 from __future__ import annotations
 
@@ -25,38 +25,39 @@ class PlotSeries:
     mean_angle_deg: np.ndarray  # ½ Σ φ_i
     f_deg: np.ndarray  # f = Σ φ_i
     threshold_deg: np.ndarray  # the stable threshold in force at each tick (the mean angle's; f's is twice it)
-    qp: np.ndarray  # the QP's solve time (µs), or what a log has in its place
+    qp_us: np.ndarray  # the QP's solve time (NaN where unknown: logs do not keep it)
+    qdot_max: np.ndarray  # max_j |q̇_j| commanded (rad/s)
     marks: tuple[float, ...] = ()  # times the controller parameters changed
-    qp_label: str = "QP solve (µs)"
 
     def __post_init__(self) -> None:
         n = self.t.shape
-        for name in ("mean_angle_deg", "f_deg", "threshold_deg", "qp"):
+        for name in ("mean_angle_deg", "f_deg", "threshold_deg", "qp_us", "qdot_max"):
             if getattr(self, name).shape != n:
                 raise ValueError(f"PlotSeries.{name} has shape {getattr(self, name).shape}, t has {n}")
 
     @staticmethod
     def empty() -> "PlotSeries":
         e = np.zeros(0)
-        return PlotSeries(e, e, e, e, e)
+        return PlotSeries(e, e, e, e, e, e)
 
 
 class History:
     """A ring buffer of the last ``size`` ticks (one lock: the control thread writes, views copy)."""
 
     def __init__(self, size: int = HISTORY):
-        self._data = np.full((5, size), np.nan)
+        self._data = np.full((6, size), np.nan)
         self._n = 0
         self._marks: list[float] = []
         self._params: ControllerParams | None = None
         self._lock = threading.Lock()
 
-    def record(self, t: float, info: StepInfo, params: ControllerParams) -> None:
-        """One tick: the angles as the controller saw them, under the parameters it ran with."""
+    def record(self, t: float, info: StepInfo, params: ControllerParams, qdot: np.ndarray) -> None:
+        """One tick: the angles as the controller saw them, under the parameters it ran with,
+        and the joint velocities it commanded."""
         both = bool(info.in_contact.all())
         f = float(np.sum(info.angles)) if both else math.nan
         row = (t, math.degrees(f) / len(info.angles), math.degrees(f), params.stable_threshold_deg,
-               info.qp_time_s * 1e6)
+               info.qp_time_s * 1e6, float(np.max(np.abs(qdot))) if len(qdot) else 0.0)
         with self._lock:
             if self._params is not None and params is not self._params:
                 self._marks.append(t)
@@ -73,4 +74,4 @@ class History:
             else:
                 d = np.roll(self._data, -(self._n % size), axis=1)
             marks = tuple(m for m in self._marks if d.shape[1] and m >= d[0, 0])
-        return PlotSeries(d[0], d[1], d[2], d[3], d[4], marks)
+        return PlotSeries(d[0], d[1], d[2], d[3], d[4], d[5], marks)

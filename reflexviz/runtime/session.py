@@ -187,6 +187,12 @@ class Session:
         self.backend.reset()
         self._restart()
 
+    @property
+    def recording(self) -> Path | None:
+        """The episode log being written, if any (its path is in :attr:`logs` from the start)."""
+        log = self._log
+        return None if log is None else log.path
+
     def _close_log(self, reason: str) -> None:
         """End the recording, saying why (held, released, stopped, fault, length cap, reset, new grasp, closed)."""
         if self._log is not None:
@@ -437,7 +443,7 @@ class Session:
                 ended = self._episode_over(info.phase, obs.stamp)
                 if ended:
                     self._close_log(ended)
-            self.history.record(obs.stamp, info, self.controller.params)
+            self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot)
 
     def _episode_over(self, phase: Phase, t: float) -> str | None:
         """Why the recorded episode is over, if it is: its hold or release has lasted long enough,
