@@ -129,7 +129,8 @@ def test_the_gui_drives_the_session(app, session):
     session.tick()
     assert session.params.method == "pgd" and session.params.delta_deg == 30.0 and session.sensor.noise_m == 0.001
     app.sliders["stable_threshold_deg"].value = 500.0
-    assert app.message.content == "**Refused:** Stable threshold = 500.0 is outside its range [0.5, 90.0] deg"
+    assert app.message.content == ("**Refused: Stable threshold:** Stable threshold = 500.0 deg is outside its range "
+                                   "[0.5, 90.0] deg; it stays 10.0 deg")
     assert app.sliders["stable_threshold_deg"].value == 10.0
     session.tick()
     assert session.params.stable_threshold_deg == 10.0
