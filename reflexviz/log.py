@@ -12,7 +12,8 @@ floats are written with repr, so a replay sees bit-identical values (NaN is writ
 - Tick (:func:`tick_record`): time, joint positions, the commanded velocities, the mode,
   the tactile readings as named records, what the controller saw and decided, the QP status,
   the object's pose (for replay: the controller never sees it), and ``truth``, the simulator's
-  contacts ``{"contacts": (m,3), "normals": (m,3), "angles": (m,)}`` or null.
+  contacts ``{"contacts": (m,3), "normals": (m,3), "angles": (m,)}`` (null rows where a tip does
+  not touch the object; the whole record null on hardware).
 - Event: a ``result`` at an episode's end, and ``params``, ``sensor`` or ``closed`` with their time.
 
 :func:`read_log` also opens ``reflexviz-episode/1`` logs, turned into this shape as they are read.
@@ -32,6 +33,7 @@ from reflexviz.control.signals import TactileReading
 
 if TYPE_CHECKING:  # a reader of logs needs none of these
     from reflexviz.backends.objects import ObjectSpec
+    from reflexviz.backends.truth import ContactTruth
     from reflexviz.config import ControllerParams, SensorParams
     from reflexviz.control.controller import StepInfo
     from reflexviz.control.signals import Command, Observation
@@ -64,14 +66,22 @@ def tactile_record(r: TactileReading) -> dict:
     return {"stamp": r.stamp, "probability": r.probability, "point_tip": r.point_tip, "force": r.force}
 
 
+def truth_record(truth: ContactTruth | None) -> dict | None:
+    """The simulator's contacts at a tick (null on hardware): NaN rows where a tip does not touch."""
+    if truth is None:
+        return None
+    return {"contacts": truth.contacts, "normals": truth.normals, "angles": truth.angles}
+
+
 def tick_record(obs: Observation, command: Command, info: StepInfo, object_position: np.ndarray,
-                object_quat: np.ndarray) -> dict:
-    """One tick: what the controller saw, decided and commanded, and where the object was."""
+                object_quat: np.ndarray, truth: ContactTruth | None = None) -> dict:
+    """One tick: what the controller saw, decided and commanded, where the object was, and
+    (in simulation) the true contacts at the state the controller observed."""
     return {"t": obs.stamp, "q": obs.q, "qdot_cmd": command.qdot, "phase": info.phase.value,
             "tactile": [tactile_record(r) for r in obs.tactile],
             "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
             "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
-            "object": object_position, "object_quat": object_quat, "truth": None}
+            "object": object_position, "object_quat": object_quat, "truth": truth_record(truth)}
 
 
 def _float(v: float | None) -> float:

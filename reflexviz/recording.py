@@ -21,6 +21,11 @@ def _array(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
+def _truth(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """One field of the simulator's truth, (ticks, *shape); NaN where a tick has none (hardware, older logs)."""
+    return _array([t.get("truth") or {} for t in ticks], key, shape)
+
+
 def _tactile(ticks: list[dict], name: str) -> np.ndarray:
     """One named field of every tip's reading, (ticks, m)."""
     return np.array([[r[name] for r in t["tactile"]] for t in ticks], dtype=float)
@@ -46,6 +51,9 @@ class Recording:
     object_quat: np.ndarray
     probability: np.ndarray
     force: np.ndarray
+    true_contacts: np.ndarray  # (ticks, m, 3): the simulator's, NaN where none
+    true_normals: np.ndarray
+    true_angles: np.ndarray  # (ticks, m)
 
     @staticmethod
     def load(path: Path) -> "Recording":
@@ -64,6 +72,8 @@ class Recording:
                 linear=_array(ticks, "linear", (m, 3)), qdot_cmd=_array(ticks, "qdot_cmd", (n,)),
                 object_position=_array(ticks, "object", (3,)), object_quat=_array(ticks, "object_quat", (4,)),
                 probability=_tactile(ticks, "probability"), force=_tactile(ticks, "force"),
+                true_contacts=_truth(ticks, "contacts", (m, 3)), true_normals=_truth(ticks, "normals", (m, 3)),
+                true_angles=_truth(ticks, "angles", (m,)),
             )
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise LogError(f"{path}: a tick record is malformed ({type(e).__name__}: {e})") from None
@@ -92,4 +102,13 @@ class Recording:
         return [(float(e["t"]) - float(self.t[0]), e["params"]) for e in self.events if "params" in e and "t" in e]
 
     def mean_angle_deg(self) -> np.ndarray:
+        """The sensed ½(φ₁+φ₂) per tick (as the controller saw it)."""
         return np.degrees(np.mean(self.angles, axis=1))
+
+    def true_mean_angle_deg(self) -> np.ndarray:
+        """The true ½(φ₁+φ₂) per tick (the simulator's contacts; NaN on hardware)."""
+        return np.degrees(np.mean(self.true_angles, axis=1))
+
+    @property
+    def has_truth(self) -> bool:
+        return bool(np.isfinite(self.true_contacts).any())

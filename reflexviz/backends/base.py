@@ -1,9 +1,9 @@
 """The interface every backend implements; the controller cannot tell them apart.
 
 A backend also says what else it can do: a simulation owns its physics (object pose, the
-drag spring, the object, the emulated sensor); a robot link owns its safety (arm, disarm,
-e-stop, watchdog, link status). Callers ask ``backend.simulation`` / ``backend.safety``
-(None when the backend cannot) instead of testing what kind of backend they hold.
+drag spring, the object, the emulated sensor, the true contacts); a robot link owns its
+safety (arm, disarm, e-stop, watchdog, link status). Callers ask ``backend.simulation`` /
+``backend.safety`` (None when the backend cannot) instead of testing what kind of backend they hold.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from reflexviz.backends.objects import ObjectSpec
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.config import SensorParams
 from reflexviz.control.signals import Command, Observation
 
@@ -44,6 +45,11 @@ class Simulation(Protocol):
 
     def object_position(self) -> np.ndarray: ...
     def object_quat(self) -> np.ndarray: ...
+
+    def truth(self) -> ContactTruth:
+        """Each fingertip's true contact with the object now: never for the controller, for
+        logs, studies and the app's truth overlay."""
+        ...
 
     def place_object(self, pose: ObjectPose) -> None:
         """Teleport the object there, and make it the reset pose."""

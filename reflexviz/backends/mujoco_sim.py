@@ -9,6 +9,7 @@ import numpy as np
 from reflexviz.backends.base import Display, ObjectPose
 from reflexviz.backends.objects import ObjectSpec
 from reflexviz.backends.sensor import TactileEmulator, tip_contact
+from reflexviz.backends.truth import ContactTruth, contact_truth
 from reflexviz.config import SensorParams
 from reflexviz.control.signals import Command, Observation
 from reflexviz.robot.model import RobotModel
@@ -94,6 +95,7 @@ class MujocoSim:
         root = m.body_rootid[m.site_bodyid[self.tip_sites[0]]]
         self.robot_geoms = m.body_rootid[m.geom_bodyid] == root  # (ngeom,) bool
         self.object_body = m.body(OBJECT_BODY).id if obj is not None else -1
+        self.object_geoms = (m.geom_bodyid == self.object_body) & (self.object_body >= 0)  # (ngeom,) bool
         self.windup = np.where(np.isin(np.arange(robot.nv), robot.finger_joints), FINGER_WINDUP, ARM_WINDUP)
         self.reset()
 
@@ -145,6 +147,10 @@ class MujocoSim:
 
     def object_quat(self) -> np.ndarray:
         return self.data.xquat[self.object_body].copy() if self.object_body >= 0 else np.full(4, np.nan)
+
+    def truth(self) -> ContactTruth:
+        d = self.data
+        return contact_truth(self.model, d, self.tip_geoms, d.site_xpos[self.tip_sites], self.object_geoms)
 
     def display(self) -> Display:
         d = self.data

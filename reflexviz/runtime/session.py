@@ -30,6 +30,7 @@ from reflexviz.backends.base import Backend, ObjectPose
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import ObjectSpec, parse_object, random_object
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import ReflexController, StepInfo
 from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
@@ -37,6 +38,7 @@ from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
+from reflexviz.runtime.truth import TruthObserver
 
 HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
 JOURNAL = 200  # applied requests remembered
@@ -72,6 +74,7 @@ class Frame:
     dropped: int = 0  # received messages that failed validation (hardware)
     clamped: int = 0  # commands clamped into the limits (hardware)
     message: str = ""
+    truth: ContactTruth | None = None  # the simulator's true contacts at the tick's observation (None on hardware)
 
 
 @dataclass
@@ -83,12 +86,14 @@ class History:
     both_contact: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
     f_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
     qp_us: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
+    true_mean_angle_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))  # the simulator's; NaN on hardware
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         return tuple(np.array(s, dtype=float) for s in (self.t, self.mean_angle_deg, self.both_contact, self.f_deg, self.qp_us))
 
-    def record(self, t: float, info: StepInfo) -> None:
+    def record(self, t: float, info: StepInfo, truth: ContactTruth | None = None) -> None:
         both = bool(info.in_contact.all())
+        self.true_mean_angle_deg.append(math.degrees(truth.mean_angle) if truth is not None else math.nan)
         self.t.append(t)
         self.mean_angle_deg.append(math.degrees(info.mean_angle) if both else math.nan)
         self.both_contact.append(1.0 if both else 0.0)
@@ -194,7 +199,9 @@ class Session:
     def _restart(self) -> None:
         """A new controller and loop on the backend as it is now."""
         self.controller = ReflexController(self.robot, self.collision, self.params)
-        self.loop = Loop(self.backend, self.controller, [self._observe_tick])
+        sim = self.simulation
+        self.truth = TruthObserver(sim) if sim is not None else None  # read before the session's observer
+        self.loop = Loop(self.backend, self.controller, [*([self.truth] if self.truth else []), self._observe_tick])
         self.history = History()
         self._last_obs = None
         self._close_log()
@@ -438,12 +445,13 @@ class Session:
                 self._message = info.reason
             if self.safety is not None:
                 self.safety.publish_status(info.phase.value, info.reason, info.mean_angle)
+            truth = self.truth.latest if self.truth is not None else None
             if self._log is not None:
                 sim = self.simulation
                 self._log.tick(tick_record(obs, tick.command, info,
                                            sim.object_position() if sim else np.full(3, np.nan),
-                                           sim.object_quat() if sim else np.full(4, np.nan)))
-            self.history.record(obs.stamp, info)
+                                           sim.object_quat() if sim else np.full(4, np.nan), truth))
+            self.history.record(obs.stamp, info, truth)
 
     def _check_link(self, safety) -> None:
         """The watchdog: stale input while armed faults once (until a re-arm); before arming it is a message."""
@@ -488,7 +496,7 @@ class Session:
             estopped=safety.estopped if safety is not None else False,
             dropped=safety.dropped_total if safety is not None else 0,
             clamped=safety.clamped if safety is not None else 0,
-            message=self._message,
+            message=self._message, truth=self.truth.latest if self.truth is not None else None,
         )
 
     # The thread ------------------------------------------------------------------------------------
