@@ -25,7 +25,15 @@ def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     touching = next(t for t in ticks if t["phase"] == "lifting")["tactile"]
     assert [set(reading) for reading in touching] == [{"stamp", "probability", "point_tip", "force"}] * 2
     assert all(reading["probability"] > 0.5 and len(reading["point_tip"]) == 3 for reading in touching)
-    assert all(t["truth"] is None for t in ticks)
+    truths = [t["truth"] for t in ticks]
+    assert all(set(t) == {"contacts", "normals", "angles"} for t in truths)
+    lifting = next(t for t in ticks if t["phase"] == "lifting")["truth"]
+    assert all(v is not None for c in lifting["contacts"] for v in c) and len(lifting["angles"]) == 2
+    assert truths[0]["contacts"] == [[None] * 3] * 2  # no tip on the object before the reach
+    for key in ("true_angle_at_lift_deg", "true_angle_hold_deg", "adjust_time_s", "mode_switches", "max_theta_deg",
+                "object_shift_m"):
+        assert r[key] is not None, key
+    assert 0 < r["adjust_time_s"] < r["time_to_stable_s"]
 
 
 def test_vanilla_lifts_the_rotated_box_with_a_larger_angle(sim):

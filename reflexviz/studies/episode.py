@@ -19,6 +19,8 @@ from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog, Request, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
+from reflexviz.runtime.truth import TruthObserver
+from reflexviz.studies.measures import Measures
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
@@ -150,26 +152,30 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         first = Grasp()
 
     outcome = Outcome(backend, float(start[2]))
-    loop = Loop(backend, controller, [outcome])
+    truth = TruthObserver(backend.simulation)
+    measures = Measures(truth, backend.object_position, backend.control_period)
+    loop = Loop(backend, controller, [truth, outcome, measures])
     log = EpisodeLog(cfg.log, header(
         source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
         seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
         sensor=cfg.sensor, object_start=start, q_start=q_start, request=request)) if cfg.log else None
     if log:
         loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
-                                                                backend.object_position(), backend.object_quat())))
+                                                                backend.object_position(), backend.object_quat(),
+                                                                truth.latest)))
     loop.tick([first])
     loop.run(lambda _: outcome.done, REACH_TIMEOUT + GRASP_TIMEOUT + 6.0 - backend.time)
     rise = float(backend.object_position()[2] - start[2])
     lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
+    measured = measures.results()
     result = {
         "method": cfg.method,
         "object": cfg.object,
         "outcome": outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
         "stable": outcome.stable_time is not None and cfg.method != "vanilla",
-        "time_to_stable_s": outcome.stable_time,
         "mean_angle_at_lift_deg": outcome.angle_at_lift,
         "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
+        **measured,
         "lifted": bool(lifted),
         "held": bool(outcome.held and lifted),
         "object_rise_m": rise,

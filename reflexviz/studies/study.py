@@ -87,6 +87,11 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
     return out
 
 
+RESULTS = ("outcome", "stable", "time_to_stable_s", "adjust_time_s", "mean_angle_at_lift_deg", "mean_angle_last_deg",
+           "true_angle_at_lift_deg", "true_angle_hold_deg", "true_angle_last_deg", "mode_switches", "max_theta_deg",
+           "object_shift_m", "lifted", "held", "object_rise_m", "steps", "sim_time_s", "wall_time_s")
+"""An episode's results kept in a study's record (see :func:`reflexviz.studies.episode.run_episode`)."""
+
 _SIMS: dict[str | None, Simulation] = {}  # one model per scene in each worker process, shared by its threads
 
 
@@ -101,9 +106,7 @@ def run_trial(trial: Trial) -> dict:
                         yaw_deg=trial.yaw_deg, seed=trial.seed, controller=trial.controller, sensor=trial.sensor,
                         log=log, scene=Path(trial.scene) if trial.scene else None)
     result = run_episode(cfg, _SIMS[trial.scene])
-    return {**{k: getattr(trial, k) for k in ROW}, **{k: result[k] for k in (
-        "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "mean_angle_last_deg", "lifted", "held",
-        "object_rise_m", "steps", "sim_time_s", "wall_time_s")}, "log": result.get("log")}
+    return {**{k: getattr(trial, k) for k in ROW}, **{k: result[k] for k in RESULTS}, "log": result.get("log")}
 
 
 def progress_bar(total: int, stream=sys.stderr) -> Callable[[int], None]:

@@ -1,0 +1,75 @@
+"""What an episode's ticks say beyond its outcome: the true angle beside the sensed one, how long
+the adjustment itself took, how often the mode machine switched, how far the sensing angle θ_i
+strayed and how far the object was pushed before the lift.
+
+Times are counted in ticks and given in seconds as a whole number of control periods.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from reflexviz.grasp import Phase
+from reflexviz.runtime.loop import Tick
+from reflexviz.runtime.truth import TruthObserver
+
+_MODES = (Phase.CLOSING, Phase.ADJUSTING)
+
+
+class Measures:
+    """An observer of an episode's ticks (after ``truth`` has read the tick's true contacts)."""
+
+    def __init__(self, truth: TruthObserver, object_position: Callable[[], np.ndarray], period: float):
+        self.truth, self.object_position, self.period = truth, object_position, period
+        self.start_xy = np.array(object_position()[:2], dtype=float)
+        self.contact_tick: int | None = None  # the first tick with every finger in sensed contact
+        self.lift_tick: int | None = None  # the first lifting tick: the stable decision
+        self.switches = 0
+        self.max_theta = -math.inf
+        self.shift = 0.0
+        self.true_at_lift = math.nan
+        self.true_last = math.nan
+        self._hold: list[float] = []
+        self._previous: Phase | None = None
+
+    def __call__(self, tick: Tick) -> None:
+        info = tick.info
+        if info is None:
+            return
+        phase, truth = info.phase, self.truth.latest
+        true_mean = truth.mean_angle if truth is not None else math.nan
+        if self.lift_tick is None:
+            if self._previous in _MODES and phase in _MODES and phase is not self._previous:
+                self.switches += 1
+            if self.contact_tick is None and phase in (*_MODES, Phase.LIFTING) and info.in_contact.all():
+                self.contact_tick = tick.index
+            if phase is Phase.ADJUSTING and np.isfinite(info.sensing_angles).any():
+                self.max_theta = max(self.max_theta, float(np.nanmax(info.sensing_angles)))
+            if phase in _MODES and math.isfinite(true_mean):
+                self.true_last = true_mean
+            self.shift = float(np.linalg.norm(self.object_position()[:2] - self.start_xy))
+            if phase is Phase.LIFTING:
+                self.lift_tick, self.true_at_lift = tick.index, true_mean
+        elif phase is Phase.HOLDING and math.isfinite(true_mean):
+            self._hold.append(true_mean)
+        self._previous = phase
+
+    def results(self) -> dict:
+        """The episode's measures (None where they do not apply); angles in degrees."""
+        def deg(a: float) -> float | None:
+            return math.degrees(a) if math.isfinite(a) else None
+
+        lift, contact = self.lift_tick, self.contact_tick
+        return {
+            "time_to_stable_s": None if lift is None else lift * self.period,
+            "adjust_time_s": None if lift is None or contact is None else (lift - contact) * self.period,
+            "true_angle_at_lift_deg": deg(self.true_at_lift),
+            "true_angle_hold_deg": deg(float(np.median(self._hold))) if self._hold else None,
+            "true_angle_last_deg": deg(self.true_at_lift) if lift is not None else deg(self.true_last),
+            "mode_switches": self.switches,
+            "max_theta_deg": deg(self.max_theta),
+            "object_shift_m": self.shift,
+        }

@@ -1,0 +1,119 @@
+"""The simulator's truth beside the sensed: where the tips really touch the object, the true φ_i,
+and the episode measures built on them (issue 14)."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from reflexviz.config import SensorParams
+from reflexviz.grasp import ANTIPODAL
+from reflexviz.log import read_log
+from reflexviz.recording import Recording
+from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+
+CYLINDER = dict(object="cylinder:0.03x0.12", method="cfgd", offset=(0.015, 0.0, 0.0), seed=1)
+BOX = dict(object="box:0.05x0.07x0.10", method="vanilla", yaw_deg=20)
+
+
+@pytest.fixture(scope="module")
+def episodes(tmp_path_factory):
+    """name → (result, Recording): CFGD on an offset cylinder with the default (noisy, 1 N floor)
+    and the ideal sensor, vanilla on a yawed box."""
+    out, sim = tmp_path_factory.mktemp("truth"), Simulation.for_scene(None)
+    runs = {"noisy": EpisodeConfig(**CYLINDER), "ideal": EpisodeConfig(**CYLINDER, sensor=SensorParams.ideal()),
+            "vanilla": EpisodeConfig(**BOX)}
+    done = {}
+    for name, cfg in runs.items():
+        cfg = replace(cfg, log=out / f"{name}.jsonl")
+        done[name] = (run_episode(cfg, sim), Recording.load(cfg.log))
+    return done
+
+
+def _object_frame(rec: Recording, i: int, points: np.ndarray) -> np.ndarray:
+    w, x, y, z = rec.object_quat[i]
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return (points - rec.object_position[i]) @ R
+
+
+def _surface_distance(kind: str, size: tuple[float, ...], p: np.ndarray) -> np.ndarray:
+    """|signed distance| of object-frame points to the primitive's surface."""
+    if kind == "box":
+        q = np.abs(p) - np.array(size) / 2
+        return np.abs(np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(axis=-1), 0))
+    radius, height = size
+    q = np.stack([np.hypot(p[..., 0], p[..., 1]) - radius, np.abs(p[..., 2]) - height / 2], axis=-1)
+    return np.abs(np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(axis=-1), 0))
+
+
+@pytest.mark.parametrize("name, kind, size", [("noisy", "cylinder", (0.03, 0.12)), ("vanilla", "box", (0.05, 0.07, 0.10))])
+def test_the_true_contact_lies_on_the_object_surface(episodes, name, kind, size):
+    _, rec = episodes[name]
+    touching = np.isfinite(rec.true_contacts).all(axis=2)
+    assert touching.all(axis=1).sum() > 100  # a grasp's worth of ticks with both tips on the object
+    ticks, tips = np.nonzero(touching)
+    local = np.array([_object_frame(rec, i, rec.true_contacts[i, k]) for i, k in zip(ticks, tips)])
+    assert _surface_distance(kind, size, local).max() <= 1e-3
+    # The true normal is the tip's outward normal there: from the tip's centre toward the contact.
+    np.testing.assert_allclose(np.linalg.norm(rec.true_normals[touching], axis=1), 1.0)
+    assert np.isnan(rec.true_contacts[~touching]).all() and np.isnan(rec.true_angles[~touching.all(axis=1)]).all()
+
+
+def _sensed_and_true(rec: Recording) -> tuple[np.ndarray, np.ndarray]:
+    """(contact distance m, normal angle deg) where a tip is both sensed and truly in contact."""
+    both = np.isfinite(rec.contacts).all(axis=2) & np.isfinite(rec.true_contacts).all(axis=2)
+    gap = np.linalg.norm(rec.contacts[both] - rec.true_contacts[both], axis=1)
+    cos = np.clip(np.sum(rec.normals[both] * rec.true_normals[both], axis=1), -1.0, 1.0)
+    return gap, np.degrees(np.arccos(cos))
+
+
+def test_truth_and_sensed_agree_with_an_ideal_sensor_and_differ_with_noise(episodes):
+    gap, turn = _sensed_and_true(episodes["ideal"][1])
+    # The ideal sensor reports the tip sphere's point on the same radius: they differ by the
+    # penetration, well inside the tip's contact patch (about 3 mm across on a 10 mm tip).
+    assert gap.size > 500 and gap.max() < 1.5e-3 and turn.max() < 0.5
+    noisy_gap, noisy_turn = _sensed_and_true(episodes["noisy"][1])
+    assert np.median(noisy_turn) > 1.0 and noisy_turn.max() > 5.0 and np.median(noisy_gap) > np.median(gap)
+    ideal = episodes["ideal"][0]
+    assert abs(ideal["true_angle_at_lift_deg"] - ideal["mean_angle_at_lift_deg"]) < 0.5
+
+
+def test_the_true_angle_at_lift_is_recomputed_from_the_logged_truth(episodes, tmp_path):
+    result, rec = episodes["noisy"]
+    _, ticks, _ = read_log(rec.path)
+    lift = next(k for k, t in enumerate(ticks) if t["phase"] == "lifting")
+    truth = ticks[lift]["truth"]
+    phi = ANTIPODAL.angles(np.array(truth["contacts"]), np.array(truth["normals"]))
+    np.testing.assert_allclose(phi, truth["angles"], rtol=1e-12)
+    assert math.degrees(float(np.mean(phi))) == pytest.approx(result["true_angle_at_lift_deg"], rel=1e-12)
+    hold = [math.degrees(float(np.mean(t["truth"]["angles"]))) for t in ticks if t["phase"] == "holding"]
+    assert np.median(hold) == pytest.approx(result["true_angle_hold_deg"], rel=1e-12)
+    # The decision passed the threshold on a noisy sample: the truth at lift and over the hold is worse.
+    assert result["mean_angle_at_lift_deg"] < 10.0 < result["true_angle_at_lift_deg"]
+
+
+def test_a_vanilla_episode_s_true_angle_equals_its_sensed_one_only_by_chance(episodes):
+    result, rec = episodes["vanilla"]
+    assert result["lifted"] and result["adjust_time_s"] == 0.0 and result["mode_switches"] == 0
+    assert abs(result["true_angle_at_lift_deg"] - result["mean_angle_at_lift_deg"]) > 0.2
+    both = np.isfinite(rec.angles).all(axis=1) & np.isfinite(rec.true_angles).all(axis=1)
+    assert not np.allclose(rec.mean_angle_deg()[both], rec.true_mean_angle_deg()[both], atol=0.2)
+
+
+def test_the_measures_agree_with_the_log(episodes):
+    result, rec = episodes["noisy"]
+    period = 1.0 / SensorParams().rate_hz
+    phases = rec.phase
+    lift = phases.index("lifting")
+    both = np.isfinite(rec.contacts).all(axis=2).all(axis=1)
+    contact = next(k for k in range(lift + 1) if both[k] and phases[k] in ("closing", "adjusting", "lifting"))
+    assert result["time_to_stable_s"] == lift * period and result["adjust_time_s"] == (lift - contact) * period
+    switches = sum(a != b for a, b in zip(phases[:lift], phases[1:lift]) if {a, b} == {"closing", "adjusting"})
+    assert result["mode_switches"] == switches > 0
+    adjusting = np.array([p == "adjusting" for p in phases[:lift]])
+    assert result["max_theta_deg"] == pytest.approx(np.degrees(np.nanmax(rec.theta[:lift][adjusting])))
+    shift = np.linalg.norm(rec.object_position[lift, :2] - rec.object_position[0, :2])
+    assert result["object_shift_m"] == pytest.approx(shift) and shift > 0.002  # the paper's pushing
