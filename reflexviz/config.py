@@ -43,7 +43,12 @@ class ControllerParams:
     closing_speed: float = _p(0.03, 0.001, 0.2, "m/s", "V_c closing", "gripper-closing speed V_c", slider=True)
     adjust_speed: float = _p(0.0015, 0.0, 0.02, "m²/(s·rad)", "V_a adjusting", "grasp-adjustment gain V_a", slider=True)
     rotation_speed: float = _p(1.0, 0.0, 5.0, "rad/s", "W rotation", "fingertip rotation speed W", slider=True)
-    normal_speed: float = _p(0.0, -0.05, 0.05, "m/s", "V_n normal", "sticky-skin normal term V_n", slider=True)
+    normal_speed: float = _p(0.0, -0.05, 0.05, "m/s", "V_n normal",
+                             "normal term V_n of eq. 14 while adjusting (> 0 eases off the object, < 0 presses in)",
+                             slider=True)
+    contact_debounce_ms: float = _p(0.0, 0.0, 500.0, "ms", "Contact debounce",
+                                    "while adjusting, ride out a contact loss shorter than this on the last contact "
+                                    "points (0: the paper's rule, back to closing at once)", slider=True)
     horizon: float = _p(0.1, 0.005, 2.0, "s", "H horizon", "limit horizon H", slider=True)
     safety_margin: float = _p(0.005, 0.0, 0.05, "m", "ε_Γ margin", "minimum collision distance ε_Γ", slider=True)
     collision_activation: float = _p(0.05, 0.01, 0.3, "m", "Collision rows within",

@@ -40,3 +40,25 @@ def test_bad_samples_raise():
         s.update([True, True], np.full((2, 3), np.nan), 0.1, 0.1)
     with pytest.raises(ValueError, match="finite"):
         next_mode(Phase.ADJUSTING, np.array([True, True]), np.nan, 0.1)
+
+
+def test_a_debounce_rides_out_a_short_contact_loss_while_adjusting():
+    lost = np.vstack([N[0], [np.nan] * 3])
+    s = ReflexState.initial(2).update([True, True], N, 0.4, 0.1, now=0.0, debounce=0.02)
+    assert s.mode is Phase.ADJUSTING and not s.holding
+    for now in (0.005, 0.010, 0.015, 0.020, 0.025):  # lost at 5 ms: held while lost for 0 to 15 ms
+        s = s.update([True, False], lost, np.nan, 0.1, now=now, debounce=0.02)
+        assert (s.mode, s.holding) == ((Phase.ADJUSTING, True) if now < 0.025 else (Phase.CLOSING, False)), now
+    s = s.update([True, True], N, 0.4, 0.1, now=0.030, debounce=0.02)
+    s = s.update([True, False], lost, np.nan, 0.1, now=0.035, debounce=0.02)
+    s = s.update([True, True], N, 0.4, 0.1, now=0.040, debounce=0.02)  # back in time: the loss is forgotten
+    assert s.mode is Phase.ADJUSTING and not s.holding
+    s = s.update([True, False], lost, np.nan, 0.1, now=0.045, debounce=0.02)
+    assert s.holding and s.lost_at == 0.045
+    # Never stable on a held contact, and no debounce while closing: the paper's rule there.
+    assert s.update([True, False], lost, 0.0, 0.1, now=0.050, debounce=0.02).mode is Phase.ADJUSTING
+    assert ReflexState.initial(2).update([True, False], lost, np.nan, 0.1, now=0.0, debounce=1.0).mode is Phase.CLOSING
+    # A debounce of 0 is the paper's rule: back to closing on the first tick without contact.
+    s = ReflexState.initial(2).update([True, True], N, 0.4, 0.1).update([True, False], lost, np.nan, 0.1, now=0.005)
+    assert s.mode is Phase.CLOSING
+    assert next_mode(Phase.ADJUSTING, np.array([True, False]), np.nan, 0.1, lost_for=0.01, debounce=0.02) is Phase.ADJUSTING

@@ -45,7 +45,7 @@ class StepInfo:
     """What the step saw and decided, for overlays, plots and logs."""
 
     phase: Phase
-    in_contact: np.ndarray
+    in_contact: np.ndarray  # sensed, or held through a contact loss shorter than the debounce
     contacts: np.ndarray  # (m, 3) world, NaN where none
     normals: np.ndarray  # (m, 3)
     angles: np.ndarray  # φ_i (m,), NaN unless every finger touches
@@ -70,7 +70,8 @@ class StepInfo:
 @dataclass
 class Sensed:
     """One tactile sample as the controller reads it (Sec. III): contacts c_i, normals n_i,
-    forces, and — when every finger touches — φ_i (eq. 10), θ_i and ∇θ_i (eq. 5)."""
+    forces, and — when every finger touches — φ_i (eq. 10), θ_i and ∇θ_i (eq. 5). ``directions``:
+    each touching finger's unit contact direction in its tip frame (NaN rows elsewhere)."""
 
     touch: np.ndarray
     c: np.ndarray
@@ -79,6 +80,7 @@ class Sensed:
     angles: np.ndarray
     theta: np.ndarray
     theta_gradients: np.ndarray | None
+    directions: np.ndarray
 
 
 @dataclass
@@ -99,6 +101,8 @@ class ControllerState:
     palm_target: pin.SE3 | None = None
     grasp_on_arrival: bool = False
     reason: str = ""
+    contact_directions: np.ndarray | None = None
+    """Each finger's last sensed contact direction in its tip frame (held through a debounced loss)."""
 
 
 class ReflexController:
@@ -117,6 +121,7 @@ class ReflexController:
     # Requests ---------------------------------------------------------------------------------
     def _start_grasp(self) -> None:
         self.state.reflex = ReflexState.initial(self.robot.num_fingers)
+        self.state.contact_directions = np.full((self.robot.num_fingers, 3), np.nan)
         self.state.palm_target = None
         self.state.phase = Phase.CLOSING
 
@@ -149,8 +154,8 @@ class ReflexController:
             case _:
                 raise TypeError(f"not a controller request: {request!r}")
 
-    def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(in contact, contact points c, normals n, normal forces) of each fingertip."""
+    def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(in contact, contact points c, normals n, normal forces, tip-frame unit directions) of each fingertip."""
         m = self.robot.num_fingers
         if len(obs.tactile) != m:
             raise ValueError(f"observation has {len(obs.tactile)} tactile readings, the robot has {m} fingertips")
@@ -158,11 +163,16 @@ class ReflexController:
         p = np.array([r.point_tip for r in obs.tactile], dtype=float).reshape(m, 3)
         norm = np.sqrt((p * p).sum(axis=1))
         touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
-        # The sphere's outward normal at the contact, in the world frame.
-        n = np.where(touch[:, None], (kin.R @ (p / np.where(touch, norm, 1.0)[:, None])[..., None])[..., 0], np.nan)
-        c = kin.x + self.robot.tip_radii[:, None] * n
+        local = np.where(touch[:, None], p / np.where(touch, norm, 1.0)[:, None], np.nan)
+        n, c = self._on_tips(kin, local)
         force = np.array([r.force for r in obs.tactile], dtype=float)
-        return touch, c, n, np.where(np.isfinite(force), force, 0.0)
+        return touch, c, n, np.where(np.isfinite(force), force, 0.0), local
+
+    def _on_tips(self, kin: Kinematics, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Normals n (the sphere's outward normal, world frame) and contact points c from unit
+        contact directions in the tip frames."""
+        n = (kin.R @ local[..., None])[..., 0]
+        return n, kin.x + self.robot.tip_radii[:, None] * n
 
     def step(self, obs: Observation, requests: Sequence[Request] = ()) -> tuple[Command, StepInfo]:
         kin = self.robot.kinematics(obs.q, self.data)  # requests read the current palm pose
@@ -171,7 +181,9 @@ class ReflexController:
         for request in requests:
             self._apply(request, kin)
         sensed = self._sense(obs, kin)
-        self._transition(kin, sensed)
+        self._transition(kin, sensed, obs.stamp)
+        if self.state.phase is Phase.ADJUSTING and self.state.reflex.holding:
+            sensed = self._held(kin, sensed)
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
@@ -186,7 +198,12 @@ class ReflexController:
         return Command(obs.stamp, res.qdot), info
 
     def _sense(self, obs: Observation, kin: Kinematics) -> Sensed:
-        touch, c, n, force = self._tactile(obs, kin)
+        touch, c, n, force, local = self._tactile(obs, kin)
+        if self.state.contact_directions is not None:
+            self.state.contact_directions[touch] = local[touch]
+        return self._read(kin, touch, c, n, force, local)
+
+    def _read(self, kin: Kinematics, touch, c, n, force, local) -> Sensed:
         m = self.robot.num_fingers
         angles, theta, theta_gradients = np.full(m, np.nan), np.full(m, np.nan), None
         if touch.all():
@@ -194,12 +211,21 @@ class ReflexController:
             angles = ANTIPODAL.angles(c, n)
             theta, theta_gradients = angles_and_gradients_from_directions(
                 (kin.R @ self.robot.reference_directions[..., None])[..., 0], c - kin.x)
-        return Sensed(touch, c, n, force, angles, theta, theta_gradients)
+        return Sensed(touch, c, n, force, angles, theta, theta_gradients, local)
+
+    def _held(self, kin: Kinematics, sensed: Sensed) -> Sensed:
+        """Adjusting through a debounced contact loss: each lost finger at its last contact
+        direction on the tip (the point moves with the tip), so the field carries on from there."""
+        lost = ~sensed.touch
+        local = np.where(lost[:, None], self.state.contact_directions, sensed.directions)
+        n, c = self._on_tips(kin, local)
+        return self._read(kin, np.ones_like(lost), c, n, sensed.force, local)
 
     # Phase transitions ------------------------------------------------------------------------
-    def _transition(self, kin: Kinematics, sensed: Sensed) -> None:
-        """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift),
-        and the end of the lift; several may follow one another in one step."""
+    def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
+        """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift, a
+        contact loss while adjusting debounced by ``contact_debounce_ms``), and the end of the
+        lift; several may follow one another in one step."""
         s, p = self.state, self.params
         if s.phase is Phase.REACHING and np.linalg.norm(s.reach_target - np.mean(kin.x, axis=0)) < REACH_TOLERANCE:
             if s.grasp_on_arrival:
@@ -210,7 +236,8 @@ class ReflexController:
             threshold = np.inf if p.method == "vanilla" else 2 * np.deg2rad(p.stable_threshold_deg)
             touch = sensed.touch
             f = float(np.sum(sensed.angles)) if touch.all() else np.nan
-            s.reflex = s.reflex.update(touch, np.where(touch[:, None], sensed.n, np.nan), f, threshold)
+            s.reflex = s.reflex.update(touch, np.where(touch[:, None], sensed.n, np.nan), f, threshold, now,
+                                       p.contact_debounce_ms / 1000.0)
             if s.reflex.mode is Phase.STABLE:
                 self._start_lift(kin)
             else:

@@ -1,14 +1,20 @@
 """The reflexive controller's two modes and its stop (Sec. III-A).
 
 Pure and clock-free: the next state is a function of the current one and one
-tactile sample. Closing → adjusting once every finger is in contact and the grasp
-is unstable; back to closing on any contact loss (keeping the last normals for
-eq. 3); stable, an absorbing state, once f < threshold with every finger in contact.
+tactile sample with its time stamp. Closing → adjusting once every finger is in contact
+and the grasp is unstable; back to closing on any contact loss (keeping the last normals
+for eq. 3); stable, an absorbing state, once f < threshold with every finger in contact.
+
+A contact-loss debounce (not in the paper) lets adjusting ride out a loss shorter than the
+debounce: a noisy sensor with a force floor drops a contact for a tick or two as a finger
+slides, and each drop would otherwise send every finger along its normal at the closing
+speed. A debounce of 0 is the paper's rule.
 """
 
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,12 +35,16 @@ class Phase(enum.Enum):
     FAULT = "fault"
 
 
-def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float) -> Phase:
-    """The transition rule of Sec. III-A. ``f`` is ignored unless every finger is in contact."""
+def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float, lost_for: float = 0.0,
+              debounce: float = 0.0) -> Phase:
+    """The transition rule of Sec. III-A. ``f`` is ignored unless every finger is in contact.
+    While adjusting, a contact loss that has lasted ``lost_for`` seconds, less than ``debounce``,
+    keeps adjusting (debounce 0: the paper's rule, back to closing at once)."""
     if mode not in (Phase.CLOSING, Phase.ADJUSTING):
         return mode  # STABLE is absorbing; the other phases are not the mode machine's
     if not bool(np.asarray(in_contact).all()):
-        return Phase.CLOSING
+        held = mode is Phase.ADJUSTING and lost_for < debounce - 1e-9  # stamps carry float error
+        return Phase.ADJUSTING if held else Phase.CLOSING
     if not np.isfinite(f):
         raise ValueError(f"stability value f must be finite when all fingers touch, got {f}")
     return Phase.STABLE if f < threshold else Phase.ADJUSTING
@@ -42,17 +52,26 @@ def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float) -
 
 @dataclass(frozen=True)
 class ReflexState:
-    """Mode plus the last contact normal of each finger (NaN rows: never touched)."""
+    """Mode plus the last contact normal of each finger (NaN rows: never touched), and when
+    the contact was lost while adjusting (NaN: it is not)."""
 
     mode: Phase
     retained_normals: np.ndarray
+    lost_at: float = math.nan
+
+    @property
+    def holding(self) -> bool:
+        """Adjusting through a contact loss shorter than the debounce."""
+        return self.mode is Phase.ADJUSTING and math.isfinite(self.lost_at)
 
     @staticmethod
     def initial(num_fingers: int) -> "ReflexState":
         return ReflexState(Phase.CLOSING, np.full((num_fingers, 3), np.nan))
 
-    def update(self, in_contact: np.ndarray, normals: np.ndarray, f: float, threshold: float) -> "ReflexState":
-        """One tactile sample: retain the normals of fingers in contact, then step the mode."""
+    def update(self, in_contact: np.ndarray, normals: np.ndarray, f: float, threshold: float, now: float = 0.0,
+               debounce: float = 0.0) -> "ReflexState":
+        """One tactile sample taken at ``now`` (s): retain the normals of fingers in contact, then
+        step the mode, a loss while adjusting debounced by ``debounce`` (s)."""
         touch = np.asarray(in_contact, dtype=bool)
         nrm = np.asarray(normals, dtype=float)
         if touch.shape != (self.retained_normals.shape[0],) or nrm.shape != self.retained_normals.shape:
@@ -63,4 +82,9 @@ class ReflexState:
         if (touch & ~np.isfinite(nrm).all(axis=1)).any():
             raise ValueError("a finger in contact has a non-finite normal")
         retained = np.where(touch[:, None], nrm, self.retained_normals)
-        return ReflexState(next_mode(self.mode, touch, f, threshold), retained)
+        lost_at = math.nan
+        if self.mode is Phase.ADJUSTING and not touch.all():
+            lost_at = self.lost_at if math.isfinite(self.lost_at) else float(now)
+        mode = next_mode(self.mode, touch, f, threshold, float(now) - lost_at if math.isfinite(lost_at) else 0.0,
+                         debounce)
+        return ReflexState(mode, retained, lost_at if mode is Phase.ADJUSTING else math.nan)

@@ -79,7 +79,8 @@ class Frame:
 
 @dataclass
 class History:
-    """Plot series: time, mean angle ½(φ₁+φ₂), both-in-contact flag, f and QP time."""
+    """Plot series: time, mean angle ½(φ₁+φ₂), both-in-contact flag, f and QP time (``arrays``),
+    and the true mean angle from the simulator (NaN on hardware)."""
 
     t: deque = field(default_factory=lambda: deque(maxlen=HISTORY))
     mean_angle_deg: deque = field(default_factory=lambda: deque(maxlen=HISTORY))

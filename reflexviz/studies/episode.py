@@ -132,7 +132,19 @@ class Outcome:
 
 
 def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None) -> dict:
-    """Run to an outcome; failure is a named outcome, never an exception."""
+    """Run to an outcome; failure is a named outcome, never an exception.
+
+    The result: ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
+    ``mean_angle_at_lift_deg``, the *sensed* ½(φ₁+φ₂) on the tick that decided to lift (it passed
+    the threshold on that one noisy sample, so it is biased low), ``mean_angle_last_deg`` (the same,
+    or the last sensed angle of a run that never lifted); ``time_to_stable_s``, from the episode's
+    start (reach and closing included) to that decision, and ``adjust_time_s``, from the first tick
+    with every finger in sensed contact to it; ``true_angle_at_lift_deg``, ``true_angle_hold_deg``
+    (median over the hold) and ``true_angle_last_deg``, the simulator's; ``mode_switches`` (closing ⇄
+    adjusting before the lift), ``max_theta_deg`` (the largest sensed θ_i while adjusting) and
+    ``object_shift_m`` (the object's horizontal displacement at the lift); then ``lifted``, ``held``
+    (above the lift mark all through the hold), ``object_rise_m``, ``steps`` and the times. Times
+    are whole control periods; angles None where they do not apply."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
