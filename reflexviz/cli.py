@@ -173,6 +173,8 @@ class Study:
     """Controller parameters of every trial (--methods sets each trial's method)."""
     sensor: SensorParams = SensorParams()
     preset: PresetArg = None
+    ideal_sensor: bool = False
+    """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
     out: Path = Path("out/study")
     """Folder for results.json, results.csv and fig9.png."""
     json: bool = False
@@ -375,6 +377,8 @@ class Compare:
     """Controller parameters of the three runs; its method is the run shown solid, the other two are ghosts."""
     sensor: SensorParams = SensorParams()
     preset: PresetArg = None
+    ideal_sensor: bool = False
+    """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
     scene: SceneArg = None
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/compare")
     """Folder for the three logs, the replay (index.html) and angles.png."""
@@ -396,8 +400,10 @@ class Compare:
             print(json.dumps(result))
         else:
             for m, r in result["results"].items():
-                angle = r["mean_angle_at_lift_deg"]
-                print(f"{m:8s} {r['outcome']:12s} angle at lift {'–' if angle is None else f'{angle:.1f}°'}")
+                sensed, true = ("–" if r[k] is None else f"{r[k]:.1f}°" for k in ("mean_angle_at_lift_deg",
+                                                                                    "true_angle_at_lift_deg"))
+                print(f"{m:8s} {r['outcome']:12s} ½(φ₁+φ₂) at lift: sensed {sensed}, true {true}; "
+                      f"adjust {rounded('_s', r['adjust_time_s'])} s, {r['mode_switches']} switches")
             print(f"wrote {result['replay']} and {result['angles_png']}")
         return 0
 

@@ -77,6 +77,11 @@ def test_ideal_sensor_is_a_sensor_preset_under_the_same_rule(preset):
     assert v.controller.method == "pgd"
     assert parse(["sim-server", "--ideal-sensor"]).sensor == SensorParams.ideal()
     assert parse(["sim-server", "--preset", str(preset)]).sensor.noise_m == 0.002
+    for verb in ("study", "compare"):
+        v = parse([verb, "--ideal-sensor", "--sensor.min-force", "0.5", "--controller.contact-debounce-ms", "40"])
+        assert v.sensor == SensorParams(**{**SensorParams.ideal().__dict__, "min_force": 0.5})
+        assert v.controller.contact_debounce_ms == 40.0
+    assert {t.sensor for t in parse(["study", "--trials", "1", "--ideal-sensor"]).todo()} == {SensorParams.ideal()}
 
 
 def test_a_study_carries_the_parameters_into_every_trial(tmp_path, preset):

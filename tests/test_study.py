@@ -1,16 +1,18 @@
 import csv
 import json
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 import trimesh
 
+from reflexviz.config import SensorParams
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.robot.scene import SceneError, default_scene_path
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
-from reflexviz.studies.study import SIZES, run_study, summarise, trials, write_results
+from reflexviz.studies.study import SIZES, format_table, run_study, sensor_label, summarise, trials, write_results
 
 
 def test_trials_cover_every_cell_and_share_perturbations_across_methods():
@@ -46,12 +48,21 @@ def test_a_small_study_runs_on_any_executor_and_writes_json_csv_and_figure(tmp_p
     assert results[0]["mean_angle_at_lift_deg"] > cfgd["mean_angle_at_lift_deg"]
     rows = summarise(results)
     assert {r["method"]: r["lift_hold_rate"] for r in rows}["cfgd"] == 1.0
-    paths = write_results(tmp_path, {"trials": 1}, results)
+    by_method = {r["method"]: r for r in rows}
+    assert by_method["cfgd"]["median_true_angle_at_lift_deg"] == cfgd["true_angle_at_lift_deg"] is not None
+    assert by_method["cfgd"]["median_adjust_time_s"] == cfgd["adjust_time_s"] > 0
+    assert by_method["vanilla"]["median_adjust_time_s"] is None  # vanilla never decides stable
+    assert by_method["cfgd"]["median_mode_switches"] == cfgd["mode_switches"]
+    table = format_table(rows)
+    assert "sensed" in table and "true" in table and f"{cfgd['true_angle_at_lift_deg']:.1f}°" in table
+    paths = write_results(tmp_path, {"trials": 1, "sensor": asdict(SensorParams())}, results)
     data = json.loads(paths["json"].read_text())
     assert len(data["trials"]) == 2 and data["shapes"][0]["object"] == "ellipsoid"
     with paths["csv"].open() as f:
         assert len(list(csv.DictReader(f))) == 2
     assert paths["figure"].stat().st_size > 10_000
+    assert sensor_label(asdict(SensorParams())).startswith("sensor: noise 0.5 mm, force floor 1 N")
+    assert sensor_label(asdict(SensorParams.ideal())) == "ideal sensor"
 
 
 @pytest.fixture(scope="module")

@@ -85,7 +85,9 @@ def test_the_true_angle_at_lift_is_recomputed_from_the_logged_truth(episodes, tm
     result, rec = episodes["noisy"]
     _, ticks, _ = read_log(rec.path)
     lift = next(k for k, t in enumerate(ticks) if t["phase"] == "lifting")
-    truth = ticks[lift]["truth"]
+    # The last tick at most 20 ms before the lift with both tips on the object (they bounce).
+    on = next(k for k in range(lift, lift - 5, -1) if None not in ticks[k]["truth"]["angles"])
+    truth = ticks[on]["truth"]
     phi = ANTIPODAL.angles(np.array(truth["contacts"]), np.array(truth["normals"]))
     np.testing.assert_allclose(phi, truth["angles"], rtol=1e-12)
     assert math.degrees(float(np.mean(phi))) == pytest.approx(result["true_angle_at_lift_deg"], rel=1e-12)

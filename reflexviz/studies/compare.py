@@ -1,5 +1,5 @@
 """Vanilla, PGD and CFGD from one initial state: one episode log each, and their angle curves
-½(φ₁+φ₂) in one PNG (Fig. 11-like)."""
+½(φ₁+φ₂), sensed and true, in one PNG (Fig. 11-like)."""
 
 from __future__ import annotations
 
@@ -25,25 +25,32 @@ def run_methods(cfg: EpisodeConfig, out: Path, sim: Simulation | None = None,
 
 
 def angle_curves_png(recordings: list[Recording], path: Path, threshold_deg: float = 10.0) -> Path:
-    """The mean angle ½(φ₁+φ₂) over time of several runs in one plot, lift marked."""
+    """The mean angle ½(φ₁+φ₂) over time of several runs in one plot, sensed (what the controller
+    saw, solid) and true (the simulator's, dashed), lift marked on both."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 3.4))
+    fig, ax = plt.subplots(figsize=(7, 3.6))
     for r in recordings:
         colour = np.array(METHOD_COLOURS.get(r.method, (100, 100, 100))) / 255
-        t, mean = r.t - r.t[0], r.mean_angle_deg()
-        ax.plot(t, mean, color=colour, lw=1.0, label=r.method)
+        t = r.t - r.t[0]
         lift = next((i for i, p in enumerate(r.phase) if p == "lifting"), None)
-        if lift is not None:
-            ax.plot(t[lift], mean[lift], "o", color=colour, ms=7, mec="k")
+        for mean, style, label in ((r.mean_angle_deg(), dict(ls="-", lw=0.7, alpha=0.5), "sensed"),
+                                   (r.true_mean_angle_deg(), dict(ls=(0, (4, 1.5)), lw=1.8, zorder=3), "true")):
+            if not np.isfinite(mean).any():
+                continue  # no truth on hardware
+            ax.plot(t, mean, color=colour, label=f"{r.method} {label}", **style)
+            if lift is not None:
+                ax.plot(t[lift], mean[lift], "o", color=colour, ms=7, mec="k", mfc="w" if label == "true" else colour,
+                        zorder=4)
     ax.axhline(threshold_deg, color="green", ls="--", lw=1, label="stable threshold")
     ax.plot([], [], "o", color="w", mec="k", label="lift starts")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("½(φ₁+φ₂) (deg), both tips in contact")
-    ax.legend()
+    ax.set_title("Mean angle: SENSED (thin, solid) and TRUE (thick, dashed); lift: ● sensed, ○ true", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -3,6 +3,10 @@ the adjustment itself took, how often the mode machine switched, how far the sen
 strayed and how far the object was pushed before the lift.
 
 Times are counted in ticks and given in seconds as a whole number of control periods.
+
+The tips bounce: a tip pressed on at the closing speed is off the object for a tick now and then
+even while the (latent) sensor still reports it. The true angle at the lift is therefore the one
+at the last tick, at most TRUTH_WINDOW_S before the lift, with both tips on the object.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from reflexviz.runtime.loop import Tick
 from reflexviz.runtime.truth import TruthObserver
 
 _MODES = (Phase.CLOSING, Phase.ADJUSTING)
+TRUTH_WINDOW_S = 0.02
 
 
 class Measures:
@@ -31,7 +36,7 @@ class Measures:
         self.max_theta = -math.inf
         self.shift = 0.0
         self.true_at_lift = math.nan
-        self.true_last = math.nan
+        self.true_last, self._true_last_tick = math.nan, 0
         self._hold: list[float] = []
         self._previous: Phase | None = None
 
@@ -48,11 +53,13 @@ class Measures:
                 self.contact_tick = tick.index
             if phase is Phase.ADJUSTING and np.isfinite(info.sensing_angles).any():
                 self.max_theta = max(self.max_theta, float(np.nanmax(info.sensing_angles)))
-            if phase in _MODES and math.isfinite(true_mean):
-                self.true_last = true_mean
+            if phase in (*_MODES, Phase.LIFTING) and math.isfinite(true_mean):
+                self.true_last, self._true_last_tick = true_mean, tick.index
             self.shift = float(np.linalg.norm(self.object_position()[:2] - self.start_xy))
             if phase is Phase.LIFTING:
-                self.lift_tick, self.true_at_lift = tick.index, true_mean
+                self.lift_tick = tick.index
+                if (tick.index - self._true_last_tick) * self.period <= TRUTH_WINDOW_S + 1e-9:
+                    self.true_at_lift = self.true_last
         elif phase is Phase.HOLDING and math.isfinite(true_mean):
             self._hold.append(true_mean)
         self._previous = phase

@@ -146,22 +146,37 @@ def run_study(todo: list[Trial], executor: Executor | None = None, workers: int 
             executor.shutdown()
 
 
+def _median(values: list) -> float | None:
+    kept = [v for v in values if v is not None]
+    return float(np.median(kept)) if kept else None
+
+
 def summarise(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
-    """Per (shape, size, method) cell: stable rate, lift-and-hold rate, time to stable, angle at lift."""
+    """Per (shape, size, method) cell: stable rate, lift-and-hold rate, times, angles at lift
+    (sensed: what the controller decided on; true: the simulator's), chatter."""
     cells: dict[tuple, list[dict]] = {}
     for r in results:
         cells.setdefault((r["shape"], r["size_index"], r["method"]), []).append(r)
     rows = []
     for (shape, size, method), rs in cells.items():
-        angles = [r["mean_angle_at_lift_deg"] for r in rs if r["mean_angle_at_lift_deg"] is not None]
-        times = [r["time_to_stable_s"] for r in rs if r["stable"]]
+        sensed = [r["mean_angle_at_lift_deg"] for r in rs if r["mean_angle_at_lift_deg"] is not None]
+        true = [r["true_angle_at_lift_deg"] for r in rs if r["true_angle_at_lift_deg"] is not None]
+        stable = [r for r in rs if r["stable"]]
         rows.append({
             "shape": shape, "size_index": size, "object": rs[0]["object"], "method": method, "trials": len(rs),
-            "stable_rate": sum(r["stable"] for r in rs) / len(rs),
-            "below_threshold_rate": sum(a < threshold_deg for a in angles) / len(rs),
+            "stable_rate": len(stable) / len(rs),
+            "below_threshold_rate": sum(a < threshold_deg for a in sensed) / len(rs),
+            "true_below_threshold_rate": sum(a < threshold_deg for a in true) / len(rs),
             "lift_hold_rate": sum(r["held"] for r in rs) / len(rs),
-            "median_time_to_stable_s": float(np.median(times)) if times else None,
-            "median_angle_at_lift_deg": float(np.median(angles)) if angles else None,
+            "median_time_to_stable_s": _median([r["time_to_stable_s"] for r in stable]),
+            "median_adjust_time_s": _median([r["adjust_time_s"] for r in stable]),
+            "median_angle_at_lift_deg": _median(sensed),
+            "median_true_angle_at_lift_deg": _median(true),
+            "median_true_angle_hold_deg": _median([r["true_angle_hold_deg"] for r in rs]),
+            "median_true_angle_unlifted_deg": _median([r["true_angle_last_deg"] for r in rs
+                                                       if r["mean_angle_at_lift_deg"] is None]),
+            "median_mode_switches": _median([r["mode_switches"] for r in rs]),
+            "median_object_shift_m": _median([r["object_shift_m"] for r in rs]),
         })
     return rows
 
@@ -173,13 +188,22 @@ def by_shape(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
-    head = f"{'object':32s} {'method':8s} {'n':>3s} {'stable':>7s} {'<thr':>6s} {'held':>6s} {'t_stable':>9s} {'angle':>7s}"
+    """Angles (medians): sensed at lift, true at lift, true over the hold, and the true angle at the
+    end of the runs that never lifted."""
+    def num(v: float | None, fmt: str, unit: str) -> str:
+        return "-" if v is None else format(v, fmt) + unit
+
+    head = (f"{'object':32s} {'method':8s} {'n':>3s} {'stable':>7s} {'held':>6s} {'t_stable':>9s} {'t_adjust':>9s} "
+            f"{'switches':>8s} {'sensed':>7s} {'true':>7s} {'true<thr':>8s} {'hold':>7s} {'unlifted':>8s}")
     lines = [head, "-" * len(head)]
     for r in rows:
-        t = "-" if r["median_time_to_stable_s"] is None else f"{r['median_time_to_stable_s']:.2f} s"
-        a = "-" if r["median_angle_at_lift_deg"] is None else f"{r['median_angle_at_lift_deg']:.1f}°"
-        lines.append(f"{r['object']:32s} {r['method']:8s} {r['trials']:3d} {100 * r['stable_rate']:6.0f}% "
-                     f"{100 * r['below_threshold_rate']:5.0f}% {100 * r['lift_hold_rate']:5.0f}% {t:>9s} {a:>7s}")
+        lines.append(
+            f"{r['object']:32s} {r['method']:8s} {r['trials']:3d} {100 * r['stable_rate']:6.0f}% "
+            f"{100 * r['lift_hold_rate']:5.0f}% {num(r['median_time_to_stable_s'], '.2f', ' s'):>9s} "
+            f"{num(r['median_adjust_time_s'], '.2f', ' s'):>9s} {num(r['median_mode_switches'], '.0f', ''):>8s} "
+            f"{num(r['median_angle_at_lift_deg'], '.1f', '°'):>7s} {num(r['median_true_angle_at_lift_deg'], '.1f', '°'):>7s} "
+            f"{100 * r['true_below_threshold_rate']:7.0f}% {num(r['median_true_angle_hold_deg'], '.1f', '°'):>7s} "
+            f"{num(r['median_true_angle_unlifted_deg'], '.1f', '°'):>8s}")
     return "\n".join(lines)
 
 
@@ -195,12 +219,47 @@ def write_results(out: Path, config: dict, results: list[dict], threshold_deg: f
         writer.writeheader()
         for r in results:
             writer.writerow({k: (";".join(map(str, v)) if isinstance(v, (tuple, list)) else v) for k, v in r.items()})
-    angle_figure(paths["figure"], results, threshold_deg)
+    angle_figure(paths["figure"], results, threshold_deg, sensor_label(config["sensor"]) if "sensor" in config else "")
     return paths
 
 
-def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0) -> Path:
-    """Fig. 9: the distribution of the mean angle ½(φ₁+φ₂) at lift per shape and method."""
+def sensor_label(sensor: dict) -> str:
+    """The emulated sensor a study ran with, in a few words (for its figure)."""
+    if SensorParams(**sensor) == SensorParams.ideal():
+        return "ideal sensor"
+    return (f"sensor: noise {1000 * sensor['noise_m']:g} mm, force floor {sensor['min_force']:g} N, "
+            f"latency {sensor['latency_ms']:g} ms, dropout {sensor['dropout']:g}, cap {'on' if sensor['cap_enabled'] else 'off'}")
+
+
+COLOURS = {"vanilla": "#8c8c8c", "pgd": "#e08a2c", "cfgd": "#2b7bba"}
+
+
+def _violin(ax, values: list[float], x: float, colour: str, hollow: bool) -> None:
+    if len(values) < 2:
+        return
+    parts = ax.violinplot([values], positions=[x], widths=0.34, showmedians=True)
+    for body in parts["bodies"]:
+        body.set_facecolor("none" if hollow else colour)
+        body.set_edgecolor(colour)
+        body.set_linestyle("--" if hollow else "-")
+        body.set_alpha(0.9 if hollow else 0.6)
+    for key in ("cbars", "cmins", "cmaxes", "cmedians"):
+        parts[key].set_color(colour)
+
+
+def _strip(ax, values: list[float], x: float, colour: str, rng: np.random.Generator) -> None:
+    """Every trial as a dot, the median as a bar."""
+    if not values:
+        ax.text(x, 0.5, "n/a", transform=ax.get_xaxis_transform(), ha="center", fontsize=8, color="#777")
+        return
+    ax.scatter(x + rng.uniform(-0.12, 0.12, len(values)), values, s=7, color=colour, alpha=0.7, zorder=3)
+    ax.plot([x - 0.25, x + 0.25], [np.median(values)] * 2, color="k", lw=1.5, zorder=4)
+
+
+def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0, sensor_label: str = "") -> Path:
+    """Fig. 9 per shape and method: the mean angle ½(φ₁+φ₂) at lift, true (the simulator's,
+    filled) beside sensed (what the controller decided on, dashed outline); runs that never
+    lifted at their last angle (×); then the adjustment time and the closing ⇄ adjusting switches."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -208,36 +267,55 @@ def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0) -
 
     shapes = [s for s in SHAPES if any(r["shape"] == s for r in results)]
     methods = [m for m in METHODS if any(r["method"] == m for r in results)]
-    colours = {"vanilla": "#8c8c8c", "pgd": "#e08a2c", "cfgd": "#2b7bba"}
-    fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.6), sharey=True, squeeze=False)
-    for ax, shape in zip(axes[0], shapes):
+    fig, axes = plt.subplots(3, len(shapes), figsize=(4.2 * len(shapes), 9.0), sharey="row", squeeze=False,
+                             gridspec_kw={"height_ratios": [1.6, 1, 1]})
+    for col, shape in enumerate(shapes):
         rng = np.random.default_rng(0)
+        ax_angle, ax_time, ax_switch = axes[0][col], axes[1][col], axes[2][col]
         for i, m in enumerate(methods, 1):
             cell = [r for r in results if r["shape"] == shape and r["method"] == m]
-            lifted = [r["mean_angle_at_lift_deg"] for r in cell if r["mean_angle_at_lift_deg"] is not None]
-            # Trials that never became stable did not lift: their last angle is shown (×).
-            stuck = [r["mean_angle_last_deg"] for r in cell
-                     if r["mean_angle_at_lift_deg"] is None and r.get("mean_angle_last_deg") is not None]
-            shown = lifted + stuck
-            if len(shown) > 1:
-                parts = ax.violinplot([shown], positions=[i], showmedians=True)
-                for body in parts["bodies"]:
-                    body.set_facecolor(colours[m])
-                    body.set_alpha(0.6)
-                for key in ("cbars", "cmins", "cmaxes", "cmedians"):
-                    parts[key].set_color(colours[m])
-            ax.scatter(i + rng.uniform(-0.08, 0.08, len(lifted)), lifted, s=6, color="k", alpha=0.5, zorder=3)
-            ax.scatter(i + rng.uniform(-0.08, 0.08, len(stuck)), stuck, s=14, marker="x", color="#a33", alpha=0.7, zorder=3)
+            colour = COLOURS[m]
+            true = [r["true_angle_at_lift_deg"] for r in cell if r["true_angle_at_lift_deg"] is not None]
+            sensed = [r["mean_angle_at_lift_deg"] for r in cell if r["mean_angle_at_lift_deg"] is not None]
+            # Trials that never lifted: their last angle (true and sensed), as ×.
+            stuck = [r for r in cell if r["mean_angle_at_lift_deg"] is None]
+            stuck_true = [r["true_angle_last_deg"] for r in stuck if r["true_angle_last_deg"] is not None]
+            stuck_sensed = [r["mean_angle_last_deg"] for r in stuck if r["mean_angle_last_deg"] is not None]
+            _violin(ax_angle, true + stuck_true, i - 0.19, colour, hollow=False)
+            _violin(ax_angle, sensed + stuck_sensed, i + 0.19, colour, hollow=True)
+            for x, label in ((i - 0.19, "true"), (i + 0.19, "sensed")):
+                ax_angle.text(x, 0.98, label, transform=ax_angle.get_xaxis_transform(), ha="center", va="top",
+                              fontsize=7, color=colour)
+            for x, lifted, unlifted in ((i - 0.19, true, stuck_true), (i + 0.19, sensed, stuck_sensed)):
+                ax_angle.scatter(x + rng.uniform(-0.05, 0.05, len(lifted)), lifted, s=5, color="k", alpha=0.5, zorder=3)
+                ax_angle.scatter(x + rng.uniform(-0.05, 0.05, len(unlifted)), unlifted, s=12, marker="x",
+                                 color="#a33", alpha=0.7, zorder=3)
             held = sum(r["held"] for r in cell)
-            ax.text(i, -0.02, f"{held}/{len(cell)} held", transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=8)
-        ax.axhline(threshold_deg, color="green", ls="--", lw=1, label="stable threshold")
-        ax.set_xticks(range(1, len(methods) + 1), methods)
-        ax.tick_params(axis="x", pad=14)
-        ax.set_title(shape)
-    axes[0][0].scatter([], [], marker="x", color="#a33", label="not stable: last angle")
-    axes[0][0].set_ylabel("mean angle ½(φ₁+φ₂) at lift (deg)")
-    axes[0][0].legend(loc="upper right", fontsize=8)
+            ax_angle.text(i, -0.02, f"{held}/{len(cell)} held", transform=ax_angle.get_xaxis_transform(),
+                          ha="center", va="top", fontsize=8)
+            _strip(ax_time, [r["adjust_time_s"] for r in cell if r["stable"] and r["adjust_time_s"] is not None],
+                   i, colour, rng)
+            _strip(ax_switch, [r["mode_switches"] for r in cell], i, colour, rng)
+        ax_angle.axhline(threshold_deg, color="green", ls="--", lw=1)
+        ax_angle.set_title(shape)
+        for ax in (ax_angle, ax_time, ax_switch):
+            ax.set_xticks(range(1, len(methods) + 1), methods)
+            ax.set_xlim(0.4, len(methods) + 0.6)
+        ax_angle.tick_params(axis="x", pad=14)
+    axes[0][0].set_ylabel("½(φ₁+φ₂) at lift (deg)\nTRUE filled · SENSED dashed")
+    axes[1][0].set_ylabel("adjust time (s)\nfirst sensed contact → stable")
+    axes[2][0].set_ylabel("closing ⇄ adjusting switches\nbefore lift (sensed contact)")
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    axes[0][-1].legend(handles=[Patch(facecolor="#999", edgecolor="#999", label="true (simulator)"),
+                                Patch(facecolor="none", edgecolor="#555", ls="--", label="sensed (controller)"),
+                                Line2D([], [], color="green", ls="--", label="stable threshold"),
+                                Line2D([], [], marker="x", color="#a33", ls="", label="never lifted: last angle")],
+                       loc="upper right", fontsize=7)
+    fig.suptitle("Fig. 9: mean angle at lift, true vs sensed" + (f" ({sensor_label})" if sensor_label else ""),
+                 fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
