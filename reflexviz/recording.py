@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.control.controller import Phase
 from reflexviz.log import LogError, read_log
 
@@ -112,3 +113,10 @@ class Recording:
     @property
     def has_truth(self) -> bool:
         return bool(np.isfinite(self.true_contacts).any())
+
+    def truth_at(self, i: int) -> ContactTruth | None:
+        """Tick ``i``'s true contacts (None for a log without truth: hardware, older logs)."""
+        if not self.has_truth:
+            return None
+        return ContactTruth(self.true_contacts[i], self.true_normals[i], self.true_angles[i],
+                            np.full(self.true_angles.shape[1], np.nan))

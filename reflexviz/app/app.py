@@ -24,6 +24,7 @@ from reflexviz.app.overlays import Overlays
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.runtime.session import Frame, Session
 from reflexviz.app.timeline import Timeline
+from reflexviz.app.truth_overlay import TruthOverlay, angle_text, true_curve
 from reflexviz.config import ControllerParams, Preset, SensorParams, metadata
 from reflexviz.control.controller import Phase
 
@@ -139,6 +140,7 @@ class App:
             self.btn_load = gui.add_button("Load preset")
         with gui.add_folder("Overlays", expand_by_default=False):
             self.overlay_toggles = {n: gui.add_checkbox(n, True) for n in OVERLAY_NAMES}
+            self.truth_overlay = TruthOverlay(self.server, s.robot.num_fingers)
             self.show_collision = gui.add_checkbox("collision geoms", False)
         with gui.add_folder("Readouts"):
             self.readout = gui.add_markdown("")
@@ -293,6 +295,7 @@ class App:
             self.view.update(frame.body_xpos, frame.body_xquat)
             p = self.session.params
             self.overlays.update(frame, p.stable_threshold_deg, p.delta_deg)
+            self.truth_overlay.update(frame.truth)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
             html = banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
@@ -317,13 +320,12 @@ class App:
         info = frame.info
         tips = " · ".join(f"tip {i + 1}: p={frame.probabilities[i]:.2f}, F={frame.forces[i]:.1f} N"
                           for i in range(len(frame.probabilities)))
-        mean = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.all(np.isfinite(info.angles)) else "–"
         self.readout.content = (
             f"t = {frame.time:.2f} s · episode {frame.episode} · {'paused' if frame.paused else 'running'}  \n"
             f"control {frame.control_rate_hz:.0f} Hz · real time × {frame.realtime_factor:.2f} · "
             f"render {self.render_rate_hz():.0f} Hz  \n"
             f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs  \n"
-            f"½(φ₁+φ₂) = {mean}  \n{tips}")
+            f"{angle_text(frame)}  \n{tips}")
         if self.hardware:
             state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
             self.safety.content = (f"**{state}** · dropped messages {frame.dropped} · clamped commands {frame.clamped}"
@@ -340,7 +342,8 @@ class App:
             self.angle_plot.remove()
         self._angle_ghosts = ghosts
         series = [viser.uplot.Series(label="t (s)"),
-                  viser.uplot.Series(label="½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
+                  viser.uplot.Series(label="sensed ½(φ₁+φ₂) (deg)", stroke="#d63384", width=2),
+                  viser.uplot.Series(label="true ½(φ₁+φ₂) (deg)", stroke="#00c8dc", width=1.5, dash=[5, 3]),
                   viser.uplot.Series(label="both in contact", stroke="#198754", width=0, points={"show": True, "size": 3}),
                   viser.uplot.Series(label="tuning mark", stroke="#000000", width=0, points={"show": True, "size": 9})]
         series += [viser.uplot.Series(label=f"{m} (ghost)", stroke="#%02x%02x%02x" % METHOD_COLOURS.get(m, (120, 120, 120)),
@@ -365,7 +368,7 @@ class App:
                 k = int(np.clip(np.searchsorted(t, tm), 0, t.size - 1))
                 tuning[k] = mean[k] if np.isfinite(mean[k]) else self.session.params.stable_threshold_deg
             curves = [np.interp(t, g.rec.t - g.rec.t[0], g.rec.mean_angle_deg(), left=np.nan, right=np.nan) for g in ghosts]
-            self.angle_plot.data = (t, mean, marks, tuning, *curves)
+            self.angle_plot.data = (t, mean, r.rec.true_mean_angle_deg(), marks, tuning, *curves)
             self.f_plot.data = (t, f, np.full_like(t, 2 * self.session.params.stable_threshold_deg))
             return
         t, mean, both, f, qp = self.session.history.arrays()
@@ -373,7 +376,7 @@ class App:
             return
         marks = np.where(both > 0, mean, np.nan)
         curves = [np.interp(t, g.rec.t, g.rec.mean_angle_deg(), left=np.nan, right=np.nan) for g in ghosts]
-        self.angle_plot.data = (t, mean, marks, np.full_like(t, np.nan), *curves)
+        self.angle_plot.data = (t, mean, true_curve(self.session.history, t.size), marks, np.full_like(t, np.nan), *curves)
         thr = np.full_like(t, 2 * self.session.params.stable_threshold_deg)
         self.f_plot.data = (t, f, thr)
         self.qp_plot.data = (t, qp)

@@ -15,6 +15,7 @@ from reflexviz.app._quiet import quiet_viser
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
+from reflexviz.app.truth_overlay import TruthOverlay
 from reflexviz.recording import Recording
 from reflexviz.studies.compare import METHOD_COLOURS
 
@@ -45,11 +46,12 @@ def _free_port() -> int:
 
 
 def summary(rec: Recording) -> str:
-    mean = rec.mean_angle_deg()
     lift = next((i for i, p in enumerate(rec.phase) if p == "lifting"), None)
-    at_lift = f"{mean[lift]:.1f}°" if lift is not None and math.isfinite(mean[lift]) else "–"
+    sensed, true = (f"{a[lift]:.1f}°" if lift is not None and math.isfinite(a[lift]) else "–"
+                    for a in (rec.mean_angle_deg(), rec.true_mean_angle_deg()))
     return (f"{rec.method} · {rec.header['config']['object']} · {rec.duration:.1f} s · "
-            f"½(φ₁+φ₂) at lift {at_lift} · last mode {rec.phase[-1]}")
+            f"½(φ₁+φ₂) at lift {sensed} sensed" + (f", {true} true" if rec.has_truth else "") +
+            f" · last mode {rec.phase[-1]}")
 
 
 def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = (), fps: float = FPS,
@@ -66,6 +68,7 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
             view = MujocoSceneView(server, scene.model, always_show=tips)
             robot = scene.robot
             overlays = Overlays(server, robot.num_fingers, robot.tip_radii, robot.reference_directions)
+            truth = TruthOverlay(server, robot.num_fingers)
             others = []
             for k, g in enumerate(ghosts):
                 gs = ReplayScene(g)
@@ -83,6 +86,7 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
                 frame = scene.frame(main.index_at(t))
                 view.update(frame.body_xpos, frame.body_xquat)
                 overlays.update(frame, threshold, delta)
+                truth.update(frame.truth)
                 for g, gs, gv in others:
                     gf = gs.frame(g.index_at(t))
                     gv.update(gf.body_xpos, gf.body_xquat)

@@ -62,4 +62,4 @@ class ReplayScene:
             tip_x=kin.x, tip_R=kin.R, object_position=r.object_position[i].copy(),
             probabilities=np.nan_to_num(r.probability[i]), forces=np.nan_to_num(r.force[i]), paused=True,
             control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model,
-            message=f"replay {r.path.name}: t = {r.t[i] - r.t[0]:.2f} s of {r.duration:.2f} s")
+            message=f"replay {r.path.name}: t = {r.t[i] - r.t[0]:.2f} s of {r.duration:.2f} s", truth=r.truth_at(i))

@@ -1,0 +1,71 @@
+"""What the simulator knows, drawn beside what the controller sees: each tip's true contact as a
+hollow marker and its true normal as a thin line, in their own colour, toggleable. Frames carry
+a truth only in simulation and in replays of simulated logs; on a robot there is none and the
+overlay and its toggle stay hidden."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import viser
+
+from reflexviz.backends.truth import ContactTruth
+from reflexviz.runtime.session import Frame, History
+
+COLOUR = (0, 200, 220)  # cyan: the sensed overlays are yellow
+LABEL = "true contacts"
+NORMAL_LENGTH = 0.03  # m, as the sensed normals' arrows
+HIDDEN = np.zeros((1, 2, 3))
+
+
+def angle_text(frame: Frame) -> str:
+    """½(φ₁+φ₂) sensed and true side by side, for the readout ("–" where not every tip touches)."""
+    info, truth = frame.info, frame.truth
+    sensed = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.isfinite(info.angles).all() else "–"
+    if truth is None:
+        return f"½(φ₁+φ₂) = {sensed} sensed"
+    true = f"{math.degrees(truth.mean_angle):.1f}°" if np.isfinite(truth.angles).all() else "–"
+    return f"½(φ₁+φ₂) = {sensed} sensed · {true} true"
+
+
+def true_curve(history: History, n: int) -> np.ndarray:
+    """The live true mean angle (deg) aligned to the last ``n`` ticks of the plot history."""
+    values = np.array(history.true_mean_angle_deg, dtype=float)[-n:] if n else np.zeros(0)
+    return np.concatenate([np.full(n - values.size, np.nan), values])
+
+
+class TruthOverlay:
+    """Hollow markers at the true contacts, thin lines along the true normals, and the toggle
+    (made in the GUI folder open when it is built)."""
+
+    def __init__(self, server: viser.ViserServer, num_tips: int):
+        sc = server.scene
+        self.markers = [sc.add_icosphere(f"/overlays/true_contact{i}", radius=0.0045, color=COLOUR, subdivisions=1,
+                                         wireframe=True, visible=False) for i in range(num_tips)]
+        self.normals = sc.add_line_segments("/overlays/true_normals", HIDDEN, COLOUR, thickness=1.0,
+                                            thickness_units="screen", visible=False)
+        self.toggle = server.gui.add_checkbox(LABEL, True, visible=False,
+                                              hint="The simulator's contacts and normals (hollow, cyan); "
+                                                   "the controller never sees them")
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.toggle.value)
+
+    def update(self, truth: ContactTruth | None) -> None:
+        self.toggle.visible = truth is not None
+        touching = truth.touching if truth is not None else np.zeros(len(self.markers), dtype=bool)
+        show = self.enabled and truth is not None
+        for i, h in enumerate(self.markers):
+            h.visible = bool(show and touching[i])
+            if h.visible:
+                h.position = truth.contacts[i]
+        if show and touching.any():
+            c, n = truth.contacts[touching], truth.normals[touching]
+            points = np.stack([c, c + NORMAL_LENGTH * n], axis=1)
+            self.normals.points = points
+            self.normals.colors = np.broadcast_to(np.array(COLOUR, dtype=np.uint8), points.shape).copy()
+            self.normals.visible = True
+        else:
+            self.normals.visible = False
