@@ -119,3 +119,16 @@ def test_the_measures_agree_with_the_log(episodes):
     assert result["max_theta_deg"] == pytest.approx(np.degrees(np.nanmax(rec.theta[:lift][adjusting])))
     shift = np.linalg.norm(rec.object_position[lift, :2] - rec.object_position[0, :2])
     assert result["object_shift_m"] == pytest.approx(shift) and shift > 0.002  # the paper's pushing
+
+
+def test_the_truth_s_float_angles_are_the_antipodal_stability_angles():
+    from reflexviz.backends.truth import stability_angles
+
+    rng = np.random.default_rng(0)
+    for m in (2, 3, 2, 3) * 25:
+        c = rng.normal(size=(m, 3)) * 0.03
+        n = rng.normal(size=(m, 3))
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        np.testing.assert_allclose(stability_angles(c.tolist(), n.tolist()), ANTIPODAL.angles(c, n), atol=1e-12)
+    same = [[0.1, 0.0, 0.0]] * 2
+    assert stability_angles(same, [[1.0, 0.0, 0.0]] * 2) == [math.pi / 2] * 2  # coincident contacts

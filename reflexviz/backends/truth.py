@@ -10,12 +10,13 @@ the object).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from reflexviz.grasp import ANTIPODAL
+from reflexviz.grasp.stability import COINCIDENT
 
 
 @dataclass(frozen=True)
@@ -49,28 +50,56 @@ def contact_truth(m: mujoco.MjModel, d: mujoco.MjData, tip_geoms: list[int], tip
     MuJoCo puts a contact at the midpoint between the two surfaces, its frame normal pointing
     from geom1 to geom2 and ``dist`` < 0 in penetration, so the object's own surface point is
     pos ± dist/2 · normal (+ when the object is geom2)."""
-    k_tips = len(tip_geoms)
-    contacts, forces = np.full((k_tips, 3), np.nan), np.zeros(k_tips)
+    nan = [math.nan] * 3
+    sums = [[0.0, 0.0, 0.0, 0.0] for _ in tip_geoms]  # Σ f·p (x, y, z) and Σ f per tip
     row = {g: i for i, g in enumerate(tip_geoms)}
-    weighted = np.zeros((k_tips, 3))
     wrench = np.zeros(6)
     c = d.contact
-    for k in range(d.ncon):  # a handful of contacts: a Python loop beats numpy's overhead
-        g1, g2 = int(c.geom1[k]), int(c.geom2[k])
+    # Plain floats throughout: every field access on the contacts builds an array, and a grasp has
+    # a handful of contacts, fewer than numpy's overhead is worth.
+    first, second, pos, frame, dist = c.geom1.tolist(), c.geom2.tolist(), None, None, None
+    for k in range(d.ncon):
+        g1, g2 = first[k], second[k]
         if g1 in row and is_object[g2]:
             i, side = row[g1], 0.5
         elif g2 in row and is_object[g1]:
             i, side = row[g2], -0.5
         else:
             continue
+        if pos is None:
+            pos, frame, dist = c.pos.tolist(), c.frame.tolist(), c.dist.tolist()
         mujoco.mj_contactForce(m, d, k, wrench)
-        fn = abs(wrench[0])
-        forces[i] += fn
-        weighted[i] += fn * (c.pos[k] + side * c.dist[k] * c.frame[k, :3])
-    touching = forces > 0
-    contacts[touching] = weighted[touching] / forces[touching, None]
-    offset = contacts - tip_centres
-    norm = np.linalg.norm(offset, axis=1, keepdims=True)
-    normals = np.where(norm > 1e-12, offset / np.where(norm > 1e-12, norm, 1.0), np.nan)
-    angles = ANTIPODAL.angles(contacts, normals) if touching.all() else np.full(k_tips, np.nan)
-    return ContactTruth(contacts, normals, angles, forces)
+        fn, s = abs(float(wrench[0])), side * dist[k]
+        acc = sums[i]
+        for j in range(3):
+            acc[j] += fn * (pos[k][j] + s * frame[k][j])
+        acc[3] += fn
+    contacts, normals = [], []
+    for (x, y, z, f), centre in zip(sums, tip_centres.tolist()):
+        if f > 0:
+            p = [x / f, y / f, z / f]
+            o = [p[0] - centre[0], p[1] - centre[1], p[2] - centre[2]]
+            r = math.sqrt(o[0] * o[0] + o[1] * o[1] + o[2] * o[2])
+            contacts.append(p)
+            normals.append([o[0] / r, o[1] / r, o[2] / r])
+        else:
+            contacts.append(nan)
+            normals.append(nan)
+    forces = [acc[3] for acc in sums]
+    angles = stability_angles(contacts, normals) if min(forces) > 0 else [math.nan] * len(sums)
+    return ContactTruth(np.array(contacts), np.array(normals), np.array(angles), np.array(forces))
+
+
+def stability_angles(c: list[list[float]], n: list[list[float]]) -> list[float]:
+    """φ_i of eq. 10 as :class:`reflexviz.grasp.AntipodalStability` defines them — the angle between
+    n_i and the direction to the centroid of the other contacts, π/2 where they coincide — on
+    plain floats (a tenth of the numpy form's cost on two points; a test holds them equal)."""
+    m = len(c)
+    total = [sum(p[j] for p in c) for j in range(3)]
+    out = []
+    for p, (a, b, e) in zip(c, n):
+        x, y, z = ((total[j] - p[j]) / (m - 1) - p[j] for j in range(3))
+        cross = math.sqrt((b * z - e * y) ** 2 + (e * x - a * z) ** 2 + (a * y - b * x) ** 2)
+        coincident = math.sqrt(x * x + y * y + z * z) <= COINCIDENT
+        out.append(math.pi / 2 if coincident else math.atan2(cross, a * x + b * y + e * z))
+    return out

@@ -200,7 +200,7 @@ class ReflexController:
     def _sense(self, obs: Observation, kin: Kinematics) -> Sensed:
         touch, c, n, force, local = self._tactile(obs, kin)
         if self.state.contact_directions is not None:
-            self.state.contact_directions[touch] = local[touch]
+            np.copyto(self.state.contact_directions, local, where=touch[:, None])
         return self._read(kin, touch, c, n, force, local)
 
     def _read(self, kin: Kinematics, touch, c, n, force, local) -> Sensed:
