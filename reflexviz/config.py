@@ -130,6 +130,16 @@ def validated(params):
     return params
 
 
+PREDATED = {"contact_debounce_ms": 0.0}
+"""Controller parameters added since the first logs were written, at the value that a log which
+does not name them ran with (the paper's rule)."""
+
+
+def logged_params(values: dict) -> ControllerParams:
+    """The controller parameters a log records, validated (those it predates as it ran them)."""
+    return validated(ControllerParams(**{**PREDATED, **values}))
+
+
 def with_value(params, name: str, value):
     """A copy of ``params`` with one value changed, validated."""
     return validated(replace(params, **{name: value}))

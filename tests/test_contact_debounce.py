@@ -55,3 +55,13 @@ def test_the_debounce_removes_most_of_the_chatter_on_a_cylinder(sim):
     debounced = run_episode(EpisodeConfig(**base, controller=ControllerParams(contact_debounce_ms=50.0)), sim)
     assert literal["outcome"] == debounced["outcome"] == "lifted"
     assert literal["mode_switches"] >= 15 and debounced["mode_switches"] <= literal["mode_switches"] // 3
+
+
+def test_a_log_that_predates_the_debounce_re_runs_with_the_papers_rule():
+    from dataclasses import asdict
+
+    from reflexviz.config import logged_params
+
+    old = {k: v for k, v in asdict(ControllerParams(contact_debounce_ms=80.0)).items() if k != "contact_debounce_ms"}
+    assert logged_params(old).contact_debounce_ms == 0.0
+    assert logged_params({**old, "contact_debounce_ms": 80.0}).contact_debounce_ms == 80.0

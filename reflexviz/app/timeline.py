@@ -17,7 +17,7 @@ from reflexviz.app.export import add_ghost
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.runtime.session import Frame, Session
-from reflexviz.config import METHODS, ControllerParams, validated
+from reflexviz.config import METHODS, logged_params
 from reflexviz.recording import Recording
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
@@ -207,7 +207,7 @@ class Timeline:
         if self.mark.value not in labels:
             raise ValueError("pick a tuning mark first")
         params = self.replay.rec.param_marks[labels.index(self.mark.value)][1]
-        p = validated(ControllerParams(**params))
+        p = logged_params(params)
         self.session.set_params(p)
         self.app.sync_fields()
         self.app.message.content = f"Restored the settings of {self.mark.value}"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from reflexviz.config import ControllerParams, SensorParams
+from reflexviz.config import SensorParams, logged_params
 from reflexviz.log import LogError
 from reflexviz.recording import Recording
 from reflexviz.studies.episode import EpisodeConfig, InitialState, Simulation, run_episode
@@ -24,7 +24,7 @@ def episode_from_header(rec: Recording) -> tuple[EpisodeConfig, InitialState, Si
     c, obj = h["config"], h["object"]
     offset = (0.0, 0.0, 0.0) if c["offset"] is None else tuple(float(v) for v in c["offset"])
     cfg = EpisodeConfig(object=c["object"], method=c["method"], offset=offset, yaw_deg=float(c["yaw_deg"]),  # type: ignore[arg-type]
-                        seed=int(c["seed"]), controller=ControllerParams(**h["params"]),
+                        seed=int(c["seed"]), controller=logged_params(h["params"]),
                         sensor=SensorParams(**h["sensor"]), scene=Path(h["scene"]),
                         mass=float(obj["mass"]), friction=float(obj["friction"]))
     sim = Simulation.for_scene(cfg.scene)
