@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.control.controller import Phase
 from reflexviz.log import LogError, read_log
 
@@ -19,6 +20,11 @@ def _array(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
         if v is not None:
             out[i] = np.array(v, dtype=float).reshape(shape)  # JSON null inside reads as NaN
     return out
+
+
+def _truth(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
+    """One field of the simulator's truth, (ticks, *shape); NaN where a tick has none (hardware, older logs)."""
+    return _array([t.get("truth") or {} for t in ticks], key, shape)
 
 
 def _tactile(ticks: list[dict], name: str) -> np.ndarray:
@@ -46,6 +52,9 @@ class Recording:
     object_quat: np.ndarray
     probability: np.ndarray
     force: np.ndarray
+    true_contacts: np.ndarray  # (ticks, m, 3): the simulator's, NaN where none
+    true_normals: np.ndarray
+    true_angles: np.ndarray  # (ticks, m)
 
     @staticmethod
     def load(path: Path) -> "Recording":
@@ -64,6 +73,8 @@ class Recording:
                 linear=_array(ticks, "linear", (m, 3)), qdot_cmd=_array(ticks, "qdot_cmd", (n,)),
                 object_position=_array(ticks, "object", (3,)), object_quat=_array(ticks, "object_quat", (4,)),
                 probability=_tactile(ticks, "probability"), force=_tactile(ticks, "force"),
+                true_contacts=_truth(ticks, "contacts", (m, 3)), true_normals=_truth(ticks, "normals", (m, 3)),
+                true_angles=_truth(ticks, "angles", (m,)),
             )
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise LogError(f"{path}: a tick record is malformed ({type(e).__name__}: {e})") from None
@@ -92,4 +103,20 @@ class Recording:
         return [(float(e["t"]) - float(self.t[0]), e["params"]) for e in self.events if "params" in e and "t" in e]
 
     def mean_angle_deg(self) -> np.ndarray:
+        """The sensed ½(φ₁+φ₂) per tick (as the controller saw it)."""
         return np.degrees(np.mean(self.angles, axis=1))
+
+    def true_mean_angle_deg(self) -> np.ndarray:
+        """The true ½(φ₁+φ₂) per tick (the simulator's contacts; NaN on hardware)."""
+        return np.degrees(np.mean(self.true_angles, axis=1))
+
+    @property
+    def has_truth(self) -> bool:
+        return bool(np.isfinite(self.true_contacts).any())
+
+    def truth_at(self, i: int) -> ContactTruth | None:
+        """Tick ``i``'s true contacts (None for a log without truth: hardware, older logs)."""
+        if not self.has_truth:
+            return None
+        return ContactTruth(self.true_contacts[i], self.true_normals[i], self.true_angles[i],
+                            np.full(self.true_angles.shape[1], np.nan))

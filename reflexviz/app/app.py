@@ -32,6 +32,7 @@ from reflexviz.app.overlays import Overlays
 from reflexviz.app.plots import Plots
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.timeline import Timeline
+from reflexviz.app.truth_overlay import TruthOverlay, angle_text
 from reflexviz.config import ControllerParams, Preset, SensorParams, metadata
 from reflexviz.control.controller import Phase
 from reflexviz.runtime.session import Frame, Session
@@ -200,6 +201,7 @@ class App:
             self.show_collision = gui.add_checkbox("Collision geoms", False)
         with gui.add_folder("Overlays", expand_by_default=False):
             self.overlay_toggles = {n: gui.add_checkbox(n, True) for n in OVERLAY_NAMES}
+            self.truth_overlay = TruthOverlay(self.server, s.robot.num_fingers)
 
     def _build_tune_tab(self) -> None:
         gui, s = self.server.gui, self.session
@@ -441,6 +443,7 @@ class App:
             self.timeline.follow_live(frame)
         with self.server.atomic():
             self._show_scene(frame, replaying)
+            self.truth_overlay.update(frame.truth)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
             html = banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
@@ -503,7 +506,7 @@ class App:
         self.readout.content = (
             f"{first}  \n"
             f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs · render {self.render_rate_hz():.0f} Hz  \n"
-            f"½(φ₁+φ₂) = {mean} · {tips}{gizmo}")
+            f"{angle_text(frame)} · {tips}{gizmo}")
         if self.hardware:
             state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
             self.safety.content = f"**{state}**" + (f" · {frame.message}" if frame.message else "")

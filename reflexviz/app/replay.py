@@ -62,7 +62,7 @@ class ReplayScene:
             body_xpos=d.xpos.copy(), body_xquat=d.xquat.copy(), palm=kin.palm_pose(), palm_target=None,
             tip_x=kin.x, tip_R=kin.R, object_position=r.object_position[i].copy(),
             probabilities=np.nan_to_num(r.probability[i]), forces=np.nan_to_num(r.force[i]), paused=True,
-            control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model)
+            control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model, truth=r.truth_at(i))
 
 
 def params_at(rec: Recording, t: float) -> dict:
@@ -86,7 +86,7 @@ def replay_series(rec: Recording) -> PlotSeries:
             threshold[t >= tm] = float(p["stable_threshold_deg"])
     speed = np.max(np.abs(np.nan_to_num(rec.qdot_cmd)), axis=1) if rec.qdot_cmd.shape[1] else np.zeros(t.size)
     return PlotSeries(t, mean, 2 * mean, threshold, np.full(t.size, np.nan), speed,
-                      marks=tuple(tm for tm, _ in rec.param_marks))
+                      marks=tuple(tm for tm, _ in rec.param_marks), true_mean_angle_deg=rec.true_mean_angle_deg())
 
 
 def outcome(rec: Recording) -> str:

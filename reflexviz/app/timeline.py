@@ -24,7 +24,7 @@ from reflexviz.app.export import add_ghost
 from reflexviz.app.feedback import Feedback
 from reflexviz.app.replay import ReplayScene, describe, params_at, replay_series
 from reflexviz.app.scene_view import MujocoSceneView
-from reflexviz.config import METHODS, ControllerParams, validated
+from reflexviz.config import METHODS, ControllerParams, logged_params, validated
 from reflexviz.log import LogError
 from reflexviz.recording import Recording
 from reflexviz.runtime.history import PlotSeries
@@ -270,7 +270,7 @@ class Timeline:
         if self.mark.value not in labels:
             raise ValueError("pick a tuning mark first")
         params = self.replay.rec.param_marks[labels.index(self.mark.value)][1]
-        p = validated(ControllerParams(**params))
+        p = logged_params(params)
         self.session.set_params(p)
         self.on_restored()
         self.feedback.ok(f"Restored the settings of {self.mark.value}")

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.config import ControllerParams
 from reflexviz.control.controller import StepInfo
 
@@ -28,10 +29,13 @@ class PlotSeries:
     qp_us: np.ndarray  # the QP's solve time (NaN where unknown: logs do not keep it)
     qdot_max: np.ndarray  # max_j |q̇_j| commanded (rad/s)
     marks: tuple[float, ...] = ()  # times the controller parameters changed
+    true_mean_angle_deg: np.ndarray | None = None  # the simulator's ½ Σ φ_i (NaN: no truth, e.g. a robot)
 
     def __post_init__(self) -> None:
         n = self.t.shape
-        for name in ("mean_angle_deg", "f_deg", "threshold_deg", "qp_us", "qdot_max"):
+        if self.true_mean_angle_deg is None:
+            object.__setattr__(self, "true_mean_angle_deg", np.full(n, np.nan))
+        for name in ("mean_angle_deg", "f_deg", "threshold_deg", "qp_us", "qdot_max", "true_mean_angle_deg"):
             if getattr(self, name).shape != n:
                 raise ValueError(f"PlotSeries.{name} has shape {getattr(self, name).shape}, t has {n}")
 
@@ -45,19 +49,21 @@ class History:
     """A ring buffer of the last ``size`` ticks (one lock: the control thread writes, views copy)."""
 
     def __init__(self, size: int = HISTORY):
-        self._data = np.full((6, size), np.nan)
+        self._data = np.full((7, size), np.nan)
         self._n = 0
         self._marks: list[float] = []
         self._params: ControllerParams | None = None
         self._lock = threading.Lock()
 
-    def record(self, t: float, info: StepInfo, params: ControllerParams, qdot: np.ndarray) -> None:
+    def record(self, t: float, info: StepInfo, params: ControllerParams, qdot: np.ndarray,
+               truth: ContactTruth | None = None) -> None:
         """One tick: the angles as the controller saw them, under the parameters it ran with,
-        and the joint velocities it commanded."""
+        the joint velocities it commanded, and the simulator's true mean angle beside them."""
         both = bool(info.in_contact.all())
         f = float(np.sum(info.angles)) if both else math.nan
         row = (t, math.degrees(f) / len(info.angles), math.degrees(f), params.stable_threshold_deg,
-               info.qp_time_s * 1e6, float(np.max(np.abs(qdot))) if len(qdot) else 0.0)
+               info.qp_time_s * 1e6, float(np.max(np.abs(qdot))) if len(qdot) else 0.0,
+               math.degrees(truth.mean_angle) if truth is not None else math.nan)
         with self._lock:
             if self._params is not None and params is not self._params:
                 self._marks.append(t)
@@ -74,4 +80,4 @@ class History:
             else:
                 d = np.roll(self._data, -(self._n % size), axis=1)
             marks = tuple(m for m in self._marks if d.shape[1] and m >= d[0, 0])
-        return PlotSeries(d[0], d[1], d[2], d[3], d[4], d[5], marks)
+        return PlotSeries(d[0], d[1], d[2], d[3], d[4], d[5], marks, d[6])

@@ -30,6 +30,7 @@ from reflexviz.backends.base import Backend, ObjectPose
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import ObjectSpec, parse_object, random_object
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import ReflexController, StepInfo
 from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
@@ -38,6 +39,7 @@ from reflexviz.log import EpisodeLog, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
+from reflexviz.runtime.truth import TruthObserver
 
 JOURNAL = 200  # applied requests remembered
 HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
@@ -76,6 +78,7 @@ class Frame:
     dropped: int = 0  # received messages that failed validation (hardware)
     clamped: int = 0  # commands clamped into the limits (hardware)
     message: str = ""
+    truth: ContactTruth | None = None  # the simulator's true contacts at the tick's observation (None on hardware)
 
 
 @dataclass(frozen=True)
@@ -178,7 +181,9 @@ class Session:
     def _restart(self, why: str = "object changed") -> None:
         """A new controller and loop on the backend as it is now (ending the recording, saying ``why``)."""
         self.controller = ReflexController(self.robot, self.collision, self.params)
-        self.loop = Loop(self.backend, self.controller, [self._observe_tick])
+        sim = self.simulation
+        self.truth = TruthObserver(sim) if sim is not None else None  # read before the session's observer
+        self.loop = Loop(self.backend, self.controller, [*([self.truth] if self.truth else []), self._observe_tick])
         self.history = History()
         self._last_obs = None
         self._close_log(why)
@@ -448,15 +453,16 @@ class Session:
                 self._message = info.reason
             if self.safety is not None:
                 self.safety.publish_status(info.phase.value, info.reason, info.mean_angle)
+            truth = self.truth.latest if self.truth is not None else None
             if self._log is not None:
                 sim = self.simulation
                 self._log.tick(tick_record(obs, tick.command, info,
                                            sim.object_position() if sim else np.full(3, np.nan),
-                                           sim.object_quat() if sim else np.full(4, np.nan)))
+                                           sim.object_quat() if sim else np.full(4, np.nan), truth))
                 ended = self._episode_over(info.phase, obs.stamp)
                 if ended:
                     self._close_log(ended)
-            self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot)
+            self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot, truth)
 
     def _episode_over(self, phase: Phase, t: float) -> str | None:
         """Why the recorded episode is over, if it is: its hold or release has lasted long enough,
@@ -519,7 +525,7 @@ class Session:
             estopped=safety.estopped if safety is not None else False,
             dropped=safety.dropped_total if safety is not None else 0,
             clamped=safety.clamped if safety is not None else 0,
-            message=self._message,
+            message=self._message, truth=self.truth.latest if self.truth is not None else None,
         )
 
     # The thread ------------------------------------------------------------------------------------

@@ -19,6 +19,8 @@ from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog, Request, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
+from reflexviz.runtime.truth import TruthObserver
+from reflexviz.studies.measures import Measures
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
@@ -137,7 +139,19 @@ class Outcome:
 
 
 def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None) -> dict:
-    """Run to an outcome; failure is a named outcome, never an exception."""
+    """Run to an outcome; failure is a named outcome, never an exception.
+
+    The result: ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
+    ``mean_angle_at_lift_deg``, the *sensed* ½(φ₁+φ₂) on the tick that decided to lift (it passed
+    the threshold on that one noisy sample, so it is biased low), ``mean_angle_last_deg`` (the same,
+    or the last sensed angle of a run that never lifted); ``time_to_stable_s``, from the episode's
+    start (reach and closing included) to that decision, and ``adjust_time_s``, from the first tick
+    with every finger in sensed contact to it; ``true_angle_at_lift_deg``, ``true_angle_hold_deg``
+    (median over the hold) and ``true_angle_last_deg``, the simulator's; ``mode_switches`` (closing ⇄
+    adjusting before the lift), ``max_theta_deg`` (the largest sensed θ_i while adjusting) and
+    ``object_shift_m`` (the object's horizontal displacement at the lift); then ``lifted``, ``held``
+    (above the lift mark all through the hold), ``object_rise_m``, ``steps`` and the times. Times
+    are whole control periods; angles None where they do not apply."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
@@ -159,7 +173,9 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         first = Grasp()
 
     outcome = Outcome(backend, float(start[2]))
-    loop = Loop(backend, controller, [outcome])
+    truth = TruthObserver(backend.simulation)
+    measures = Measures(truth, backend.object_position, backend.control_period)
+    loop = Loop(backend, controller, [truth, outcome, measures])
     log = EpisodeLog(cfg.log, header(
         source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
         seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
@@ -167,7 +183,8 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         sim_state=initial.sim_state if initial else None)) if cfg.log else None
     if log:
         loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
-                                                                backend.object_position(), backend.object_quat())))
+                                                                backend.object_position(), backend.object_quat(),
+                                                                truth.latest)))
     changes = sorted(initial.changes, key=lambda c: c[0]) if initial else []
     requests: list = [first]
     end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
@@ -182,14 +199,15 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         requests = []
     rise = float(backend.object_position()[2] - start[2])
     lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
+    measured = measures.results()
     result = {
         "method": cfg.method,
         "object": cfg.object,
         "outcome": outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
         "stable": outcome.stable_time is not None and cfg.method != "vanilla",
-        "time_to_stable_s": outcome.stable_time,
         "mean_angle_at_lift_deg": outcome.angle_at_lift,
         "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
+        **measured,
         "lifted": bool(lifted),
         "held": bool(outcome.held and lifted),
         "object_rise_m": rise,
