@@ -76,6 +76,18 @@ class SensorParams:
 
 
 @dataclass(frozen=True)
+class EpisodeParams:
+    """The simulated episode's world in a study or sweep: the object and the perception error."""
+
+    perception_scale: float = _p(1.0, 0.0, 4.0, "×", "Perception error scale",
+                                 "multiplies the study's perception errors (box yaw, cylinder and ellipsoid offsets)")
+    yaw_deg: float = _p(0.0, 0.0, 90.0, "deg", "Extra yaw",
+                        "yaw of every object about the vertical, its sign drawn per trial (added to a box's own)")
+    mass: float = _p(0.15, 0.01, 5.0, "kg", "Object mass", "mass of the grasped object")
+    friction: float = _p(1.0, 0.05, 3.0, "", "Friction", "sliding friction coefficient of the object")
+
+
+@dataclass(frozen=True)
 class BridgeSettings:
     """The hardware bridge over LCM (see static/lcm-protocol.md)."""
 
