@@ -10,6 +10,7 @@ import trimesh
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.robot.scene import SceneError, default_scene_path
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
+from reflexviz.studies.engines import FuturesEngine
 from reflexviz.studies.study import SIZES, run_study, summarise, trials, write_results
 
 
@@ -39,7 +40,7 @@ def test_trials_cover_every_cell_and_share_perturbations_across_methods():
 def test_a_small_study_runs_on_any_executor_and_writes_json_csv_and_figure(tmp_path):
     todo = [t for t in trials(1, seed=0, shapes=("ellipsoid",), methods=("vanilla", "cfgd")) if t.size_index == 1]
     with ThreadPoolExecutor(max_workers=1) as ex:
-        results = run_study(todo, executor=ex)
+        results = run_study(todo, FuturesEngine(ex))
     assert [r["method"] for r in results] == ["vanilla", "cfgd"]
     cfgd = results[1]
     assert cfgd["stable"] and cfgd["held"] and cfgd["mean_angle_at_lift_deg"] < 10.0

@@ -1,10 +1,10 @@
 """The paper's simulation study (Sec. IV-C, Fig. 9): box, cylinder and ellipsoid, five
 sizes each, the paper's perception errors, vanilla / PGD / CFGD, N trials per cell.
 
-Trials are plain data (:class:`Trial`) run by a module-level function, so any
-``concurrent.futures.Executor`` (a process pool here; Ray's or Dask's for a cluster)
-can take them. Each trial's perturbation depends only on (seed, shape, size, trial
-index), so the three methods meet the same initial states and a study is reproducible.
+Trials are plain data (:class:`Trial`) run by a module-level function, so any engine
+(:mod:`reflexviz.studies.engines`: local processes, Dask, Ray) can take them. Each trial's
+perturbation depends only on (seed, shape, size, trial index), so the three methods meet the
+same initial states and a study is reproducible on any engine and any number of workers.
 """
 
 from __future__ import annotations
@@ -15,14 +15,14 @@ import sys
 import time
 import zlib
 from collections.abc import Callable, Iterable
-from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
 
 from reflexviz.backends.objects import SHAPES, SIZES
-from reflexviz.config import METHODS, ControllerParams, SensorParams
+from reflexviz.config import METHODS, ControllerParams, EpisodeParams, SensorParams
+from reflexviz.studies.engines import Engine, Failure, LocalPool, run_all
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
 
@@ -43,47 +43,58 @@ class Trial:
     controller: ControllerParams = field(default_factory=ControllerParams)
     """The study's controller parameters, with this trial's method."""
     sensor: SensorParams = field(default_factory=SensorParams)
+    episode: EpisodeParams = field(default_factory=EpisodeParams)
+    """The object's mass and friction (the perception error is already in offset and yaw)."""
 
 
-ROW = tuple(f.name for f in fields(Trial) if f.name not in ("controller", "sensor"))
+ROW = tuple(f.name for f in fields(Trial) if f.name not in ("controller", "sensor", "episode"))
 """A trial's columns in the results (the parameters, one set per study, are in its config)."""
 
 
-def perturbation(shape: str, spec: str, rng: np.random.Generator) -> tuple[tuple[float, float, float], float]:
-    """The paper's perception errors: yaw about the vertical for boxes, a horizontal offset
-    (across the closing direction) for cylinders, a vertical offset for ellipsoids."""
+def perturbation(shape: str, spec: str, rng: np.random.Generator, episode: EpisodeParams = EpisodeParams()
+                 ) -> tuple[tuple[float, float, float], float]:
+    """The paper's perception errors, times ``episode.perception_scale``: yaw about the vertical
+    for boxes, a horizontal offset (across the closing direction) for cylinders, a vertical
+    offset for ellipsoids; every object also turns by ``episode.yaw_deg`` (of the same sign)."""
     sign = 1.0 if rng.random() < 0.5 else -1.0
     size = [float(v) for v in spec.partition(":")[2].split("x")]
+    scale, yaw = episode.perception_scale, sign * episode.yaw_deg
     if shape == "box":
-        return (0.0, 0.0, 0.0), sign * rng.uniform(15.0, 35.0)
+        return (0.0, 0.0, 0.0), scale * (sign * rng.uniform(15.0, 35.0)) + yaw
     if shape == "cylinder":
-        return (sign * rng.uniform(0.4, 0.7) * size[0], 0.0, 0.0), 0.0
+        return (scale * (sign * rng.uniform(0.4, 0.7) * size[0]), 0.0, 0.0), yaw
     if shape == "ellipsoid":
         # Upward only: the reach keeps the fingertips 3 cm above the table, which would
         # swallow a downward error on objects this small.
-        return (0.0, 0.0, rng.uniform(0.35, 0.6) * size[2]), 0.0
+        return (0.0, 0.0, scale * (rng.uniform(0.35, 0.6) * size[2])), yaw
     raise ValueError(f"unknown shape {shape!r}; expected one of {SHAPES}")
 
 
 def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Iterable[str] = METHODS,
            scene: str | None = None, log_dir: str | None = None,
-           controller: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams()) -> list[Trial]:
+           controller: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams(),
+           episode: EpisodeParams = EpisodeParams(), sizes: Iterable[int] | None = None) -> list[Trial]:
     """Every (shape, size, trial, method), the perturbation shared by the methods of a trial; each
-    trial runs with ``controller`` (its method set to the trial's) and ``sensor``."""
+    trial runs with ``controller`` (its method set to the trial's), ``sensor`` and ``episode``.
+    ``sizes``: the size indices to run (default: all five)."""
     if n < 1:
         raise ValueError(f"trials per cell must be at least 1, got {n}")
+    sizes = sorted(set(range(5) if sizes is None else sizes))
+    if not sizes or not all(0 <= s < 5 for s in sizes):
+        raise ValueError(f"sizes are indices 0 to 4, got {sizes}")
     out = []
     for shape in shapes:
         if shape not in SIZES:
             raise ValueError(f"unknown shape {shape!r}; expected one of {SHAPES}")
-        for s, spec in enumerate(SIZES[shape]):
+        for s in sizes:
+            spec = SIZES[shape][s]
             for k in range(n):
                 key = zlib.crc32(f"{shape}/{s}/{k}".encode())
                 rng = np.random.default_rng([seed, key])
-                offset, yaw = perturbation(shape, spec, rng)
+                offset, yaw = perturbation(shape, spec, rng, episode)
                 episode_seed = int(rng.integers(2**31))
                 out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene, log_dir,
-                              replace(controller, method=m), sensor) for m in methods]
+                              replace(controller, method=m), sensor, episode) for m in methods]
     return out
 
 
@@ -99,64 +110,86 @@ def run_trial(trial: Trial) -> dict:
         log = Path(trial.log_dir) / f"{trial.shape}-{trial.size_index}-{trial.trial:03d}-{trial.method}.jsonl"
     cfg = EpisodeConfig(object=trial.object, method=trial.method, offset=trial.offset,  # type: ignore[arg-type]
                         yaw_deg=trial.yaw_deg, seed=trial.seed, controller=trial.controller, sensor=trial.sensor,
-                        log=log, scene=Path(trial.scene) if trial.scene else None)
+                        log=log, scene=Path(trial.scene) if trial.scene else None,
+                        mass=trial.episode.mass, friction=trial.episode.friction)
     result = run_episode(cfg, _SIMS[trial.scene])
-    return {**{k: getattr(trial, k) for k in ROW}, **{k: result[k] for k in (
-        "outcome", "stable", "time_to_stable_s", "mean_angle_at_lift_deg", "mean_angle_last_deg", "lifted", "held",
-        "object_rise_m", "steps", "sim_time_s", "wall_time_s")}, "log": result.get("log")}
+    row = {k: getattr(trial, k) for k in ROW}
+    return {**row, **{k: v for k, v in result.items() if k not in row}, "log": result.get("log")}
 
 
-def progress_bar(total: int, stream=sys.stderr) -> Callable[[int], None]:
-    """A bar redrawn in place on a terminal; one line per 10 % into a file or a pipe."""
-    start = time.perf_counter()
+def failed_row(trial: Trial, failure: Failure) -> dict:
+    """The row of a trial that could not run (its worker died twice, say): no outcome but ``error``."""
+    return {**{k: getattr(trial, k) for k in ROW}, "outcome": "error", "error": failure.reason,
+            "stable": False, "lifted": False, "held": False, "log": None}
+
+
+def progress_bar(total: int, done: int = 0, stream=sys.stderr) -> Callable[[int], None]:
+    """A bar of trials done out of ``total`` with the rate and time to go, fed by the driver as each
+    trial comes back (from local workers or a cluster alike); ``done`` trials were done before
+    (a resumed run: the rate counts this run's only). Redrawn in place on a terminal; one line
+    per 10 % into a file or a pipe."""
+    start, before = time.perf_counter(), done
     tty = hasattr(stream, "isatty") and stream.isatty()
+    shown = [-1]
 
     def show(done: int) -> None:
-        if not tty and done != total and done % max(1, total // 10):
+        step = done * 10 // max(1, total)
+        if not tty and done != total and step == shown[0]:
             return
-        filled = int(30 * done / total)
+        shown[0] = step
+        filled = int(30 * done / max(1, total))
         elapsed = time.perf_counter() - start
-        eta = elapsed / done * (total - done) if done else 0.0
+        rate = (done - before) / elapsed if elapsed > 0 and done > before else 0.0
+        eta = f"{(total - done) / rate:5.0f} s" if rate else "    ? s"
         stream.write(f"{chr(13) if tty else ''}[{'#' * filled}{'.' * (30 - filled)}] {done}/{total}  "
-                     f"{elapsed:5.0f} s  eta {eta:4.0f} s")
+                     f"{rate:5.2f} trials/s  {elapsed:5.0f} s  eta {eta}")
         if done == total or not tty:
             stream.write("\n")
         stream.flush()
 
+    show(done)
     return show
 
 
-def run_study(todo: list[Trial], executor: Executor | None = None, workers: int | None = None,
+def run_study(todo: list[Trial], engine: Engine | None = None, workers: int | None = None,
               progress: Callable[[int], None] | None = None) -> list[dict]:
-    """Run the trials on ``executor`` (default: a process pool over the machine's cores), in order."""
-    own = executor is None
-    executor = executor or ProcessPoolExecutor(max_workers=workers)
+    """Run the trials on ``engine`` (default: local worker processes, one per core), results in
+    the order of ``todo``; a trial that fails twice gets a :func:`failed_row`."""
+    own = engine is None
+    engine = engine or LocalPool(workers)
     try:
-        results = []
-        for i, r in enumerate(executor.map(run_trial, todo), 1):
-            results.append(r)
+        results: list[dict] = [{}] * len(todo)
+        for done, (i, r, _) in enumerate(run_all(engine, run_trial, todo), 1):
+            results[i] = failed_row(todo[i], r) if isinstance(r, Failure) else r
             if progress:
-                progress(i)
+                progress(done)
         return results
     finally:
         if own:
-            executor.shutdown()
+            engine.close()
 
 
 def summarise(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
-    """Per (shape, size, method) cell: stable rate, lift-and-hold rate, time to stable, angle at lift."""
+    """Per (shape, size, method) cell: stable rate, lift-and-hold rate, time to stable, angle at lift.
+    Trials that could not run (``error``) are counted apart and left out of the rates."""
     cells: dict[tuple, list[dict]] = {}
     for r in results:
         cells.setdefault((r["shape"], r["size_index"], r["method"]), []).append(r)
     rows = []
-    for (shape, size, method), rs in cells.items():
+    for (shape, size, method), every in cells.items():
+        rs = [r for r in every if "error" not in r]
         angles = [r["mean_angle_at_lift_deg"] for r in rs if r["mean_angle_at_lift_deg"] is not None]
         times = [r["time_to_stable_s"] for r in rs if r["stable"]]
+
+        def rate(k: int) -> float | None:
+            return k / len(rs) if rs else None
+
         rows.append({
-            "shape": shape, "size_index": size, "object": rs[0]["object"], "method": method, "trials": len(rs),
-            "stable_rate": sum(r["stable"] for r in rs) / len(rs),
-            "below_threshold_rate": sum(a < threshold_deg for a in angles) / len(rs),
-            "lift_hold_rate": sum(r["held"] for r in rs) / len(rs),
+            "shape": shape, "size_index": size, "object": every[0]["object"], "method": method, "trials": len(rs),
+            "errors": len(every) - len(rs),
+            "stable_rate": rate(sum(r["stable"] for r in rs)),
+            "below_threshold_rate": rate(sum(a < threshold_deg for a in angles)),
+            "lift_hold_rate": rate(sum(r["held"] for r in rs)),
             "median_time_to_stable_s": float(np.median(times)) if times else None,
             "median_angle_at_lift_deg": float(np.median(angles)) if angles else None,
         })
@@ -172,11 +205,16 @@ def by_shape(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
 def format_table(rows: list[dict]) -> str:
     head = f"{'object':32s} {'method':8s} {'n':>3s} {'stable':>7s} {'<thr':>6s} {'held':>6s} {'t_stable':>9s} {'angle':>7s}"
     lines = [head, "-" * len(head)]
+
+    def pct(rate: float | None, width: int) -> str:
+        return f"{'-':>{width}s}" if rate is None else f"{100 * rate:{width - 1}.0f}%"
+
     for r in rows:
         t = "-" if r["median_time_to_stable_s"] is None else f"{r['median_time_to_stable_s']:.2f} s"
         a = "-" if r["median_angle_at_lift_deg"] is None else f"{r['median_angle_at_lift_deg']:.1f}°"
-        lines.append(f"{r['object']:32s} {r['method']:8s} {r['trials']:3d} {100 * r['stable_rate']:6.0f}% "
-                     f"{100 * r['below_threshold_rate']:5.0f}% {100 * r['lift_hold_rate']:5.0f}% {t:>9s} {a:>7s}")
+        errors = f"  ({r['errors']} could not run)" if r["errors"] else ""
+        lines.append(f"{r['object']:32s} {r['method']:8s} {r['trials']:3d} {pct(r['stable_rate'], 7)} "
+                     f"{pct(r['below_threshold_rate'], 6)} {pct(r['lift_hold_rate'], 6)} {t:>9s} {a:>7s}{errors}")
     return "\n".join(lines)
 
 
@@ -188,7 +226,7 @@ def write_results(out: Path, config: dict, results: list[dict], threshold_deg: f
                                          "cells": summarise(results, threshold_deg),
                                          "shapes": by_shape(results, threshold_deg)}, indent=1))
     with paths["csv"].open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(results[0]))
+        writer = csv.DictWriter(f, fieldnames=list(dict.fromkeys(k for r in results for k in r)))
         writer.writeheader()
         for r in results:
             writer.writerow({k: (";".join(map(str, v)) if isinstance(v, (tuple, list)) else v) for k, v in r.items()})
@@ -203,6 +241,7 @@ def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0) -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    results = [r for r in results if "error" not in r]
     shapes = [s for s in SHAPES if any(r["shape"] == s for r in results)]
     methods = [m for m in METHODS if any(r["method"] == m for r in results)]
     colours = {"vanilla": "#8c8c8c", "pgd": "#e08a2c", "cfgd": "#2b7bba"}
