@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
 import time
 from dataclasses import MISSING, asdict, dataclass, field, fields
@@ -21,7 +22,8 @@ from typing import Annotated, Any, Literal, Union
 import tyro
 
 from reflexviz.backends.objects import SPEC_HELP
-from reflexviz.config import METHODS, BridgeSettings, ControllerParams, Method, Preset, SensorParams, validated
+from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, EpisodeParams, Method, Preset, SensorParams,
+                              validated)
 
 DEFAULT_OBJECT = "box:0.05x0.07x0.10"
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
@@ -29,7 +31,9 @@ SceneArg = Annotated[Path | None, tyro.conf.arg(
     help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
 PresetArg = Annotated[Path | None, tyro.conf.arg(
     help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
-SECTIONS = ("controller", "sensor", "bridge")  # a verb's typed parameters, by field name
+SECTIONS = ("controller", "sensor", "bridge", "episode")  # a verb's typed parameters, by field name
+Shape = Literal["box", "cylinder", "ellipsoid"]
+SHAPES: tuple[Shape, ...] = ("box", "cylinder", "ellipsoid")
 
 
 class BadInput(Exception):
@@ -156,16 +160,38 @@ class Episode:
 
 
 @dataclass
-class Study:
+class Engines:
+    """Where a study's trials run (the flags of ``study`` and ``sweep``)."""
+
+    executor: Literal["local", "dask", "ray"] = "local"
+    """Where trials run: worker processes on this machine, a Dask cluster or a Ray cluster (pip install 'reflexviz[dask]' or 'reflexviz[ray]')."""
+    address: str | None = None
+    """The cluster to use: dask tcp://HOST:8786, ray HOST:6379 or ray://HOST:10001 (default: start one here with --workers workers)."""
+    workers: int | None = None
+    """Worker processes on this machine (default: one per core); a cluster at --address has its own."""
+
+    def engine(self):
+        from reflexviz.studies.engines import open_engine
+
+        try:
+            return open_engine(self.executor, self.workers, self.address)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+
+
+def _interrupt(*_) -> None:
+    raise KeyboardInterrupt
+
+
+@dataclass
+class Study(Engines):
     """The paper's simulation study (Fig. 9): box, cylinder, ellipsoid × 5 sizes × vanilla/PGD/CFGD."""
 
     trials: int = 10
     """Trials per (shape, size, method) cell; the methods of one trial share its perturbation."""
     seed: int = 0
     """Seed of the perturbations (and of each trial's sensor)."""
-    workers: int | None = None
-    """Worker processes (default: one per core)."""
-    shapes: tuple[Literal["box", "cylinder", "ellipsoid"], ...] = ("box", "cylinder", "ellipsoid")
+    shapes: tuple[Shape, ...] = SHAPES
     """Shapes to run (five sizes each)."""
     methods: tuple[Method, ...] = METHODS
     """Methods to run on every trial's initial state."""
@@ -197,8 +223,6 @@ class Study:
         from reflexviz.studies.study import by_shape, format_table, progress_bar, run_study, summarise, write_results
 
         todo = self.todo()
-        if self.workers is not None and self.workers < 1:
-            raise BadInput("--workers must be at least 1")
         if self.scene is not None:
             from reflexviz.robot import load_scene
 
@@ -207,11 +231,13 @@ class Study:
             except ValueError as e:
                 raise BadInput(str(e)) from None
         t0 = time.perf_counter()
-        results = run_study(todo, workers=self.workers, progress=progress_bar(len(todo)) if self.progress else None)
+        with self.engine() as engine:
+            results = run_study(todo, engine, progress=progress_bar(len(todo)) if self.progress else None)
         wall = time.perf_counter() - t0
         threshold = self.controller.stable_threshold_deg
         config = {"trials": self.trials, "seed": self.seed, "shapes": list(self.shapes), "methods": list(self.methods),
                   "episodes": len(todo), "wall_time_s": wall, "scene": str(self.scene) if self.scene else "table",
+                  "executor": engine.name, "workers": engine.workers,
                   "controller": asdict(self.controller), "sensor": asdict(self.sensor)}
         paths = write_results(self.out, config, results, threshold)
         if self.json:
@@ -222,6 +248,114 @@ class Study:
             print()
             print(format_table(by_shape(results, threshold)))
             print(f"\n{len(todo)} episodes in {wall:.0f} s; wrote " + ", ".join(str(p) for p in paths.values()))
+        return 0
+
+
+SweepName = Literal["noise", "latency", "dropout", "force-floor", "perception", "mass", "friction"]
+
+
+@dataclass
+class Sweep(Engines):
+    """Robustness curves: each method's success as one parameter grows (built-in: noise, latency,
+    dropout, force-floor, perception, mass, friction; or --param and --values). Every finished trial
+    is appended to OUT/trials.jsonl; --resume carries on from it after a crash or Ctrl-C."""
+
+    name: tyro.conf.Positional[SweepName | None] = None
+    """A built-in sweep: noise (sensor.noise_m), latency (sensor.latency_ms), dropout (sensor.dropout), force-floor (sensor.min_force), perception (episode.perception_scale), mass (episode.mass), friction (episode.friction)."""
+    param: str | None = None
+    """The parameter to vary instead, as section.field: controller.*, sensor.* or episode.* (perception_scale, yaw_deg, mass, friction)."""
+    values: tuple[float, ...] = ()
+    """Its values (default: the built-in sweep's), each inside the parameter's range."""
+    trials: int = 2
+    """Trials per (value, shape, size, method); every value and method meets the same perturbations."""
+    seed: int = 0
+    """Seed of the perturbations (and of each trial's sensor)."""
+    shapes: tuple[Shape, ...] = SHAPES
+    """Shapes to run."""
+    sizes: tuple[int, ...] = (0, 1, 2, 3, 4)
+    """Sizes of each shape to run, as indices 0 (smallest) to 4."""
+    methods: tuple[Method, ...] = METHODS
+    """Methods to run on every trial."""
+    controller: ControllerParams = ControllerParams()
+    """Controller parameters of every trial (the swept one aside; --methods sets each trial's method)."""
+    sensor: SensorParams = SensorParams()
+    episode: EpisodeParams = EpisodeParams()
+    """The object and perception error of every trial (the swept one aside)."""
+    preset: PresetArg = None
+    ideal_sensor: bool = False
+    """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
+    out: Path | None = None
+    """Folder for trials.jsonl, results.json, results.csv and curves.png (default: out/sweep/NAME or out/sweep/PARAM)."""
+    resume: bool = False
+    """Carry on from OUT/trials.jsonl: skip the trials already there (it must be the same sweep)."""
+    json: bool = False
+    """Print the rows as one JSON object instead of a table."""
+    progress: bool = True
+    """Show a progress bar on stderr (trials done, rate, time to go)."""
+    scene: SceneArg = None
+
+    def spec(self):
+        from reflexviz.studies.sweep import BUILTIN, SweepSpec
+
+        if self.name and self.param:
+            raise BadInput(f"give a built-in sweep ({self.name}) or --param, not both")
+        if not self.name and not self.param:
+            raise BadInput(f"name a built-in sweep ({', '.join(BUILTIN)}) or give --param and --values")
+        if self.trials < 1:
+            raise BadInput("--trials must be at least 1")
+        builtin = BUILTIN[self.name] if self.name else None
+        param = builtin.param if builtin else str(self.param)
+        values = self.values or (builtin.values if builtin else ())
+        if not values:
+            raise BadInput(f"--values: give at least one value of {param}")
+        try:
+            return SweepSpec(param, values, self.trials, self.seed, self.shapes, self.methods, self.sizes,
+                             self.controller, self.sensor, self.episode, str(self.scene) if self.scene else None)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+
+    def run(self) -> int:
+        from reflexviz.studies.curves import format_table, summarise, write_results
+        from reflexviz.studies.journal import Journal
+        from reflexviz.studies.sweep import run_sweep
+
+        spec = self.spec()
+        try:
+            spec.todo()
+        except ValueError as e:  # a size index out of range
+            raise BadInput(str(e)) from None
+        out = self.out or Path("out/sweep") / (self.name or spec.param)
+        try:
+            journal = Journal(out / "trials.jsonl", spec.identity(), self.resume)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+        before = len(journal.records)
+        t0 = time.perf_counter()
+        previous = signal.signal(signal.SIGTERM, _interrupt)  # a kill stops as Ctrl-C does: workers ended, journal kept
+        try:
+            with journal, self.engine() as engine:
+                records = run_sweep(spec, engine, journal, sys.stderr if self.progress else None)
+        except KeyboardInterrupt:
+            print(f"stopped: {len(journal.records)} trials are in {journal.path}; carry on with --resume",
+                  file=sys.stderr)
+            return 130
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        wall = time.perf_counter() - t0
+        ran = len(journal.records) - before
+        config = {**spec.identity(), "values": list(spec.values), "trials": spec.trials, "shapes": list(spec.shapes),
+                  "sizes": list(spec.sizes), "methods": list(spec.methods), "label": spec.label,
+                  "executor": engine.name, "workers": engine.workers, "trials_run": ran, "wall_time_s": wall,
+                  "trials_per_s": ran / wall if wall > 0 else None}
+        paths = write_results(out, config, records, spec.label)
+        rows = summarise(records)
+        if self.json:
+            print(json.dumps({"config": config, "rows": rows, "files": {k: str(v) for k, v in paths.items()}}))
+        else:
+            print(format_table(rows, spec.param))
+            print(f"\n{ran} trials run in {wall:.0f} s ({config['trials_per_s'] or 0:.2f}/s, {engine.name}, "
+                  f"{engine.workers} workers), {len(records) - ran} resumed; wrote "
+                  + ", ".join(str(p) for p in paths.values()))
         return 0
 
 
@@ -441,6 +575,7 @@ VERBS = {
     "bench": Bench,
     "episode": Episode,
     "study": Study,
+    "sweep": Sweep,
 }
 
 

@@ -1,0 +1,135 @@
+"""A sweep's figures: per value × method × shape, the success rate with its 95 % Wilson
+interval, the median angle ½(φ₁+φ₂) at lift and the median adjustment time; ``curves.png``
+(one panel per shape, the parameter on x, one line per method in its interval band).
+
+Success is the study's protocol passed: lifted and held 2 s, on the stable decision for PGD and
+CFGD (vanilla has no stable decision: it lifts on two contacts). Trials that could not run (a
+worker died twice) are counted apart, not as failures of the method.
+
+The angle is the simulator's true one (``true_angle_at_lift_deg``) when the records carry it,
+else the controller's sensed one; the time is the adjustment (``adjust_time_s``: first contact
+to the stable decision) when carried, else the time to stable from the episode's start. Each row
+says which it is (``angle_kind``, ``time_kind``).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from reflexviz.backends.objects import SHAPES
+from reflexviz.config import METHODS
+
+Z95 = 1.959963984540054
+COLOURS = {"vanilla": "#8c8c8c", "pgd": "#e08a2c", "cfgd": "#2b7bba"}
+ANGLE = {"true": "true_angle_at_lift_deg", "sensed": "mean_angle_at_lift_deg"}
+TIME = {"adjustment": "adjust_time_s", "from start": "time_to_stable_s"}
+
+
+def wilson(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """The Wilson score interval of a binomial proportion (95 % by default)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def succeeded(r: dict) -> bool:
+    return bool(r["held"] and r["lifted"] and (r["stable"] or r["method"] == "vanilla"))
+
+
+def _kind(records: list[dict], keys: dict[str, str]) -> str:
+    """The first kind every record carries (the true metric once the episodes report it)."""
+    return next((k for k, name in keys.items() if records and all(name in r for r in records)), list(keys)[-1])
+
+
+def summarise(records: list[dict]) -> list[dict]:
+    """One row per (value, method, shape), in the order of values, then methods, then shapes."""
+    ran = [r for r in records if "error" not in r]
+    angle_kind, time_kind = _kind(ran, ANGLE), _kind(ran, TIME)
+    cells: dict[tuple, list[dict]] = {}
+    for r in records:
+        cells.setdefault((r["value"], r["method"], r["shape"]), []).append(r)
+    order = {m: i for i, m in enumerate(METHODS)} | {s: i for i, s in enumerate(SHAPES)}
+    rows = []
+    for (value, method, shape), every in sorted(cells.items(), key=lambda c: (c[0][0], order[c[0][1]], order[c[0][2]])):
+        rs = [r for r in every if "error" not in r]
+        k = sum(map(succeeded, rs))
+        low, high = wilson(k, len(rs))
+        angles = [r[ANGLE[angle_kind]] for r in rs if r.get(ANGLE[angle_kind]) is not None]
+        times = [r[TIME[time_kind]] for r in rs if r["stable"] and r.get(TIME[time_kind]) is not None]
+        rows.append({
+            "value": value, "method": method, "shape": shape, "trials": len(rs), "errors": len(every) - len(rs),
+            "successes": k, "success_rate": k / len(rs) if rs else None, "success_low": low, "success_high": high,
+            "median_angle_at_lift_deg": float(np.median(angles)) if angles else None, "angle_kind": angle_kind,
+            "median_adjust_time_s": float(np.median(times)) if times else None, "time_kind": time_kind,
+        })
+    return rows
+
+
+def format_table(rows: list[dict], param: str) -> str:
+    angle = f"angle at lift ({rows[0]['angle_kind']})" if rows else "angle at lift"
+    time = "adjust time" if rows and rows[0]["time_kind"] == "adjustment" else "t stable (from start)"
+    head = f"{param:>18s} {'method':8s} {'shape':10s} {'n':>3s} {'success':>8s} {'95 % interval':>14s} {angle:>22s} {time:>22s}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        rate = "-" if r["success_rate"] is None else f"{100 * r['success_rate']:.0f}%"
+        band = f"{100 * r['success_low']:.0f}–{100 * r['success_high']:.0f}%"
+        a = "-" if r["median_angle_at_lift_deg"] is None else f"{r['median_angle_at_lift_deg']:.1f}°"
+        t = "-" if r["median_adjust_time_s"] is None else f"{r['median_adjust_time_s']:.2f} s"
+        errors = f"  ({r['errors']} could not run)" if r["errors"] else ""
+        lines.append(f"{r['value']:>18g} {r['method']:8s} {r['shape']:10s} {r['trials']:3d} {rate:>8s} {band:>14s} "
+                     f"{a:>22s} {t:>22s}{errors}")
+    return "\n".join(lines)
+
+
+def write_results(out: Path, config: dict, records: list[dict], label: str) -> dict[str, Path]:
+    """results.json (config, rows, every trial), results.csv (the rows), curves.png."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = summarise(records)
+    paths = {"json": out / "results.json", "csv": out / "results.csv", "figure": out / "curves.png",
+             "trials": out / "trials.jsonl"}
+    paths["json"].write_text(json.dumps({"config": config, "rows": rows, "trials": records}, indent=1))
+    with paths["csv"].open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    curves_figure(paths["figure"], rows, label)
+    return paths
+
+
+def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
+    """Success rate against the parameter, one panel per shape, one line per method in its 95 % band."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shapes = [s for s in SHAPES if any(r["shape"] == s for r in rows)]
+    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.4), sharey=True, squeeze=False)
+    for ax, shape in zip(axes[0], shapes):
+        for m in methods:
+            cell = [r for r in rows if r["shape"] == shape and r["method"] == m and r["success_rate"] is not None]
+            x = [r["value"] for r in cell]
+            ax.plot(x, [r["success_rate"] for r in cell], "o-", color=COLOURS[m], label=m, ms=4, lw=1.5)
+            ax.fill_between(x, [r["success_low"] for r in cell], [r["success_high"] for r in cell],
+                            color=COLOURS[m], alpha=0.15, lw=0)
+        n = sorted({r["trials"] for r in rows if r["shape"] == shape})
+        ax.set_title(f"{shape} (n = {'–'.join(map(str, (n[0], n[-1]) if n[0] != n[-1] else n[:1]))} per point)",
+                     fontsize=10)
+        ax.set_xlabel(label)
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("success (lifted, held 2 s)")
+    axes[0][0].legend(loc="lower left", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
