@@ -45,6 +45,10 @@ def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
         else:
             kind = getattr(mujoco.mjtGeom, f"mjGEOM_{obj.kind.upper()}")
             body.add_geom(type=kind, size=obj.mujoco_size() + [0] * (3 - len(obj.mujoco_size())), **geom_kw)
+        # MuJoCo gives a contact the larger sliding friction of its two geoms: lower the robot's
+        # (the first top-level body) to the object's so that a slippery object grips as slippery.
+        for geom in spec.worldbody.bodies[0].find_all("geom"):
+            geom.friction = [min(geom.friction[0], obj.friction), *geom.friction[1:]]
     return spec.compile()
 
 
