@@ -141,6 +141,10 @@ class LocalPool(Engine):
         self._pending.append((key, fn, arg))
         self._dispatch()
 
+    def running(self) -> dict[int, int]:
+        """The key of each call in flight and the pid of the worker running it."""
+        return {key: process.pid for process, key in self._busy.values()}
+
     def finished(self) -> list[Finished]:
         if not self._busy:
             raise RuntimeError("nothing is running")

@@ -30,7 +30,7 @@ class Journal:
             theirs, self.records, good = read_journal(self.path)
             if theirs != header:
                 changed = sorted(k for k in {*theirs, *header} if theirs.get(k) != header.get(k))
-                raise ValueError(f"{self.path} holds another run (its {', '.join(changed)} differ); "
+                raise ValueError(f"{self.path} holds another run (a different {', '.join(changed)}); "
                                  "resume it with the same options or choose another --out")
             with self.path.open("r+b") as f:  # drop a line the last run was killed in the middle of
                 f.truncate(good)
