@@ -97,6 +97,30 @@ def _study() -> dict[str, float]:
     return {"wall_time_s": wall, "episodes": len(results), "target_s": 600.0}
 
 
+def _engines() -> dict:
+    """Episodes per second through the study's engines on the same 12 trials (3 shapes × 2 sizes ×
+    vanilla and CFGD): 1 and 2 local workers, a LocalCluster of 2 single-threaded Dask workers.
+    Timed from the engine's start to the last result; ``startup_s`` is the start alone."""
+    from reflexviz.studies.engines import LocalPool, open_engine, run_all
+    from reflexviz.studies.study import run_trial, trials
+
+    todo = trials(1, seed=0, methods=("vanilla", "cfgd"), sizes=(0, 2))
+    makers = {"local_1": lambda: LocalPool(1), "local_2": lambda: LocalPool(2), "dask_2": lambda: open_engine("dask", 2)}
+    out: dict = {}
+    for name, make in makers.items():
+        t0 = time.perf_counter()
+        try:
+            engine = make()
+        except ValueError as e:  # dask not installed
+            out[name] = str(e)
+            continue
+        startup = time.perf_counter() - t0
+        with engine:
+            done = sum(1 for _ in run_all(engine, run_trial, todo))
+        out[name] = {"episodes_per_s": done / (time.perf_counter() - t0), "startup_s": startup}
+    return out
+
+
 def _app() -> dict[str, float]:
     """The app with one headless Chromium attached: render rate, real-time factor, click → mode delay."""
     import shutil
@@ -225,6 +249,7 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
+    "engines": ("episodes/s: 1 and 2 local workers, 2-worker Dask LocalCluster (and start-up s)", _engines),
 }
 
 
