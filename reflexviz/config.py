@@ -62,10 +62,10 @@ class SensorParams:
     """The emulated fingertip sensor (simulation only)."""
 
     rate_hz: float = _p(200.0, 10.0, 1000.0, "Hz", "Rate", "tactile sampling rate")
-    noise_m: float = _p(0.0005, 0.0, 0.005, "m", "Noise", "Gaussian noise on the contact location", slider=True)
-    latency_ms: float = _p(5.0, 0.0, 100.0, "ms", "Latency", "reading delay", slider=True)
-    dropout: float = _p(0.0, 0.0, 0.9, "", "Dropout", "probability that a reading is lost", slider=True)
-    min_force: float = _p(1.0, 0.0, 10.0, "N", "Min force", "normal force below which no contact is reported",
+    noise_m: float = _p(0.0005, 0.0, 0.02, "m", "Noise", "Gaussian noise on the contact location", slider=True)
+    latency_ms: float = _p(5.0, 0.0, 1000.0, "ms", "Latency", "reading delay", slider=True)
+    dropout: float = _p(0.0, 0.0, 0.999, "", "Dropout", "probability that a reading is lost", slider=True)
+    min_force: float = _p(1.0, 0.0, 30.0, "N", "Min force", "normal force below which no contact is reported",
                           slider=True)
     cap_enabled: bool = True
     """No reading outside the tip's valid sensing cap (±45° by -135°..+45° around its forward axis)."""

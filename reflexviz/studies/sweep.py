@@ -26,20 +26,19 @@ SECTIONS: dict[str, type] = {"controller": ControllerParams, "sensor": SensorPar
 class Builtin:
     param: str
     values: tuple[float, ...]
-    doc: str
 
 
 BUILTIN: dict[str, Builtin] = {
-    "noise": Builtin("sensor.noise_m", (0.0, 0.0005, 0.001, 0.002, 0.003, 0.005),
-                     "Gaussian noise on the sensed contact location (m)"),
-    "latency": Builtin("sensor.latency_ms", (0.0, 10.0, 25.0, 50.0, 75.0, 100.0), "delay of every tactile reading (ms)"),
-    "dropout": Builtin("sensor.dropout", (0.0, 0.3, 0.6, 0.8, 0.9), "probability that a tactile reading is lost"),
-    "force-floor": Builtin("sensor.min_force", (0.25, 1.0, 2.0, 3.0, 4.0, 6.0),
-                           "normal force below which the sensor reports no contact (N)"),
-    "perception": Builtin("episode.perception_scale", (0.0, 0.5, 1.0, 1.5, 2.0, 3.0),
-                          "the study's perception errors, times this"),
-    "mass": Builtin("episode.mass", (0.05, 0.15, 0.3, 0.6, 1.0, 2.0), "mass of the object (kg)"),
-    "friction": Builtin("episode.friction", (0.05, 0.1, 0.2, 0.4, 1.0), "friction coefficient of the object"),
+    # Ranges measured to reach failure (pilot runs: 2 sizes × 1 trial per shape and method):
+    # within the sensor's everyday values (noise ≤ 5 mm, latency ≤ 100 ms, dropouts ≤ 90 %,
+    # force floor ≤ 8 N) nearly nothing fails, so each range runs on to where things do.
+    "noise": Builtin("sensor.noise_m", (0.0, 0.0025, 0.005, 0.01, 0.02)),  # the tip's radius is 10 mm
+    "latency": Builtin("sensor.latency_ms", (0.0, 100.0, 200.0, 400.0, 800.0)),
+    "dropout": Builtin("sensor.dropout", (0.0, 0.9, 0.99, 0.995, 0.999)),  # a lost reading keeps the last one
+    "force-floor": Builtin("sensor.min_force", (1.0, 5.0, 10.0, 20.0, 30.0)),  # the grip force is 4 N
+    "perception": Builtin("episode.perception_scale", (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)),
+    "mass": Builtin("episode.mass", (0.05, 0.15, 0.3, 0.5, 0.75, 1.0)),
+    "friction": Builtin("episode.friction", (0.1, 0.2, 0.3, 0.5, 0.7, 1.0)),
 }
 
 
