@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -15,7 +16,8 @@ from reflexviz.cli import main, parse
 from reflexviz.config import EpisodeParams
 from reflexviz.studies.curves import summarise, wilson
 from reflexviz.studies.journal import Journal, read_journal
-from reflexviz.studies.sweep import BUILTIN, SweepSpec
+from reflexviz.studies.engines import FuturesEngine
+from reflexviz.studies.sweep import BUILTIN, SweepSpec, run_sweep
 
 TINY = ["--shapes", "ellipsoid", "--sizes", "1", "--methods", "vanilla", "cfgd", "--trials", "1", "--no-progress"]
 
@@ -113,31 +115,54 @@ def test_a_journal_resumes_after_a_partial_line_and_refuses_another_run(tmp_path
         read_journal(path)
 
 
+def test_a_sweep_resumed_from_a_journal_cut_short_runs_only_the_missing_trials(tmp_path):
+    spec = SweepSpec("sensor.noise_m", (0.0,), trials=1, shapes=("ellipsoid",), sizes=(1,), methods=("vanilla", "cfgd"))
+    path = tmp_path / "trials.jsonl"
+    with ThreadPoolExecutor(1) as ex, Journal(path, spec.identity()) as journal:
+        first = run_sweep(spec, FuturesEngine(ex), journal, progress=None)
+    assert [(r["value"], r["method"], r["attempts"]) for r in first] == [(0.0, "vanilla", 1), (0.0, "cfgd", 1)]
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:2]) + lines[2][:40])  # killed while writing the second trial
+    ran = []
+    with ThreadPoolExecutor(1) as ex, Journal(path, spec.identity(), resume=True) as journal:
+        engine = FuturesEngine(ex)
+        submit = engine.submit
+        engine.submit = lambda key, fn, arg: (ran.append(arg.method), submit(key, fn, arg))
+        again = run_sweep(spec, engine, journal, progress=None)
+    assert ran == ["cfgd"]
+
+    def strip(r):
+        return {k: v for k, v in r.items() if k != "wall_time_s"}
+    assert [strip(r) for r in again] == [strip(r) for r in first]
+    assert [strip(r) for r in read_journal(path)[1]] == [strip(r) for r in first]
+
+
+@pytest.mark.slow
 def test_a_tiny_sweep_writes_its_files_and_a_resume_runs_only_what_is_missing(tmp_path, capsys):
     out = tmp_path / "noise"
-    args = ["sweep", "--param", "sensor.noise_m", "--values", "0", "0.004", *TINY, "--out", str(out), "--json"]
+    args = ["sweep", "--param", "sensor.noise_m", "--values", "0", *TINY, "--out", str(out), "--json"]
     assert main(args) == 0
     first = json.loads(capsys.readouterr().out)
-    assert first["config"]["trials_run"] == 4 and first["config"]["executor"] == "local"
+    assert first["config"]["trials_run"] == 2 and first["config"]["executor"] == "local"
     rows = first["rows"]
-    assert [(r["value"], r["method"]) for r in rows] == [(0.0, "vanilla"), (0.0, "cfgd"), (0.004, "vanilla"), (0.004, "cfgd")]
+    assert [(r["value"], r["method"], r["trials"]) for r in rows] == [(0.0, "vanilla", 1), (0.0, "cfgd", 1)]
     assert rows[1]["success_rate"] == 1.0 and rows[1]["angle_kind"] in ("sensed", "true")
-    assert (out / "curves.png").stat().st_size > 10_000 and (out / "results.csv").read_text().count("\n") == 5
+    assert (out / "curves.png").stat().st_size > 10_000 and (out / "results.csv").read_text().count("\n") == 3
     trials = json.loads((out / "results.json").read_text())["trials"]
-    # Killed after two trials, in the middle of writing the third: a resume runs the other two.
+    # Killed after one trial, in the middle of writing the second: a resume runs the second only.
     lines = (out / "trials.jsonl").read_text().splitlines(keepends=True)
-    (out / "trials.jsonl").write_text("".join(lines[:3]) + lines[3][:40])
+    (out / "trials.jsonl").write_text("".join(lines[:2]) + lines[2][:40])
     assert main(args) == 2
     assert "pass --resume" in capsys.readouterr().err
     assert main([*args, "--resume"]) == 0
     again = json.loads(capsys.readouterr().out)
-    assert again["config"]["trials_run"] == 2 and again["rows"] == rows
+    assert again["config"]["trials_run"] == 1 and again["rows"] == rows
 
     def strip(r):
         return {k: v for k, v in r.items() if k != "wall_time_s"}
     assert [strip(r) for r in json.loads((out / "results.json").read_text())["trials"]] == [strip(r) for r in trials]
-    # More values on the same journal run only the new ones.
-    assert main(["sweep", "--param", "sensor.noise_m", "--values", "0", "0.004", "0.002", *TINY,
+    # Another value on the same journal runs that value's trials only.
+    assert main(["sweep", "--param", "sensor.noise_m", "--values", "0", "0.004", *TINY,
                  "--out", str(out), "--json", "--resume"]) == 0
     assert json.loads(capsys.readouterr().out)["config"]["trials_run"] == 2
     assert main([*args, "--resume", "--seed", "1"]) == 2

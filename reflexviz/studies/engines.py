@@ -101,7 +101,9 @@ def _serve(conn: Connection) -> None:
 class LocalPool(Engine):
     """Worker processes on this machine, one call each at a time, so that a worker's death is
     charged to its own call only; a dead worker is replaced. Workers fork from a server that has
-    imported the study, so starting one costs no import."""
+    imported the study (multiprocessing's forkserver: safe beside threads, and starting a worker
+    costs no import); as with any such pool, a script that starts one keeps its work under
+    ``if __name__ == "__main__":``, since each worker imports the main module."""
 
     name = "local"
 

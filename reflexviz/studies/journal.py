@@ -44,10 +44,12 @@ class Journal:
         self._file.write(json.dumps(obj) + "\n")
         self._file.flush()
 
-    def append(self, record: dict) -> None:
-        """Write one finished trial (flushed at once)."""
+    def append(self, record: dict) -> dict:
+        """Write one finished trial (flushed at once); the record as a resumed run reads it back."""
+        record = json.loads(json.dumps(record))
         self._write(record)
         self.records.append(record)
+        return record
 
     def close(self) -> None:
         self._file.close()

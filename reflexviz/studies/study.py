@@ -58,7 +58,7 @@ def perturbation(shape: str, spec: str, rng: np.random.Generator, episode: Episo
     offset for ellipsoids; every object also turns by ``episode.yaw_deg`` (of the same sign)."""
     sign = 1.0 if rng.random() < 0.5 else -1.0
     size = [float(v) for v in spec.partition(":")[2].split("x")]
-    scale, yaw = episode.perception_scale, sign * episode.yaw_deg
+    scale, yaw = episode.perception_scale, (sign * episode.yaw_deg if episode.yaw_deg else 0.0)
     if shape == "box":
         return (0.0, 0.0, 0.0), scale * (sign * rng.uniform(15.0, 35.0)) + yaw
     if shape == "cylinder":

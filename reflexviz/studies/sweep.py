@@ -130,8 +130,7 @@ def run_sweep(spec: SweepSpec, engine: Engine, journal: Journal, progress: TextI
     for n, (i, r, attempts) in enumerate(run_all(engine, run_trial, [t for _, t in left]), len(todo) - len(left) + 1):
         v, t = left[i]
         record = {"value": v, **(failed_row(t, r) if isinstance(r, Failure) else r), "attempts": attempts}
-        journal.append(record)
-        done[key(v, t)] = record
+        done[key(v, t)] = journal.append(record)
         if show:
             show(n)
     return [done[key(v, t)] for v, t in todo]
