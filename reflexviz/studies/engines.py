@@ -108,9 +108,9 @@ class LocalPool(Engine):
     name = "local"
 
     def __init__(self, workers: int | None = None, preload: Sequence[str] = ("reflexviz.studies.study",)):
-        self.workers = workers or os.cpu_count() or 1
-        if self.workers < 1:
+        if workers is not None and workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
+        self.workers = workers or os.cpu_count() or 1
         self._ctx = mp.get_context("forkserver")
         self._ctx.set_forkserver_preload(list(preload))
         self._idle: list[tuple[mp.process.BaseProcess, Connection]] = []
@@ -173,7 +173,10 @@ class LocalPool(Engine):
     def close(self) -> None:
         self._pending.clear()
         for process, conn in self._idle:
-            conn.send(None)
+            try:
+                conn.send(None)
+            except OSError:  # it has gone already
+                pass
             conn.close()
         for conn, (process, _) in self._busy.items():
             process.kill()
