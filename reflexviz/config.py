@@ -67,10 +67,10 @@ class SensorParams:
     """The emulated fingertip sensor (simulation only)."""
 
     rate_hz: float = _p(200.0, 10.0, 1000.0, "Hz", "Rate", "tactile sampling rate")
-    noise_m: float = _p(0.0005, 0.0, 0.005, "m", "Noise", "Gaussian noise on the contact location", slider=True)
-    latency_ms: float = _p(5.0, 0.0, 100.0, "ms", "Latency", "reading delay", slider=True)
-    dropout: float = _p(0.0, 0.0, 0.9, "", "Dropout", "probability that a reading is lost", slider=True)
-    min_force: float = _p(1.0, 0.0, 10.0, "N", "Min force", "normal force below which no contact is reported",
+    noise_m: float = _p(0.0005, 0.0, 0.02, "m", "Noise", "Gaussian noise on the contact location", slider=True)
+    latency_ms: float = _p(5.0, 0.0, 1000.0, "ms", "Latency", "reading delay", slider=True)
+    dropout: float = _p(0.0, 0.0, 0.999, "", "Dropout", "probability that a reading is lost", slider=True)
+    min_force: float = _p(1.0, 0.0, 30.0, "N", "Min force", "normal force below which no contact is reported",
                           slider=True)
     cap_enabled: bool = True
     """No reading outside the tip's valid sensing cap (±45° by -135°..+45° around its forward axis)."""
@@ -78,6 +78,18 @@ class SensorParams:
     @staticmethod
     def ideal() -> "SensorParams":
         return SensorParams(noise_m=0.0, latency_ms=0.0, dropout=0.0, min_force=0.05, cap_enabled=False)
+
+
+@dataclass(frozen=True)
+class EpisodeParams:
+    """The simulated episode's world in a study or sweep: the object and the perception error."""
+
+    perception_scale: float = _p(1.0, 0.0, 4.0, "×", "Perception error scale",
+                                 "multiplies the study's perception errors (box yaw, cylinder and ellipsoid offsets)")
+    yaw_deg: float = _p(0.0, 0.0, 90.0, "deg", "Extra yaw",
+                        "yaw of every object about the vertical, its sign drawn per trial (added to a box's own)")
+    mass: float = _p(0.15, 0.01, 5.0, "kg", "Object mass", "mass of the grasped object")
+    friction: float = _p(1.0, 0.05, 3.0, "", "Friction", "sliding friction coefficient of the object")
 
 
 @dataclass(frozen=True)
