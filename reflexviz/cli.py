@@ -2,7 +2,7 @@
 
 The verbs that run the controller take its typed parameters (:mod:`reflexviz.config`) as nested
 flags — ``--controller.stable-threshold-deg 8``, ``--sensor.noise-m 0.001``,
-``--bridge.watchdog-periods 5`` — and ``--preset FILE.toml``. A value comes from the defaults,
+``--bridge.fault-age-ms 150`` — and ``--preset FILE.toml``. A value comes from the defaults,
 then the preset, then the flags: the preset becomes the verb's defaults before the flags are read.
 Bad input, a flag's value out of range included, is ``error: …`` on stderr and exit status 2.
 """

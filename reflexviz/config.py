@@ -83,12 +83,16 @@ class BridgeSettings:
     """LCM URL; ttl=0 keeps the traffic on this host."""
     channel_prefix: str = "REFLEXVIZ_"
     """Channels are <prefix>JOINT_STATE, <prefix>JOINT_COMMAND, <prefix>TACTILE, <prefix>STATUS."""
-    watchdog_periods: float = _p(3.0, 1.0, 50.0, "periods", "Watchdog", "state or tactile older than this ⇒ fault")
-    motion_max_age_periods: float = _p(2.0, 1.0, 50.0, "periods", "Motion max age",
-                                       "no motion command from a state older than this")
+    hold_age_periods: float = _p(2.0, 1.0, 20.0, "periods", "Hold age",
+                                 "state or tactile older than this holds the robot still for the tick (counted)")
+    fault_age_ms: float = _p(100.0, 10.0, 2000.0, "ms", "Fault age",
+                             "state or tactile older than this faults: zero velocity until a re-arm")
     joint_margin: float = _p(0.05, 0.0, 0.5, "rad", "Joint margin", "accepted overshoot of measured joints past their limits")
-    check_latency: bool = True
+    check_latency: bool = False
     """Also judge age by the sender's utime (wall clock, µs); needs clocks synchronised (same host, PTP, chrony)."""
+    priority: int = _p(20, 0, 99, "", "Real-time priority",
+                       "SCHED_FIFO priority of the control and receive threads, 0 for normal scheduling "
+                       "(needs root or CAP_SYS_NICE; without it, a raised nice value if allowed)")
     kp: float = _p(0.0, 0.0, 1000.0, "N·m/rad", "K_p", "advisory position gain sent with each command")
     kd: float = _p(0.0, 0.0, 100.0, "N·m·s/rad", "K_d", "advisory velocity gain sent with each command")
 

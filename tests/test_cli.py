@@ -40,8 +40,8 @@ def test_nested_flags_reach_the_typed_config():
                "--controller.method", "pgd"])
     assert (v.controller.stable_threshold_deg, v.controller.method, v.sensor.noise_m) == (8.0, "pgd", 0.001)
     for verb in ("app", "hw", "sim-server"):
-        v = parse([verb, "--bridge.watchdog-periods", "5", "--bridge.channel-prefix", "X_"])
-        assert (v.bridge.watchdog_periods, v.bridge.channel_prefix) == (5.0, "X_")
+        v = parse([verb, "--bridge.fault-age-ms", "150", "--bridge.channel-prefix", "X_"])
+        assert (v.bridge.fault_age_ms, v.bridge.channel_prefix) == (150.0, "X_")
     assert parse(["compare", "--controller.horizon", "0.2"]).controller.horizon == 0.2
     assert parse(["script", "s.toml", "--sensor.dropout", "0.1"]).sensor.dropout == 0.1
 
@@ -94,8 +94,8 @@ def test_a_study_carries_the_parameters_into_every_trial(tmp_path, preset):
 def test_out_of_range_flags_and_presets_exit_2_naming_the_label(capsys, tmp_path):
     assert main(["episode", "--controller.stable-threshold-deg", "100"]) == 2
     assert capsys.readouterr().err == "error: Stable threshold = 100.0 is outside its range [0.5, 90.0] deg\n"
-    assert main(["app", "--bridge.watchdog-periods", "0.5"]) == 2
-    assert capsys.readouterr().err == "error: Watchdog = 0.5 is outside its range [1.0, 50.0] periods\n"
+    assert main(["app", "--bridge.hold-age-periods", "0.5"]) == 2
+    assert capsys.readouterr().err == "error: Hold age = 0.5 is outside its range [1.0, 20.0] periods\n"
     bad = tmp_path / "bad.toml"
     bad.write_text("[controller]\nclosing_speed = 9.0\n")
     assert main(["study", "--preset", str(bad)]) == 2
@@ -155,7 +155,7 @@ def test_app_help_documents_every_flag_and_has_no_headless():
     entries = _help_entries("app")
     assert "--headless" not in entries
     for flag in ("--object", "--scene", "--seed", "--controller.stable-threshold-deg", "--sensor.noise-m",
-                 "--bridge.watchdog-periods", "--preset"):
+                 "--bridge.fault-age-ms", "--bridge.hold-age-periods", "--preset"):
         assert flag in entries
     assert _undocumented(entries) == []
     assert "Stable threshold" in entries["--controller.stable-threshold-deg"]

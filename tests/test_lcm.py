@@ -1,5 +1,5 @@
-"""The hardware bridge: message validation, arming and clamping in-process, and the whole
-path across processes against ``reflexviz sim-server``. All traffic stays on this host (ttl=0)."""
+"""The hardware bridge: message validation, arming, clamping and the watchdog in-process, and the
+whole path across processes against ``reflexviz sim-server``. All traffic stays on this host (ttl=0)."""
 
 import filecmp
 import itertools
@@ -17,11 +17,16 @@ import lcm
 import numpy as np
 import pytest
 
+from dataclasses import replace
+
+from reflexviz.app.safety_panel import link_html
+from reflexviz.backends.base import SafetyState
+from reflexviz.runtime.loop import Loop
 from reflexviz.runtime.session import Session
 from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, HardwareBackend, wall_utime
 from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
-from reflexviz.control.controller import Phase
+from reflexviz.control.controller import Phase, ReflexController
 from reflexviz.control.signals import Command
 from reflexviz.log import read_log
 
@@ -104,7 +109,7 @@ def bridge(robot):
     hw.close()
 
 
-def test_bad_messages_are_dropped_counted_and_never_used(bridge, robot):
+def test_bad_messages_are_dropped_counted_and_never_used_and_late_ones_superseded(bridge, robot):
     hw, lc, s, _, _ = bridge
     home = robot.spec.home
     good = state_msg(home)
@@ -116,8 +121,8 @@ def test_bad_messages_are_dropped_counted_and_never_used(bridge, robot):
         state_msg(np.full(15, np.nan)).encode(),          # NaN
         state_msg(home[:7]).encode(),                     # wrong size
         state_msg(home + np.r_[np.zeros(8), 2.0, np.zeros(6)]).encode(),  # a finger far past its limit
-        state_msg(home + 0.1, utime=good.utime - 1000).encode(),          # out of order
     ]
+    late = state_msg(home + 0.1, utime=good.utime - 1000)  # reordered by the network: older than the newest
     t = tactile_msg()
     t.probability = [1.5, 0.0]
     bad_tactile = [t.encode(), tactile_msg(3).encode(), b"\x01\x02"]
@@ -125,20 +130,23 @@ def test_bad_messages_are_dropped_counted_and_never_used(bridge, robot):
         lc.publish(s.channel(STATE), data)
     for data in bad_tactile:
         lc.publish(s.channel(TACTILE), data)
-    assert wait(lambda: hw.dropped_total == len(bad) + len(bad_tactile)), dict(hw.dropped)
+    lc.publish(s.channel(STATE), late.encode())
+    assert wait(lambda: hw.malformed_total == len(bad) + len(bad_tactile) and hw.superseded == 1), dict(hw.malformed)
     assert hw.received == 1
-    obs = hw.observe()
-    np.testing.assert_array_equal(obs.q, home)  # still the one good state
-    reasons = " ".join(hw.dropped)
-    for word in ("undecodable", "NaN", "joints, the robot has", "outside its limits", "not after", "probability"):
+    np.testing.assert_array_equal(hw.display().q, home)  # still the one good state: the late one is not used
+    reasons = " ".join(hw.malformed)
+    for word in ("undecodable", "NaN", "joints, the robot has", "outside its limits", "probability"):
         assert word in reasons
+    status = hw.status()
+    assert (status.superseded, status.malformed) == (1, len(bad) + len(bad_tactile))
 
 
 def test_nothing_moves_until_armed_then_commands_are_clamped_and_estop_holds(bridge, robot):
     hw, lc, s, commands, side = bridge
     home = robot.spec.home
     side.live.set()
-    assert wait(lambda: hw.check_watchdog() is None)
+    assert wait(lambda: hw.status().link_ok)
+    assert hw.status().state is SafetyState.DISARMED
     hw.apply(Command(0.0, np.full(15, 0.5)))
     time.sleep(0.05)
     lc.handle_timeout(10)
@@ -155,34 +163,73 @@ def test_nothing_moves_until_armed_then_commands_are_clamped_and_estop_holds(bri
     assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 2)
     assert np.all(np.asarray(commands[1].qdot_des) == 0)
     hw.estop()
+    assert hw.status().state is SafetyState.ESTOPPED
     hw.apply(Command(0.0, np.full(15, 0.5)))
     assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 3)
     assert np.all(np.asarray(commands[2].qdot_des) == 0) and np.allclose(commands[2].q_des, home)
     assert [c.seq for c in commands] == [0, 1, 2]
 
 
-def test_stale_or_delayed_input_faults_and_stops_motion(bridge, robot):
+def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision):
     hw, lc, s, commands, side = bridge
-    home = robot.spec.home
     side.live.set()
-    assert wait(lambda: hw.check_watchdog() is None)
+    assert wait(lambda: hw.status().link_ok)
     hw.arm()
+    loop = Loop(hw, ReflexController(robot, collision))
+    assert loop.tick().observation is not None and hw.holds == 0
     side.live.clear()
-    time.sleep(4 * hw.control_period)  # nothing new arrives
-    # No motion from a state older than 2 periods, whatever the controller asks.
-    hw.apply(Command(0.0, np.full(15, 0.5)))
-    assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 1)
-    assert np.all(np.asarray(commands[0].qdot_des) == 0)
-    assert "ms old" in hw.check_watchdog()
-    # Delayed packets: fresh arrivals, but stamped 50 ms ago.
-    for k in range(3):
-        lc.publish(s.channel(STATE), state_msg(home, utime=wall_utime() - 50_000 + k).encode())
-        lc.publish(s.channel(TACTILE), tactile_msg(utime=wall_utime() - 50_000 + k).encode())
-    time.sleep(0.05)
+    time.sleep(4 * hw.control_period)  # older than the hold age (2 periods), not the fault age
+    tick = loop.tick()
+    assert tick.observation is None and hw.holds == 1  # held, counted, not a fault
+    assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
+    assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 2)
+    assert np.all(np.asarray(commands[-1].qdot_des) == 0)  # the held tick commanded zero velocity
+    time.sleep(hw.fault_age_s)
     reason = hw.check_watchdog()
-    assert reason is not None and "ms old" in reason
+    assert reason is not None and "ms old (limit 100 ms)" in reason
+    status = hw.status()
+    assert status.state is SafetyState.FAULT and not status.link_ok and status.reason == reason
+    assert "re-arm" in status.refusal()
     with pytest.raises(ValueError, match="cannot arm"):
         hw.arm()
+    side.live.set()  # the link recovers by itself; the fault waits for a re-arm
+    assert wait(lambda: hw.status().link_ok)
+    assert hw.status().state is SafetyState.FAULT
+    hw.arm()
+    assert hw.status().state is SafetyState.ARMED
+
+
+def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robot):
+    hw, lc, s, _, _ = bridge
+    lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
+    assert wait(lambda: hw.received == 1)
+    early = wall_utime() - 10_000_000  # a restarted robot whose clock runs 10 s behind
+    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=early).encode())
+    assert wait(lambda: hw.superseded == 1)  # within the fault age: a late message, not used
+    time.sleep(hw.fault_age_s + 0.02)
+    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=early + 1).encode())
+    assert wait(lambda: hw.received == 2)
+
+
+def test_the_sender_time_stamp_check_is_optional(robot):
+    s = replace(settings(), check_latency=True)
+    hw = HardwareBackend(robot.spec, robot, s)
+    lc = lcm.LCM(URL)
+    try:
+        for k in range(3):  # fresh arrivals, stamped 150 ms ago
+            lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=wall_utime() - 150_000 + k).encode())
+            lc.publish(s.channel(TACTILE), tactile_msg(utime=wall_utime() - 150_000 + k).encode())
+        assert wait(lambda: hw.received == 6)
+        assert not hw.status().link_ok and hw.observe() is None
+        with pytest.raises(ValueError, match="cannot arm: joint state 1[5-9][0-9] ms old"):
+            hw.arm()
+    finally:
+        hw.close()
+
+
+def test_hold_age_must_be_below_the_fault_age(robot):
+    with pytest.raises(ValueError, match="hold age"):
+        HardwareBackend(robot.spec, robot, replace(settings(), hold_age_periods=20.0, fault_age_ms=50.0))
 
 
 def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
@@ -197,7 +244,7 @@ def hardware_session(tmp_path):
     server = _sim_server(s, "--yaw", "20")
     session = Session.on_robot(record_dir=tmp_path, bridge=s)
     session.start()
-    assert wait(lambda: session.safety.check_watchdog() is None, timeout=30), "the sim-server never answered"
+    assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
     yield session, server
     session.close()
     if server.poll() is None:
@@ -222,20 +269,39 @@ def test_cfgd_grasp_across_processes(hardware_session):
     assert np.degrees(np.mean(lift["angles"])) < 10.0
 
 
-def test_killing_the_sim_server_mid_grasp_faults_and_stops_motion(hardware_session):
+def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recovers_by_itself(hardware_session):
     session, server = hardware_session
     hw = session.safety
+    faults: list[float] = []
+    session.on_frame(lambda f: f.phase is Phase.FAULT and faults.append(f.time))  # on the control thread
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase in (Phase.CLOSING, Phase.ADJUSTING), timeout=30)
     server.send_signal(signal.SIGKILL)
+    killed = hw.time
     server.wait(timeout=5)
     assert wait(lambda: session.frame.phase is Phase.FAULT, timeout=2.0), session.frame.phase
-    assert "watchdog" in session.frame.info.reason
+    assert faults[0] - killed <= hw.fault_age_s + 4 * hw.control_period  # the last message came before the kill
+    assert session.controller.state.reason.startswith("watchdog: ") and "ms old" in session.frame.safety.reason
     last = hw.last_command
     assert last is not None and np.all(np.asarray(last.qdot_des) == 0)
+    status = session.frame.safety
+    assert status.state is SafetyState.FAULT and not status.link_ok
+    assert "data-link='lost'" in link_html(status)  # the indicator is red
     with pytest.raises(ValueError, match="cannot arm"):
         session.arm()
+    with pytest.raises(ValueError, match="re-arm"):
+        session.grasp()
+    restarted = _sim_server(session.backend.settings, "--yaw", "20")
+    try:
+        assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the link did not come back"
+        assert "data-link='up'" in link_html(session.frame.safety)
+        assert session.frame.safety.state is SafetyState.FAULT  # the fault waits for a re-arm
+        session.arm()
+        assert wait(lambda: session.frame.safety.state is SafetyState.ARMED and session.frame.phase is Phase.IDLE)
+    finally:
+        restarted.terminate()
+        restarted.wait(timeout=10)
 
 
 @pytest.mark.slow
@@ -272,36 +338,51 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     assert header["backend"] == "lcm"
     stamps = np.array([t["t"] for t in ticks])
     assert np.all(np.diff(stamps) > 0)
-    assert ticks_seen - first_tick - 2 <= len(ticks) <= ticks_seen  # every tick of the episode is in the log
+    held = session.frame.safety.holds  # a held tick has no observation to log
+    assert ticks_seen - first_tick - 2 - held <= len(ticks) <= ticks_seen  # every tick of the episode is in the log
     assert sum("params" in e for e in events) >= 1  # tuning is recorded with its time
     for t in ticks:
         assert np.all(np.abs(np.asarray(t["qdot_cmd"], dtype=float)) <= vmax + 1e-12)
 
 
-def test_the_app_on_hardware_arms_only_with_a_live_robot_and_estop_is_immediate(robot):
+def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets(robot):
     from reflexviz.app.app import App
 
     s = settings()
     session = Session.on_robot(record_dir=None, bridge=s)
     app = App(session, port=8700)
     try:
-        assert app.hardware and not app.object_gizmo.visible
-        assert "waiting for the robot: joint state never received" in session.tick().message
-        app.btn_arm.value = True
-        assert "cannot arm" in app.message.content and not session.safety.armed
-        app.btn_reach.value = True
-        assert "unknown" in app.message.content
+        assert app.hardware and not app.object_gizmo.visible and app.reach_target is not None
+        frame = session.tick()
+        assert frame.safety.state is SafetyState.NO_ROBOT and "joint state never received" in frame.safety.reason
+        app.render()
+        assert "data-safety='no robot'" in app.banner.content and "no robot" in app.readout.content
+        app.safety_panel.btn_arm.value = True
+        assert "cannot arm" in app.message.content
+        app.btn_grasp.value = True
+        assert "Refused" in app.message.content and "no robot" in app.message.content
         side = RobotSide(s, robot.spec.home)
         side.live.set()
-        assert wait(lambda: session.safety.check_watchdog() is None)
-        assert "waiting" not in session.tick().message
-        app.btn_arm.value = True
-        assert session.safety.armed
-        app.btn_estop.value = True
-        assert session.safety.estopped and not session.safety.armed
-        session.tick()
+        assert wait(lambda: session.tick().safety.link_ok)
         app.render()
-        assert "E-STOPPED" in app.safety.content
+        assert "data-safety" not in app.banner.content and "data-state='disarmed'" in app.safety_panel.state.content
+        app.btn_reach.value = True
+        assert "disarmed: press Arm" in app.message.content
+        app.safety_panel.btn_arm.value = True
+        assert session.tick().safety.state is SafetyState.ARMED
+        target = session.frame.tip_x.mean(axis=0) + np.array([0.0, 0.0, 0.05])
+        app.reach_target.marker.position = tuple(target)  # as a drag in the scene would
+        app.reach_target._sync(lambda: setattr(app.reach_target.field, "value", tuple(target)))
+        app.btn_reach.value = True
+        assert session.tick().phase is Phase.REACHING
+        np.testing.assert_allclose(session.controller.state.reach_target, target)
+        app.safety_panel.btn_estop.value = True
+        frame = session.tick()
+        assert frame.safety.state is SafetyState.ESTOPPED and frame.phase is Phase.IDLE
+        app.render()
+        assert "data-safety='e-stopped'" in app.banner.content and "E-STOP" in app.banner.content
+        app.btn_grasp.value = True
+        assert "e-stopped" in app.message.content and session.tick().phase is Phase.IDLE
         side.close()
     finally:
         app.close()

@@ -21,6 +21,8 @@ import viser.uplot
 from reflexviz._pacing import Deadline
 from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
+from reflexviz.app.reach_target import ReachTarget
+from reflexviz.app.safety_panel import SafetyPanel, control_readout, safety_banner_html
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.runtime.session import Frame, Session
 from reflexviz.app.timeline import Timeline
@@ -91,18 +93,7 @@ class App:
         self.banner = gui.add_html(banner_html(Phase.IDLE))
         self.message = gui.add_markdown("")
         self.hardware = s.safety is not None  # a robot link: the Safety panel, no object controls
-        if self.hardware:
-            with gui.add_folder("Safety"):
-                self.safety = gui.add_markdown("")
-                self.btn_arm = gui.add_button("Arm", color="green", icon=viser.Icon.PLAYER_PLAY,
-                                              hint="Allow motion commands (clears a fault)")
-                self.btn_disarm = gui.add_button("Disarm", icon=viser.Icon.PLAYER_PAUSE)
-                self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
-                                                hint="Zero velocity, held; disarms (E)")
-            self.btn_arm.on_click(lambda _: self._guard(s.arm))
-            self.btn_disarm.on_click(lambda _: s.disarm())
-            self.btn_estop.on_click(lambda _: s.estop())
-            gui.add_command("E-stop", hotkey="E").on_trigger(lambda _: s.estop())
+        self.safety_panel = SafetyPanel(gui, s, self._guard) if self.hardware else None
         with gui.add_folder("Grasp"):
             method = metadata(ControllerParams, "method")
             self.method = gui.add_dropdown(method["label"], method["choices"], initial_value=s.params.method,
@@ -121,6 +112,7 @@ class App:
                                                    "show them as ghosts beside the live one")
             self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
                                                     hint="Reach target minus object centre, as in Sec. IV-C")
+            self.reach_target = ReachTarget(self.server, s.frame.tip_x.mean(axis=0)) if self.hardware else None
         with gui.add_folder("Object", visible=not self.hardware):
             self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, sphere:R, capsule:RxL, mesh:FILE[:SCALE]")
             self.btn_object = gui.add_button("Apply object")
@@ -157,7 +149,8 @@ class App:
                 title="QP solve time", aspect=1.6)
 
         self.method.on_update(lambda _: self._guard(lambda: s.set_param("method", self.method.value)))
-        self.btn_reach.on_click(lambda _: self._guard(lambda: s.reach(np.array(self.perception_error.value))))
+        self.btn_reach.on_click(lambda _: self._guard(lambda: s.reach(
+            np.array(self.perception_error.value), target=self.reach_target.value if self.reach_target else None)))
         self.btn_grasp.on_click(lambda _: self._guard(s.grasp))
         self.btn_lift.on_click(lambda _: self._guard(s.lift))
         self.btn_release.on_click(lambda _: self._guard(s.release))
@@ -294,7 +287,7 @@ class App:
             p = self.session.params
             self.overlays.update(frame, p.stable_threshold_deg, p.delta_deg)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
-            html = banner_html(frame.phase, reason, replay=replaying)
+            html = safety_banner_html(frame) or banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
                 self.banner.content = html
             # The pre-closure gizmo is a tool for the idle robot; during a grasp it would hide the hand.
@@ -304,6 +297,8 @@ class App:
                 self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
             if not self._dragging_object and not self.hardware:
                 self.object_gizmo.position = frame.object_position
+            if self.safety_panel is not None and not replaying:
+                self.safety_panel.update(frame)
             if self._rendered % PLOT_EVERY == 0:
                 self._update_readouts(frame)
                 self._update_plots()
@@ -319,15 +314,10 @@ class App:
                           for i in range(len(frame.probabilities)))
         mean = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.all(np.isfinite(info.angles)) else "–"
         self.readout.content = (
-            f"t = {frame.time:.2f} s · episode {frame.episode} · {'paused' if frame.paused else 'running'}  \n"
-            f"control {frame.control_rate_hz:.0f} Hz · real time × {frame.realtime_factor:.2f} · "
-            f"render {self.render_rate_hz():.0f} Hz  \n"
+            f"t = {frame.time:.2f} s · episode {frame.episode}  \n"
+            f"{control_readout(frame)} · render {self.render_rate_hz():.0f} Hz  \n"
             f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs  \n"
             f"½(φ₁+φ₂) = {mean}  \n{tips}")
-        if self.hardware:
-            state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
-            self.safety.content = (f"**{state}** · dropped messages {frame.dropped} · clamped commands {frame.clamped}"
-                                   + (f"  \n{frame.message}" if frame.message else ""))
 
     def _angle_plot(self, ghosts: tuple[str, ...]) -> viser.GuiUplotHandle:
         """The mean-angle plot (Fig. 11): the run, its both-contact marks, tuning marks, and one

@@ -2,13 +2,14 @@
 
 A backend also says what else it can do: a simulation owns its physics (object pose, the
 drag spring, the object, the emulated sensor); a robot link owns its safety (arm, disarm,
-e-stop, watchdog, link status). Callers ask ``backend.simulation`` / ``backend.safety``
+e-stop, watchdog, link status: :class:`SafetyStatus`). Callers ask ``backend.simulation`` / ``backend.safety``
 (None when the backend cannot) instead of testing what kind of backend they hold.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 from typing import Protocol
 
 import mujoco
@@ -62,30 +63,80 @@ class Simulation(Protocol):
         ...
 
 
-class Safety(Protocol):
-    """What only a link to a real robot has: nothing moves until armed."""
+class SafetyState(Enum):
+    """What a robot link allows now: the one state every view shows (banner, Safety panel)."""
 
-    armed: bool
-    estopped: bool
-    fault_reason: str | None
+    NO_ROBOT = "no robot"
+    DISARMED = "disarmed"
+    ARMED = "armed"
+    FAULT = "fault"
+    ESTOPPED = "e-stopped"
+
+    def refusal(self, reason: str = "") -> str | None:
+        """Why a motion request (grasp, reach, lift, release, drag) is refused in this state, and
+        what to do; None when motion is allowed."""
+        match self:
+            case SafetyState.ARMED:
+                return None
+            case SafetyState.DISARMED:
+                return "disarmed: press Arm to allow motion"
+            case SafetyState.NO_ROBOT:
+                return f"no robot ({reason}): start the robot side (e.g. reflexviz sim-server), then press Arm"
+            case SafetyState.FAULT:
+                return f"fault ({reason}): nothing moves until you re-arm (press Arm)"
+            case SafetyState.ESTOPPED:
+                return "e-stopped: nothing moves until you re-arm (press Arm)"
+
+
+@dataclass(frozen=True)
+class SafetyStatus:
+    """A robot link as it is now, taken once per control tick."""
+
+    state: SafetyState
+    reason: str
+    """The fault's reason (FAULT), or what is missing (NO_ROBOT); empty otherwise."""
+    state_age_s: float
+    """Since the newest joint state arrived (receiving side, monotonic clock); inf if never."""
+    tactile_age_s: float
+    link_ok: bool
+    """Both streams younger than the fault age; False turns the link indicator red."""
+    fault_age_s: float
+    holds: int
+    """Ticks held still because the input was older than the hold age (but not the fault age)."""
+    superseded: int
+    """Messages older than the newest already received (reordered by the network): not used."""
+    malformed: int
+    """Messages that failed validation: never used."""
     clamped: int
+    """Commands clamped into the velocity and joint limits."""
 
-    @property
-    def dropped_total(self) -> int: ...
+    def refusal(self) -> str | None:
+        return self.state.refusal(self.reason)
+
+
+class Safety(Protocol):
+    """What only a link to a real robot has: nothing moves until armed; stale input holds, lost
+    input faults until a re-arm."""
+
+    def status(self) -> SafetyStatus: ...
 
     def arm(self) -> None:
-        """Allow motion; clears a fault. Raises ValueError while the link is stale."""
+        """Allow motion; clears a fault or an e-stop. Raises ValueError while the link is lost."""
         ...
 
     def disarm(self) -> None: ...
-    def estop(self) -> None: ...
+
+    def estop(self) -> None:
+        """Zero velocity published and held, every period, until a re-arm."""
+        ...
 
     def fault(self, reason: str) -> None:
-        """Hold still (zero velocity) until a re-arm."""
+        """Hold still (zero velocity) until a re-arm; the first reason is kept."""
         ...
 
     def check_watchdog(self) -> str | None:
-        """The reason to fault, if input is older than the watchdog allows."""
+        """Once per tick: armed with the link lost (state or tactile older than the fault age),
+        fault; the reason when that happened now, else None."""
         ...
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None: ...
@@ -103,7 +154,8 @@ class Backend(Protocol):
     def time(self) -> float: ...
 
     def observe(self) -> Observation | None:
-        """The latest state and tactile readings; None while a robot has not spoken yet."""
+        """The latest state and tactile readings; None when there are none fit to act on (a robot
+        not heard yet, or input older than its hold age): the loop then commands zero velocity."""
         ...
 
     def apply(self, command: Command) -> None:

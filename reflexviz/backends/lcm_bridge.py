@@ -2,10 +2,13 @@
 
 The robot side (a lab's adapter, or ``reflexviz sim-server``) publishes joint state and
 fingertip tactile messages and executes joint commands; the protocol is in
-``static/lcm-protocol.md``. Everything received is validated before use (a bad message is
-dropped and counted), every command is clamped into the joint and velocity limits before
-it leaves, nothing moves until the user arms, and stale or delayed input faults the
-controller (zero velocity) until the user re-arms.
+``static/lcm-protocol.md``. Everything received is validated before use (a malformed message
+is dropped and counted; one older than the newest already received is superseded, counted
+apart), every command is clamped into the joint and velocity limits before it leaves, and
+nothing moves until the user arms. The watchdog tells jitter from loss, as robot drivers do,
+by the age of the newest input on the receiving side's monotonic clock: older than the hold
+age, the tick holds the robot still (counted); older than the fault age, the link is lost and
+the controller faults (zero velocity) until the user re-arms.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ import lcm
 import mujoco
 import numpy as np
 
-from reflexviz.backends.base import Display
+from reflexviz._realtime import prioritise
+from reflexviz.backends.base import Display, SafetyState, SafetyStatus
 from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.signals import Command, Observation, TactileReading
@@ -73,7 +77,8 @@ def decode_tactile(data: bytes, m: int) -> tactile_t:
 
 
 class LcmLink:
-    """One LCM instance and the thread that dispatches its messages."""
+    """One LCM instance and its own receive thread, which decodes and stamps each message as it
+    arrives (at real-time priority when allowed), apart from the control thread."""
 
     def __init__(self, url: str):
         try:
@@ -83,6 +88,7 @@ class LcmLink:
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
         self._subs = []
+        self.scheduling = "not started"
 
     def subscribe(self, channel: str, handler) -> None:
         self._subs.append(self.lc.subscribe(channel, lambda _channel, data: handler(data)))
@@ -90,12 +96,13 @@ class LcmLink:
     def publish(self, channel: str, data: bytes) -> None:
         self.lc.publish(channel, data)
 
-    def start(self) -> None:
+    def start(self, priority: int = 0) -> None:
         self._running.set()
-        self._thread = threading.Thread(target=self._loop, name="reflexviz-lcm", daemon=True)
+        self._thread = threading.Thread(target=self._loop, args=(priority,), name="reflexviz-lcm", daemon=True)
         self._thread.start()
 
-    def _loop(self) -> None:
+    def _loop(self, priority: int) -> None:
+        self.scheduling = prioritise(priority)
         while self._running.is_set():
             self.lc.handle_timeout(20)
 
@@ -124,6 +131,11 @@ class HardwareBackend:
                  rate_hz: float = 200.0):
         self.scene, self.robot, self.settings = scene, robot, settings
         self.control_period = 1.0 / rate_hz
+        self.hold_age_s = settings.hold_age_periods * self.control_period
+        self.fault_age_s = settings.fault_age_ms * 1e-3
+        if self.hold_age_s >= self.fault_age_s:
+            raise ValueError(f"the hold age ({1e3 * self.hold_age_s:.0f} ms) must be below the fault age "
+                             f"({settings.fault_age_ms:.0f} ms)")
         self.vmax = np.asarray(scene.velocity_limits, dtype=float)
         # A MuJoCo copy of the scene (no object: the robot cannot see it) to show the measured pose.
         try:
@@ -137,8 +149,11 @@ class HardwareBackend:
         self._lock = threading.Lock()
         self._state: _Received | None = None
         self._tactile: _Received | None = None
-        self.dropped: Counter[str] = Counter()
+        self.malformed: Counter[str] = Counter()
+        self.superseded = 0
         self.received = 0
+        self.holds = 0
+        self.input_age_s = math.inf  # of the input the last tick saw (the older of state and tactile)
         self.published = 0
         self.clamped = 0
         self.seq = 0
@@ -150,40 +165,44 @@ class HardwareBackend:
         self.link = LcmLink(settings.url)
         self.link.subscribe(settings.channel(STATE), self._on_state)
         self.link.subscribe(settings.channel(TACTILE), self._on_tactile)
-        self.link.start()
+        self.link.start(settings.priority)
 
     @property
     def safety(self) -> "HardwareBackend":
         return self
 
-    # Receiving (LCM thread) -----------------------------------------------------------------
+    # Receiving (the link's thread) ----------------------------------------------------------
     def _on_state(self, data: bytes) -> None:
         r = self.robot
-        self._receive(data, lambda d: decode_state(d, r.nv, r.q_min, r.q_max, self.settings.joint_margin),
-                      "_state", "joint state")
+        self._receive(data, lambda d: decode_state(d, r.nv, r.q_min, r.q_max, self.settings.joint_margin), "_state")
 
     def _on_tactile(self, data: bytes) -> None:
-        self._receive(data, lambda d: decode_tactile(d, self.robot.num_fingers), "_tactile", "tactile")
+        self._receive(data, lambda d: decode_tactile(d, self.robot.num_fingers), "_tactile")
 
-    def _receive(self, data: bytes, decode, slot: str, what: str) -> None:
-        """Keep a decoded, valid message newer than the last one in ``slot``; drop and count the rest."""
+    def _receive(self, data: bytes, decode, slot: str) -> None:
+        """Keep a valid message newer than the last one in ``slot``. An older one arrived late
+        (reordered): it is superseded, not bad; but after a loss longer than the fault age any
+        valid message is taken, so a restarted sender with another clock is heard again."""
+        arrival = time.monotonic()
         try:
             msg = decode(data)
-            with self._lock:
-                last = getattr(self, slot)
-                if last is not None and msg.utime <= last.msg.utime:
-                    raise MessageError(f"{what} time stamp not after the previous one")
-                setattr(self, slot, _Received(msg, time.monotonic()))
-                self.received += 1
         except MessageError as e:
             with self._lock:
-                self.dropped[str(e)] += 1
+                self.malformed[str(e)] += 1
+            return
+        with self._lock:
+            last = getattr(self, slot)
+            if last is not None and msg.utime <= last.msg.utime and arrival - last.arrival <= self.fault_age_s:
+                self.superseded += 1
+                return
+            setattr(self, slot, _Received(msg, arrival))
+            self.received += 1
 
     @property
-    def dropped_total(self) -> int:
-        return sum(self.dropped.values())
+    def malformed_total(self) -> int:
+        return sum(self.malformed.values())
 
-    # Backend interface ----------------------------------------------------------------------
+    # Ages and the watchdog ------------------------------------------------------------------
     @property
     def time(self) -> float:
         return time.monotonic() - self._t0
@@ -196,43 +215,71 @@ class HardwareBackend:
             age = max(age, (wall_utime() - received.msg.utime) * 1e-6)
         return age
 
-    def check_watchdog(self) -> str | None:
-        """The reason to fault, if state or tactile input is older than the watchdog allows."""
-        limit = self.settings.watchdog_periods * self.control_period
-        now = time.monotonic()
+    def _ages(self, now: float) -> tuple[_Received | None, float, float]:
+        """(newest state, its age, the newest tactile message's age)."""
         with self._lock:
             state, tactile = self._state, self._tactile
-        for name, rec in (("joint state", state), ("tactile", tactile)):
-            age = self._age_s(rec, now)
-            if age > limit:
-                what = "never received" if rec is None else f"{1e3 * age:.0f} ms old (limit {1e3 * limit:.0f} ms)"
+        return state, self._age_s(state, now), self._age_s(tactile, now)
+
+    def _lost(self, state_age: float, tactile_age: float) -> str | None:
+        for name, age in (("joint state", state_age), ("tactile", tactile_age)):
+            if age > self.fault_age_s:
+                what = "never received" if math.isinf(age) else \
+                    f"{1e3 * age:.0f} ms old (limit {1e3 * self.fault_age_s:.0f} ms)"
                 return f"{name} {what}"
         return None
 
+    def check_watchdog(self) -> str | None:
+        """Once per tick: armed with the link lost (state or tactile older than the fault age, or
+        never heard), fault; the reason when that happened now, else None."""
+        if not self.armed or self.fault_reason is not None:
+            return None
+        _, state_age, tactile_age = self._ages(time.monotonic())
+        reason = self._lost(state_age, tactile_age)
+        if reason is not None:
+            self.fault(reason)
+        return reason
+
+    def status(self) -> SafetyStatus:
+        _, state_age, tactile_age = self._ages(time.monotonic())
+        lost = self._lost(state_age, tactile_age)
+        if self.estopped:
+            state, reason = SafetyState.ESTOPPED, ""
+        elif self.fault_reason is not None:
+            state, reason = SafetyState.FAULT, self.fault_reason
+        elif lost is not None:
+            state, reason = SafetyState.NO_ROBOT, lost
+        else:
+            state, reason = (SafetyState.ARMED if self.armed else SafetyState.DISARMED), ""
+        with self._lock:
+            malformed, superseded = self.malformed_total, self.superseded
+        return SafetyStatus(state, reason, state_age, tactile_age, lost is None, self.fault_age_s, self.holds,
+                            superseded, malformed, self.clamped)
+
+    # Backend interface ----------------------------------------------------------------------
     def observe(self) -> Observation | None:
-        """The newest valid state and tactile readings, or None before the robot has spoken."""
+        """The newest valid state and tactile readings; None before the robot has spoken or when
+        either is older than the hold age (the tick then holds still; counted until the fault age)."""
+        now = time.monotonic()
         with self._lock:
             state, tactile = self._state, self._tactile
-        if state is None:
+        age = max(self._age_s(state, now), self._age_s(tactile, now))
+        self.input_age_s = age
+        if age > self.hold_age_s:
+            if age <= self.fault_age_s:
+                self.holds += 1
             return None
-        msg = state.msg
-        stamp = self.time
-        m = self.robot.num_fingers
-        if tactile is None:
-            readings = tuple(TactileReading.none(stamp) for _ in range(m))
-        else:
-            t = tactile.msg
-            readings = tuple(
-                TactileReading(stamp, float(t.probability[i]), np.asarray(t.point[i], dtype=float),
-                               float(np.linalg.norm(t.force[i]))) for i in range(m))
+        msg, t = state.msg, tactile.msg
+        stamp = now - self._t0
+        readings = tuple(
+            TactileReading(stamp, float(t.probability[i]), np.asarray(t.point[i], dtype=float),
+                           float(np.linalg.norm(t.force[i]))) for i in range(self.robot.num_fingers))
         return Observation(stamp, np.asarray(msg.q, dtype=float), np.asarray(msg.qdot, dtype=float), readings)
 
-    def _state_q(self) -> tuple[np.ndarray | None, float]:
+    def _state_q(self) -> np.ndarray | None:
         with self._lock:
             state = self._state
-        if state is None:
-            return None, math.inf
-        return np.asarray(state.msg.q, dtype=float), self._age_s(state, time.monotonic())
+        return None if state is None else np.asarray(state.msg.q, dtype=float)
 
     def limit_command(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """(q_des, q̇_des, clamped): q̇ inside ±q̇_max, never carrying a joint past a limit in one
@@ -246,13 +293,11 @@ class HardwareBackend:
         return q_des, v, bool(clamped)
 
     def apply(self, command: Command) -> None:
-        """Publish the command if armed and fresh; zero velocity (hold) when e-stopped or faulted."""
-        q, age = self._state_q()
+        """Publish the command if armed; zero velocity (hold) when e-stopped or faulted."""
+        q = self._state_q()
         if q is None:
             return
-        hold = self.estopped or (self.armed and self.fault_reason is not None)
-        fresh = age <= self.settings.motion_max_age_periods * self.control_period
-        if hold or (self.armed and not fresh):
+        if self.estopped or (self.armed and self.fault_reason is not None):
             self._publish(q, np.zeros(self.robot.nv))
             return
         if not self.armed:
@@ -285,12 +330,13 @@ class HardwareBackend:
         msg.utime, msg.seq, msg.mode, msg.reason = wall_utime(), self.seq, mode, reason
         msg.armed = self.armed
         msg.mean_angle = float(mean_angle)
-        msg.dropped_messages, msg.clamped_commands = self.dropped_total, self.clamped
+        msg.dropped_messages, msg.clamped_commands = self.malformed_total, self.clamped
         self.link.publish(self.settings.channel(STATUS), msg.encode())
 
     # Safety ----------------------------------------------------------------------------------
     def arm(self) -> None:
-        reason = self.check_watchdog()
+        _, state_age, tactile_age = self._ages(time.monotonic())
+        reason = self._lost(state_age, tactile_age)
         if reason is not None:
             raise ValueError(f"cannot arm: {reason}")
         self.fault_reason = None
@@ -312,7 +358,7 @@ class HardwareBackend:
     # View ------------------------------------------------------------------------------------
     def display(self) -> Display:
         """The measured pose on the scene model."""
-        q, _ = self._state_q()
+        q = self._state_q()
         if q is not None:
             self.data.qpos[self.qpos_adr] = q
             mujoco.mj_kinematics(self.model, self.data)

@@ -3,7 +3,9 @@
 Episodes, the study, the app's session, scenario scripts, compare and the sim-server all
 tick through :class:`Loop`; what they make of a tick (an episode's outcome, a log, a plot,
 a status message) is an observer's business. A malformed observation is handled here,
-once: the controller faults, the command is zero velocity, and the loop carries on.
+once: the controller faults, the command is zero velocity, and the loop carries on. A tick
+with no observation fit to act on (a robot not heard yet, or stale input) commands zero
+velocity without stepping the controller: the robot holds still, the controller waits.
 """
 
 from __future__ import annotations
@@ -54,17 +56,19 @@ class Loop:
         self.backend, self.controller = backend, controller
         self.observers: list[Observer] = list(observers)
         self.ticks = 0
-        self._waiting: list[Request] = []  # requests made before the first observation
+        self._waiting: list[Request] = []  # requests made while there was no observation
+        self._still = np.zeros(controller.robot.nv)
 
     def tick(self, requests: Sequence[Request] = ()) -> Tick:
         """One period. ``requests`` reach the controller inside its step, in order; with no
-        observation yet they wait for the first tick that has one."""
+        observation they wait for the next tick that has one, and the robot holds still."""
         backend, controller = self.backend, self.controller
         obs = backend.observe()
         if self._waiting:
             requests, self._waiting = [*self._waiting, *requests], []
         if obs is None:
             self._waiting = list(requests)
+            backend.apply(Command(backend.time, self._still))
             tick = Tick(self.ticks, None, None, None)
         else:
             try:

@@ -26,7 +26,8 @@ import numpy as np
 import pinocchio as pin
 
 from reflexviz._pacing import Deadline
-from reflexviz.backends.base import Backend, ObjectPose
+from reflexviz._realtime import prioritise
+from reflexviz.backends.base import Backend, ObjectPose, Safety, SafetyStatus
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import ObjectSpec, parse_object, random_object
@@ -40,7 +41,7 @@ from reflexviz.runtime.loop import Loop, Tick
 
 HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
 JOURNAL = 200  # applied requests remembered
-WAITING = "waiting for the robot"
+MOTION = (Grasp, Reach, Lift, Release, MovePalm)  # refused unless a robot link allows motion
 
 
 @dataclass(frozen=True)
@@ -67,10 +68,7 @@ class Frame:
     qp_time_us: float
     episode: int
     model: mujoco.MjModel  # the model shown (replaced when the simulated object changes)
-    armed: bool = True
-    estopped: bool = False
-    dropped: int = 0  # received messages that failed validation (hardware)
-    clamped: int = 0  # commands clamped into the limits (hardware)
+    safety: SafetyStatus | None = None  # a robot link's state, ages and counts (None in simulation)
     message: str = ""
 
 
@@ -119,8 +117,10 @@ class Session:
 
     def __init__(self, backend: Backend, robot: RobotModel, collision: CollisionModel | None = None,
                  params: ControllerParams = ControllerParams(), seed: int = 0, record_dir: Path | None = Path("out/app"),
-                 sensor: SensorParams | None = None):
+                 sensor: SensorParams | None = None, priority: int = 0):
         self.backend, self.robot = backend, robot
+        self.priority = priority  # of the control thread (SCHED_FIFO) while a real robot's period runs
+        self.scheduling = "not started"
         self.collision = collision or CollisionModel(robot)
         self._view = robot.create_data()  # the frames' own kinematics: never the controller's data
         self.params = validated(params)
@@ -163,8 +163,8 @@ class Session:
                  record_dir: Path | None = Path("out/app")) -> "Session":
         """Whatever robot answers on the LCM channels of ``bridge``."""
         robot = RobotModel(load_scene(scene))
-        backend = HardwareBackend(robot.spec, robot, bridge, validated(sensor).rate_hz)
-        return Session(backend, robot, params=params, record_dir=record_dir, sensor=sensor)
+        backend = HardwareBackend(robot.spec, robot, validated(bridge), validated(sensor).rate_hz)
+        return Session(backend, robot, params=params, record_dir=record_dir, sensor=sensor, priority=bridge.priority)
 
     # What the backend can do ----------------------------------------------------------------------
     @property
@@ -172,7 +172,7 @@ class Session:
         return self.backend.simulation
 
     @property
-    def safety(self):
+    def safety(self) -> Safety | None:
         return self.backend.safety
 
     @property
@@ -237,14 +237,30 @@ class Session:
     def _act(self, what: str, run: Callable[[], Request | None], resets: bool = False) -> int:
         return self._put(_Action(what, run, resets))
 
+    def _motion_refusal(self) -> str | None:
+        """Why motion is not allowed now, and what to do: never in simulation; on a robot unless
+        armed, with the link up."""
+        return None if self.safety is None else self.safety.status().refusal()
+
+    def _refuse_motion(self) -> None:
+        refusal = self._motion_refusal()
+        if refusal is not None:
+            raise ValueError(refusal)
+
     def grasp(self) -> int:
         """Reflexive grasp from the current pose: close → adjust → stable → lift."""
-        self._act("record", lambda: self._open_log("grasp"))
+        self._refuse_motion()
+
+        def record() -> None:
+            self._refuse_motion()  # still allowed when the tick takes it
+            self._open_log("grasp")
+        self._act("record", record)
         return self._put(Grasp())
 
     def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> int:
         """Reach the fingertip centre to ``target``, or to the object plus a perception error
         (simulation only: a robot does not know where the object is), Sec. IV-C."""
+        self._refuse_motion()
         offset = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f"offset must be 3 finite numbers, got {offset!r}")
@@ -253,6 +269,7 @@ class Session:
         fixed = None if target is None else Reach(target).target  # validates
 
         def act() -> Reach:
+            self._refuse_motion()
             goal = (self.simulation.object_position() if fixed is None else fixed.copy()) + offset
             goal[2] = max(goal[2], 0.03)  # keep the fingertips off the table
             if then_grasp:
@@ -261,9 +278,11 @@ class Session:
         return self._act("reach", act)
 
     def lift(self) -> int:
+        self._refuse_motion()
         return self._put(Lift())
 
     def release(self) -> int:
+        self._refuse_motion()
         return self._put(Release())
 
     def stop(self) -> int:
@@ -316,6 +335,7 @@ class Session:
 
     def move_palm(self, target: pin.SE3) -> int:
         """The pre-closure pose: the arm follows through the QP's pose task when idle."""
+        self._refuse_motion()
         return self._put(MovePalm(target))
 
     def set_object(self, position: np.ndarray, yaw: float = 0.0) -> int:
@@ -369,7 +389,7 @@ class Session:
 
     # Safety (a robot link) ---------------------------------------------------------------------
     def arm(self) -> None:
-        """Allow motion commands; clears a fault (raises ValueError while the link is stale)."""
+        """Allow motion commands; clears a fault or an e-stop (raises ValueError while the link is lost)."""
         if self.safety is None:
             return
         self.safety.arm()
@@ -413,6 +433,9 @@ class Session:
                     answer = None
                 if answer is not None:
                     requests.append(answer)
+            elif isinstance(item, MOTION) and (refusal := self._motion_refusal()) is not None:
+                self._message = refusal  # the state changed since it was asked
+                self.journal.append(Applied(seq, tick, type(item).__name__, refusal))
             else:
                 requests.append(item)
                 self.journal.append(Applied(seq, tick, type(item).__name__))
@@ -432,12 +455,16 @@ class Session:
     def _observe_tick(self, tick: Tick) -> None:
         """The session's observer of the loop: status to the robot, log, plot history."""
         obs, info = tick.observation, tick.info
+        if self.safety is not None:
+            if info is not None:
+                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle)
+            else:  # a held tick: the controller did not step
+                state = self.controller.state
+                self.safety.publish_status(state.phase.value, state.reason, math.nan)
         if obs is not None:
             self._last_obs = obs
             if info.phase is Phase.FAULT and info.reason.startswith("bad observation"):
                 self._message = info.reason
-            if self.safety is not None:
-                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle)
             if self._log is not None:
                 sim = self.simulation
                 self._log.tick(tick_record(obs, tick.command, info,
@@ -445,18 +472,11 @@ class Session:
                                            sim.object_quat() if sim else np.full(4, np.nan)))
             self.history.record(obs.stamp, info)
 
-    def _check_link(self, safety) -> None:
-        """The watchdog: stale input while armed faults once (until a re-arm); before arming it is a message."""
+    def _check_link(self, safety: Safety) -> None:
+        """The watchdog: a link lost while armed faults the backend and the controller, once (until a re-arm)."""
         reason = safety.check_watchdog()
-        if reason is None:
-            if self._message.startswith(WAITING):
-                self._message = ""
-        elif safety.fault_reason is None:
-            if safety.armed:
-                safety.fault(reason)
-                self.controller.fault(f"watchdog: {reason}")
-            else:
-                self._message = f"{WAITING}: {reason}"
+        if reason is not None:
+            self.controller.fault(f"watchdog: {reason}")
 
     def _snapshot(self, info: StepInfo | None, tick: int = 0) -> Frame:
         b, r = self.backend, self.robot
@@ -484,15 +504,14 @@ class Session:
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
             paused=self._paused, control_rate_hz=rate, realtime_factor=rtf,
             qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self._episode, model=shown.model,
-            armed=safety.armed if safety is not None else True,
-            estopped=safety.estopped if safety is not None else False,
-            dropped=safety.dropped_total if safety is not None else 0,
-            clamped=safety.clamped if safety is not None else 0,
+            safety=safety.status() if safety is not None else None,
             message=self._message,
         )
 
     # The thread ------------------------------------------------------------------------------------
     def _run(self) -> None:
+        if self.backend.realtime:  # a robot's period is real: keep it on a busy machine
+            self.scheduling = prioritise(self.priority)
         deadline = Deadline(max_lag=0.1)  # too far behind: drop the backlog rather than run fast
         while self._running.is_set():
             if self._paused and self._single_steps == 0:

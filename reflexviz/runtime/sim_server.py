@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from reflexviz._realtime import prioritise
 from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, LcmLink, wall_utime
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
@@ -137,8 +138,10 @@ class SimServer:
         self._send(self.settings.channel(TACTILE), tac.encode())
 
     def run(self, duration_s: float | None = None) -> None:
-        """Real time at the sensor rate until ``stop()``, SIGTERM, Ctrl-C or ``duration_s``."""
-        self.link.start()
+        """Real time at the sensor rate until ``stop()``, SIGTERM, Ctrl-C or ``duration_s`` (at
+        the bridge's real-time priority when allowed: it stands in for a robot's own controller)."""
+        self.scheduling = prioritise(self.settings.priority)
+        self.link.start(self.settings.priority)
         period = self.sim.control_period
         start = deadline = time.monotonic()
         try:
