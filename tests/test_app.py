@@ -32,8 +32,8 @@ def session():
 
 
 @pytest.fixture()
-def app(session):
-    a = App(session, port=8300)
+def app(session, tmp_path):
+    a = App(session, port=8300, presets_dir=tmp_path / "presets")  # the page's output folder: tmp_path
     yield a
     a.close()
 

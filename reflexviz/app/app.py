@@ -19,8 +19,10 @@ import viser
 import viser.uplot
 
 from reflexviz._pacing import Deadline
+from reflexviz.app.access import is_local, new_token, viser_server
 from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
+from reflexviz.app.page_files import PageFiles
 from reflexviz.app.reach_target import ReachTarget
 from reflexviz.app.safety_panel import SafetyPanel, control_readout, safety_banner_html
 from reflexviz.app.scene_view import MujocoSceneView
@@ -61,11 +63,13 @@ class App:
     """One viser server showing one session."""
 
     def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080, fps: float = 30.0,
-                 presets_dir: Path = Path("out/presets")):
+                 presets_dir: Path = Path("out/presets"), page_reads: tuple[Path, ...] = ()):
         self.session = session
         self.fps = fps
         self.presets_dir = presets_dir
-        self.server = viser.ViserServer(host=host, port=port, label="reflexviz", verbose=False)
+        self.files = PageFiles(presets_dir.parent, tuple(page_reads))  # what the page may write and read
+        self.token = None if is_local(host) else new_token()  # served to the network: the URL carries it
+        self.server = viser_server(host, port, self.token, label="reflexviz", verbose=False)
         self.server.scene.set_up_direction("+z")
         self.server.initial_camera.position = (1.05, -0.55, 0.55)
         self.server.initial_camera.look_at = (0.5, 0.0, 0.12)
@@ -157,7 +161,8 @@ class App:
         self.btn_reset.on_click(lambda _: self._guard(s.reset))
         self.pause.on_update(lambda _: s.set_paused(self.pause.value))
         self.btn_step.on_click(lambda _: s.step_once())
-        self.btn_object.on_click(lambda _: self._guard(lambda: s.set_object_spec(self.object_spec.value)))
+        self.btn_object.on_click(lambda _: self._guard(
+            lambda: s.set_object_spec(self.files.object_spec(self.object_spec.value))))
         self.btn_randomise.on_click(lambda _: self._guard(self._randomise))
         self.object_yaw.on_update(lambda _: self._guard(self._set_yaw))
         self.btn_save.on_click(lambda _: self._guard(self._save_preset))
@@ -216,13 +221,13 @@ class App:
         s.set_object(s.frame.object_position, math.radians(float(self.object_yaw.value)))
 
     def _save_preset(self) -> None:
-        path = Path(self.preset_path.value)
+        path = self.files.writable(self.preset_path.value)
         path.parent.mkdir(parents=True, exist_ok=True)
         Preset(self.session.params, self.session.sensor).save(path)
         self.message.content = f"Saved {path}"
 
     def _load_preset(self) -> None:
-        preset = Preset.load(Path(self.preset_path.value))
+        preset = Preset.load(self.files.readable(self.preset_path.value))
         s = self.session
         s.set_params(preset.controller)
         for f in gui_fields(SensorParams):
@@ -399,5 +404,7 @@ class App:
 
     @property
     def url(self) -> str:
+        """The page's address (with the token when served to the network)."""
         host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}"
+        token = f"/?token={self.token}" if self.token else ""
+        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}{token}"

@@ -5,18 +5,27 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from pathlib import Path
 
+from reflexviz.app.access import is_local
 from reflexviz.app.app import App
 from reflexviz.runtime.session import Session
 
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
-
 
 def host_warning(host: str) -> str | None:
-    if host in LOCAL_HOSTS:
+    if is_local(host):
         return None
-    return (f"WARNING: serving on {host}: anyone who can reach this machine can open the app and move the robot. "
-            "Use --host 127.0.0.1 (the default) unless you mean it.")
+    return (f"WARNING: serving on {host}: anyone who can reach this machine and has the printed URL (its token "
+            "included) can open the app and move the robot. Use --host 127.0.0.1 (the default) unless you mean it.")
+
+
+def page_reads(args, *logs: Path) -> tuple[Path, ...]:
+    """What the page may read besides the output folder and the scenes: the paths on the command line."""
+    given = [*logs, getattr(args, "preset", None), getattr(args, "scene", None), getattr(args, "record", None)]
+    obj = getattr(args, "object", "")
+    if obj.startswith("mesh:"):
+        given.append(Path(obj[5:].partition(":")[0]))
+    return tuple(Path(p) for p in given if p is not None)
 
 
 def build_session(args) -> Session:
@@ -52,7 +61,7 @@ def serve_replay(args, rec) -> int:
     scene = rec.header.get("scene")
     session = Session.simulated(scene=scene, object_spec=config.get("object", "box:0.05x0.07x0.10"), record_dir=None)
     session.set_paused(True)
-    app = App(session, host=args.host, port=args.port)
+    app = App(session, host=args.host, port=args.port, page_reads=page_reads(args, rec.path, *args.ghost))
     app.timeline.open(rec.path, tuple(args.ghost))
     app.timeline.play.value = True
     session.start()
@@ -70,7 +79,7 @@ def serve(args) -> int:
     except ValueError as e:  # bad scene or object spec
         print(f"error: {e}", file=sys.stderr)
         return 2
-    app = App(session, host=args.host, port=args.port)
+    app = App(session, host=args.host, port=args.port, page_reads=page_reads(args))
     session.start()
     app.start()
     print(f"reflexviz app: {app.url}  (scene {session.robot.spec.name}; Ctrl-C stops)", flush=True)

@@ -71,7 +71,7 @@ class Timeline:
             self.mark = gui.add_dropdown("Tuning mark", ("–",), initial_value="–")
             self.btn_restore = gui.add_button("Restore settings at mark")
         self.episode.on_update(lambda _: app._guard(self._pick_episode))
-        self.btn_open.on_click(lambda _: app._guard(lambda: self.open(Path(self.path.value))))
+        self.btn_open.on_click(lambda _: app._guard(lambda: self.open(app.files.readable(self.path.value))))
         self.upload.on_upload(lambda _: app._guard(self._uploaded))
         self.time.on_update(lambda _: self._scrub())
         self.play.on_update(lambda _: self._set_playing())
