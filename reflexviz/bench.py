@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable
 
@@ -201,7 +202,7 @@ def _lcm() -> dict:
         session.on_frame(lambda f: stamps.append(time.perf_counter()))
         session.start()
         end = time.monotonic() + 30
-        while session.safety.check_watchdog() is not None and time.monotonic() < end:
+        while not session.safety.status().link_ok and time.monotonic() < end:
             time.sleep(0.05)
         session.arm()
         session.reach(target=np.array([0.5, 0.0, 0.05]))
@@ -218,14 +219,127 @@ def _lcm() -> dict:
             "period_jitter_ms_std": float(np.std(dt)), "ticks": len(stamps)}
 
 
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
+                  "--no-first-run", "--disable-background-networking", "--disable-sync"]
+STAND_IN_TARGET = (0.5, 0.0, 0.05)  # the sim-server's object, where a user would put the reach target
+
+
+def _until(predicate, timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def repeated_grasps(session, seconds: float, target=STAND_IN_TARGET) -> list[bool]:
+    """On a stand-in robot (``reflexviz sim-server``): arm, Reach + grasp the target, then Reset
+    (which disarms and puts the simulated robot and object back), for ``seconds``. Whether each
+    grasp reached holding; a grasp cut short by a fault counts as not."""
+    from reflexviz.backends.base import SafetyState
+    from reflexviz.grasp import Phase
+
+    home = session.robot.spec.home
+    results: list[bool] = []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if not _until(lambda: session.frame.safety.link_ok and np.allclose(session.frame.q, home, atol=1e-3), 10):
+            results.append(False)
+            continue
+        try:
+            session.arm()
+            session.reach(target=np.array(target))
+        except ValueError:  # the link went in between
+            results.append(False)
+            continue
+        results.append(_until(lambda: session.frame.phase is Phase.HOLDING, 30))
+        session.reset()
+        _until(lambda: session.frame.safety.state is not SafetyState.ARMED, 2)
+    return results
+
+
+def _hardware(seconds: float) -> dict:
+    """The app on the hardware path — ``reflexviz sim-server`` in its own process, one headless
+    Chromium on the page (its own process, as a user's browser is) — doing repeated grasps for
+    ``seconds``: the control thread's period, the input age at each tick (sensed: since arrival,
+    on the receiving side's clock; true: since the sim-server stamped it, on the same host's
+    clock), the ticks held and the faults."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    from reflexviz.app.app import App
+    from reflexviz.backends.base import SafetyState
+    from reflexviz.config import BridgeSettings
+    from reflexviz.runtime.session import Session
+
+    bridge = BridgeSettings(channel_prefix=f"BENCHHW{os.getpid()}_")
+    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.channel-prefix",
+                               bridge.channel_prefix], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    session = Session.on_robot(record_dir=None, bridge=bridge)
+    hw = session.backend
+    app = App(session, port=8520)
+    ticks: list[tuple[float, float, float]] = []
+    states: list[SafetyState] = []  # each tick's safety state: a fault is an entry into FAULT
+    session.on_frame(lambda f: ticks.append((time.perf_counter(), hw.input_age_s,  # a held tick has no sender age
+                                             hw.input_sender_age_s if f.info is not None else math.nan)))
+    session.on_frame(lambda f: states.append(f.safety.state))
+    session.start()
+    app.start()
+    try:
+        with tempfile.TemporaryDirectory() as profile:
+            browser = subprocess.Popen([shutil.which("chromium") or "/usr/bin/chromium", *CHROMIUM_FLAGS,
+                                        f"--user-data-dir={profile}", "--remote-debugging-port=0", app.url],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            try:
+                if not _until(lambda: len(app.server.get_clients()) == 1, 60):
+                    raise RuntimeError("the browser never opened the page")
+                if not _until(lambda: session.frame.safety.link_ok, 30):
+                    raise RuntimeError("the sim-server never answered")
+                time.sleep(3.0)  # the page has the scene
+                holds0 = session.frame.safety.holds
+                ticks.clear()
+                states.clear()
+                grasps = repeated_grasps(session, seconds)
+                holds = session.frame.safety.holds - holds0
+            finally:
+                browser.terminate()
+                browser.wait(timeout=10)
+    finally:
+        app.close()
+        session.close()
+        server.terminate()
+        server.wait(timeout=10)
+    t, age, sender = (np.array(x) for x in zip(*ticks))
+    period = np.diff(t) * 1e3
+    faults = sum(b is SafetyState.FAULT and a is not SafetyState.FAULT for a, b in zip(states, states[1:]))
+
+    def stats(x: np.ndarray) -> dict[str, float]:
+        x = x[np.isfinite(x)]
+        return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
+
+    return {"control_period_ms": stats(period), "input_age_ms_sensed": stats(age * 1e3),
+            "input_age_ms_true": stats(sender * 1e3), "hold_ticks": holds, "faults": faults,
+            "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds}
+
+
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step on a recorded CFGD grasp (µs; target median ≤ 200, p99 ≤ 500)", _control_step),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
+    "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; holds, faults)",
+           lambda: _hardware(60.0)),
+    "hw_5min": ("the same for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
 }
+
+
+OPT_IN = {"hw_5min"}  # long rows, run only when named
 
 
 def run_bench(only: list[str], as_json: bool) -> int:
@@ -234,7 +348,7 @@ def run_bench(only: list[str], as_json: bool) -> int:
         raise SystemExit(f"unknown bench rows {unknown}; known: {sorted(ROWS)}")
     results: dict[str, dict] = {}
     for name, (label, fn) in ROWS.items():
-        if only and name not in only:
+        if (only and name not in only) or (not only and name in OPT_IN):
             continue
         t0 = time.perf_counter()
         results[name] = fn()

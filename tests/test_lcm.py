@@ -176,13 +176,15 @@ def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision)
     assert wait(lambda: hw.status().link_ok)
     hw.arm()
     loop = Loop(hw, ReflexController(robot, collision))
-    assert loop.tick().observation is not None and hw.holds == 0
+    assert wait(lambda: loop.tick().observation is not None)
     side.live.clear()
     time.sleep(4 * hw.control_period)  # older than the hold age (2 periods), not the fault age
+    holds = hw.holds
     tick = loop.tick()
-    assert tick.observation is None and hw.holds == 1  # held, counted, not a fault
+    assert tick.observation is None and hw.holds == holds + 1  # held, counted, not a fault
     assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
-    assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 2)
+    held = hw.seq - 1
+    assert wait(lambda: (lc.handle_timeout(10) or True) and any(c.seq == held for c in commands))
     assert np.all(np.asarray(commands[-1].qdot_des) == 0)  # the held tick commanded zero velocity
     time.sleep(hw.fault_age_s)
     reason = hw.check_watchdog()
@@ -302,6 +304,34 @@ def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recover
     finally:
         restarted.terminate()
         restarted.wait(timeout=10)
+
+
+@pytest.mark.slow
+def test_sixty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tmp_path):
+    """10 ms of jitter reorders the robot's messages and a CPU hog takes a core: stale input
+    holds a tick now and then, but nothing faults and every grasp reaches holding."""
+    from reflexviz.bench import repeated_grasps
+
+    s = settings()
+    server = _sim_server(s, "--jitter-ms", "10", "--yaw", "20")
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    session = Session.on_robot(record_dir=None, bridge=s)
+    states = []
+    session.on_frame(lambda f: states.append(f.safety.state))
+    session.start()
+    try:
+        assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
+        grasps = repeated_grasps(session, 60.0)
+        status = session.frame.safety
+    finally:
+        hog.kill()
+        session.close()
+        server.terminate()
+        server.wait(timeout=10)
+    assert SafetyState.FAULT not in states, status
+    assert len(grasps) >= 6 and all(grasps), grasps
+    assert status.superseded > 100  # the jitter reordered messages: superseded, not malformed
+    assert status.malformed == 0
 
 
 @pytest.mark.slow

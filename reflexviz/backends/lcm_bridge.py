@@ -25,13 +25,13 @@ import numpy as np
 
 from reflexviz._realtime import prioritise
 from reflexviz.backends.base import Display, SafetyState, SafetyStatus
-from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, tactile_t
+from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, sim_reset_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.signals import Command, Observation, TactileReading
 from reflexviz.robot.model import RobotModel
 from reflexviz.robot.scene import SceneError, SceneSpec
 
-STATE, COMMAND, TACTILE, STATUS = "JOINT_STATE", "JOINT_COMMAND", "TACTILE", "STATUS"
+STATE, COMMAND, TACTILE, STATUS, SIM_RESET = "JOINT_STATE", "JOINT_COMMAND", "TACTILE", "STATUS", "SIM_RESET"
 
 
 def wall_utime() -> int:
@@ -78,7 +78,9 @@ def decode_tactile(data: bytes, m: int) -> tactile_t:
 
 class LcmLink:
     """One LCM instance and its own receive thread, which decodes and stamps each message as it
-    arrives (at real-time priority when allowed), apart from the control thread."""
+    arrives, apart from the control thread. LCM reads its socket on a thread of its own, started
+    by the first subscription and scheduled as the thread that makes it: the subscriptions are
+    made on the receive thread once it has its priority, or a busy machine delays delivery."""
 
     def __init__(self, url: str):
         try:
@@ -87,22 +89,29 @@ class LcmLink:
             raise ValueError(f"cannot open LCM at {url!r}: {e}") from e
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
+        self._handlers: list[tuple[str, object]] = []
         self._subs = []
         self.scheduling = "not started"
 
     def subscribe(self, channel: str, handler) -> None:
-        self._subs.append(self.lc.subscribe(channel, lambda _channel, data: handler(data)))
+        """Deliver ``channel``'s messages to ``handler(data)`` on the receive thread (from ``start``)."""
+        self._handlers.append((channel, handler))
 
     def publish(self, channel: str, data: bytes) -> None:
         self.lc.publish(channel, data)
 
     def start(self, priority: int = 0) -> None:
         self._running.set()
-        self._thread = threading.Thread(target=self._loop, args=(priority,), name="reflexviz-lcm", daemon=True)
+        ready = threading.Event()
+        self._thread = threading.Thread(target=self._loop, args=(priority, ready), name="reflexviz-lcm", daemon=True)
         self._thread.start()
+        ready.wait()
 
-    def _loop(self, priority: int) -> None:
+    def _loop(self, priority: int, ready: threading.Event) -> None:
         self.scheduling = prioritise(priority)
+        for channel, handler in self._handlers:
+            self._subs.append(self.lc.subscribe(channel, lambda _channel, data, handler=handler: handler(data)))
+        ready.set()
         while self._running.is_set():
             self.lc.handle_timeout(20)
 
@@ -154,6 +163,7 @@ class HardwareBackend:
         self.received = 0
         self.holds = 0
         self.input_age_s = math.inf  # of the input the last tick saw (the older of state and tactile)
+        self.input_sender_age_s = math.inf  # the same by the sender's stamps (true on one host's clock)
         self.published = 0
         self.clamped = 0
         self.seq = 0
@@ -270,6 +280,7 @@ class HardwareBackend:
                 self.holds += 1
             return None
         msg, t = state.msg, tactile.msg
+        self.input_sender_age_s = (wall_utime() - min(msg.utime, t.utime)) * 1e-6
         stamp = now - self._t0
         readings = tuple(
             TactileReading(stamp, float(t.probability[i]), np.asarray(t.point[i], dtype=float),
@@ -322,8 +333,12 @@ class HardwareBackend:
         """Real time passes on its own; the session's loop keeps the period."""
 
     def reset(self) -> None:
-        """A real robot cannot be put back home: it stops and is disarmed."""
+        """A real robot cannot be put back home: it stops and is disarmed (a simulated one,
+        ``reflexviz sim-server``, puts itself back on the SIM_RESET channel)."""
         self.disarm()
+        msg = sim_reset_t()
+        msg.utime = wall_utime()
+        self.link.publish(self.settings.channel(SIM_RESET), msg.encode())
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None:
         msg = controller_status_t()

@@ -5,7 +5,8 @@ It ticks the one :class:`~reflexviz.runtime.loop.Loop` with the remote controlle
 policy: every control period it observes the simulation, publishes joint state and tactile
 readings (each after ``latency_ms`` plus up to ``jitter_ms`` of delay, each lost with
 probability ``loss``), executes the newest joint command (zero velocity if none arrived for
-``command_timeout_periods``: the robot side's own watchdog) and steps the physics.
+``command_timeout_periods``: the robot side's own watchdog) and steps the physics. A message
+on the SIM_RESET channel (reflexviz's Reset) puts the robot home and the object back.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from reflexviz._realtime import prioritise
-from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, LcmLink, wall_utime
+from reflexviz.backends.lcm_bridge import COMMAND, SIM_RESET, STATE, TACTILE, LcmLink, wall_utime
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
 from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
@@ -65,8 +66,11 @@ class SimServer:
         self.commands_received = 0
         self.commands_dropped = 0
         self._stop = threading.Event()
+        self._reset = threading.Event()
+        self.resets = 0
         self.link = LcmLink(self.settings.url)
         self.link.subscribe(self.settings.channel(COMMAND), self._on_command)
+        self.link.subscribe(self.settings.channel(SIM_RESET), lambda _data: self._reset.set())
         self.loop = Loop(self.sim, self, [self._publish])
 
     def _on_command(self, data: bytes) -> None:
@@ -146,6 +150,12 @@ class SimServer:
         start = deadline = time.monotonic()
         try:
             while not self._stop.is_set() and (duration_s is None or time.monotonic() - start < duration_s):
+                if self._reset.is_set():
+                    self._reset.clear()
+                    self.sim.reset()
+                    with self._lock:
+                        self._command = None  # a command from before the reset moves nothing
+                    self.resets += 1
                 self.loop.tick()
                 deadline += period
                 while True:  # deliver delayed messages on time while waiting for the next period

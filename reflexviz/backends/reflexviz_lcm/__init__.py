@@ -7,4 +7,5 @@ lcm-gen 1.5.3
 from .controller_status_t import controller_status_t as controller_status_t
 from .joint_command_t import joint_command_t as joint_command_t
 from .joint_state_t import joint_state_t as joint_state_t
+from .sim_reset_t import sim_reset_t as sim_reset_t
 from .tactile_t import tactile_t as tactile_t
