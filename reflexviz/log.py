@@ -38,7 +38,7 @@ if TYPE_CHECKING:  # a reader of logs needs none of these
 
 FORMAT = "reflexviz-episode/2"
 FORMAT_V1 = "reflexviz-episode/1"
-Source = Literal["episode", "app"]
+Source = Literal["episode", "app", "lcm-logger"]  # lcm-logger: an LCM log read as an episode
 Request = Literal["reach", "grasp"]
 _HEADER_KEYS = ("source", "backend", "scene", "config", "object", "params", "sensor", "object_start", "q_start", "request")
 _CONFIG_KEYS = ("object", "method", "offset", "yaw_deg", "seed")

@@ -1,4 +1,4 @@
-"""A recorded episode as arrays (index = control tick), read from its log."""
+"""A recorded episode as arrays (index = control tick), read from its log or an lcm-logger recording."""
 
 from __future__ import annotations
 
@@ -49,9 +49,12 @@ class Recording:
 
     @staticmethod
     def load(path: Path) -> "Recording":
-        """Read a log (LogError names the file and what is wrong; a cut-off last line is dropped)."""
+        """Read an episode log, or a session recorded with ``lcm-logger`` (LogError names the file
+        and what is wrong; a cut-off last line is dropped)."""
+        from reflexviz.backends.lcm_log import is_lcm_log, read_lcm_log  # the robot model, only for LCM logs
+
         path = Path(path)
-        header, ticks, events = read_log(path)
+        header, ticks, events = read_lcm_log(path) if is_lcm_log(path) else read_log(path)
         try:
             n = len(ticks[0]["q"])
             m = len(ticks[0]["tactile"])

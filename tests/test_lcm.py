@@ -417,3 +417,74 @@ def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets
     finally:
         app.close()
         session.close()
+
+
+def test_an_lcm_log_of_the_robots_channels_opens_as_an_episode(tmp_path, robot):
+    """lcm.EventLog writes the file format lcm-logger writes: joint state and tactile only, one tick per state."""
+    from reflexviz.recording import Recording
+
+    s = settings()
+    path = tmp_path / "robot.lcmlog"
+    log = lcm.EventLog(str(path), "w")
+    t0 = wall_utime()
+    for k in range(20):
+        q = robot.spec.home + 0.001 * k
+        log.write_event(t0 + 5000 * k, s.channel(STATE), state_msg(q, utime=t0 + 5000 * k).encode())
+        log.write_event(t0 + 5000 * k + 100, s.channel(TACTILE), tactile_msg(utime=t0 + 5000 * k).encode())
+        log.write_event(t0 + 5000 * k + 200, "OTHER_TOOL_CHANNEL", b"not ours")
+    log.write_event(t0 + 200_000, s.channel(STATE), b"\x00garbage")
+    log.close()
+    rec = Recording.load(path)
+    assert len(rec.t) == 20 and set(rec.phase) == {"idle"} and rec.header["backend"] == "lcm"
+    np.testing.assert_allclose(rec.t - rec.t[0], 0.005 * np.arange(20), atol=1e-6)
+    np.testing.assert_allclose(rec.q[-1], robot.spec.home + 0.019)
+    assert np.all(np.isnan(rec.qdot_cmd)) and np.all(np.isnan(rec.angles))  # no command, no contact recorded
+    two = tmp_path / "two.lcmlog"
+    log = lcm.EventLog(str(two), "w")
+    for prefix in ("A_", "B_"):
+        log.write_event(t0, prefix + STATE, state_msg(robot.spec.home).encode())
+    log.close()
+    from reflexviz.log import LogError
+
+    with pytest.raises(LogError, match="2 robots"):
+        Recording.load(two)
+
+
+@pytest.mark.slow
+def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
+    from reflexviz.app.replay import ReplayScene
+    from reflexviz.cli import main
+    from reflexviz.recording import Recording
+
+    logger_exe = shutil.which("lcm-logger", path=str(Path(sys.executable).parent)) or shutil.which("lcm-logger")
+    assert logger_exe, "lcm-logger (from the lcm package) is needed"
+    s = settings()
+    path = tmp_path / "grasp.lcmlog"
+    logger = subprocess.Popen([logger_exe, "-l", s.url, "-c", f"{s.channel_prefix}.*", str(path)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = _sim_server(s, "--yaw", "20")
+    session = Session.on_robot(record_dir=None, bridge=s)
+    session.start()
+    try:
+        assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
+        session.arm()
+        session.reach(target=np.array([0.5, 0.0, 0.05]))
+        assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
+        time.sleep(0.3)
+    finally:
+        session.close()
+        server.terminate()
+        server.wait(timeout=10)
+        logger.send_signal(signal.SIGINT)
+        logger.wait(timeout=10)
+    rec = Recording.load(path)
+    phases = list(dict.fromkeys(rec.phase))
+    assert phases[:2] == ["idle", "reaching"] and phases[-2:] == ["lifting", "holding"], phases
+    assert np.all(np.diff(rec.t) > 0) and np.all(np.isfinite(rec.q))
+    lift = rec.phase.index("lifting")
+    assert rec.mean_angle_deg()[lift] < 12.0  # the grasp the controller judged stable, read again from the log
+    assert np.all(rec.probability[-1] > 0.5) and np.all(np.isfinite(rec.qdot_cmd[lift]))
+    frame = ReplayScene(rec).frame(len(rec.t) - 1)
+    np.testing.assert_array_equal(frame.q, rec.q[-1])
+    assert main(["export", str(path), "-o", str(tmp_path / "export")]) == 0
+    assert (tmp_path / "export" / "index.html").stat().st_size > 100_000

@@ -59,7 +59,8 @@ def serve_replay(args, rec) -> int:
         print(warning, file=sys.stderr, flush=True)
     config = rec.header.get("config", {})
     scene = rec.header.get("scene")
-    session = Session.simulated(scene=scene, object_spec=config.get("object", "box:0.05x0.07x0.10"), record_dir=None)
+    # The live session behind the replay: the log's object, or the default one (a robot's log has none).
+    session = Session.simulated(scene=scene, object_spec=config.get("object") or "box:0.05x0.07x0.10", record_dir=None)
     session.set_paused(True)
     app = App(session, host=args.host, port=args.port, page_reads=page_reads(args, rec.path, *args.ghost))
     app.timeline.open(rec.path, tuple(args.ghost))

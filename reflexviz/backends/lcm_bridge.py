@@ -76,6 +76,17 @@ def decode_tactile(data: bytes, m: int) -> tactile_t:
     return msg
 
 
+def observation(state: joint_state_t, tactile: tactile_t | None, stamp: float, num_tips: int) -> Observation:
+    """What the controller is given from a robot's validated messages (no tactile message yet: no contact)."""
+    if tactile is None:
+        readings = tuple(TactileReading.none(stamp) for _ in range(num_tips))
+    else:
+        readings = tuple(
+            TactileReading(stamp, float(tactile.probability[i]), np.asarray(tactile.point[i], dtype=float),
+                           float(np.linalg.norm(tactile.force[i]))) for i in range(num_tips))
+    return Observation(stamp, np.asarray(state.q, dtype=float), np.asarray(state.qdot, dtype=float), readings)
+
+
 class LcmLink:
     """One LCM instance and its own receive thread, which decodes and stamps each message as it
     arrives, apart from the control thread. LCM reads its socket on a thread of its own, started
@@ -279,13 +290,8 @@ class HardwareBackend:
             if age <= self.fault_age_s:
                 self.holds += 1
             return None
-        msg, t = state.msg, tactile.msg
-        self.input_sender_age_s = (wall_utime() - min(msg.utime, t.utime)) * 1e-6
-        stamp = now - self._t0
-        readings = tuple(
-            TactileReading(stamp, float(t.probability[i]), np.asarray(t.point[i], dtype=float),
-                           float(np.linalg.norm(t.force[i]))) for i in range(self.robot.num_fingers))
-        return Observation(stamp, np.asarray(msg.q, dtype=float), np.asarray(msg.qdot, dtype=float), readings)
+        self.input_sender_age_s = (wall_utime() - min(state.msg.utime, tactile.msg.utime)) * 1e-6
+        return observation(state.msg, tactile.msg, now - self._t0, self.robot.num_fingers)
 
     def _state_q(self) -> np.ndarray | None:
         with self._lock:

@@ -170,7 +170,7 @@ class ReflexController:
             raise ValueError("observation stamp must be finite")
         for request in requests:
             self._apply(request, kin)
-        sensed = self._sense(obs, kin)
+        sensed = self.sense(obs, kin)
         self._transition(kin, sensed)
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
@@ -185,7 +185,8 @@ class ReflexController:
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _sense(self, obs: Observation, kin: Kinematics) -> Sensed:
+    def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
+        """What the controller reads from one observation at the configuration of ``kin``."""
         touch, c, n, force = self._tactile(obs, kin)
         m = self.robot.num_fingers
         angles, theta, theta_gradients = np.full(m, np.nan), np.full(m, np.nan), None
