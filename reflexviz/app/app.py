@@ -30,6 +30,10 @@ from reflexviz.app.feedback import Feedback
 from reflexviz.app.overlays import NAMES as OVERLAY_NAMES
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.plots import Plots
+from reflexviz.app.access import is_local, new_token, viser_server
+from reflexviz.app.page_files import PageFiles
+from reflexviz.app.reach_target import ReachTarget
+from reflexviz.app.safety_panel import SafetyPanel, control_readout, safety_banner_html
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.timeline import Timeline
 from reflexviz.app.truth_overlay import TruthOverlay, angle_text
@@ -90,17 +94,20 @@ class App:
     """One viser server showing one session."""
 
     def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080, fps: float = 30.0,
-                 presets_dir: Path = Path("out/presets")):
+                 presets_dir: Path = Path("out/presets"), page_reads: tuple[Path, ...] = ()):
         self.session = session
         self.fps = fps
         self.presets_dir = presets_dir
         self.out_dir = presets_dir.parent
-        self.server = viser.ViserServer(host=host, port=port, label="reflexviz", verbose=False)
+        self.files = PageFiles(presets_dir.parent, tuple(page_reads))  # what the page may write and read
+        self.token = None if is_local(host) else new_token()  # served to the network: the URL carries it
+        self.server = viser_server(host, port, self.token, label="reflexviz", verbose=False)
         self.server.scene.set_up_direction("+z")
         self.server.gui.configure_theme(show_share_button=False)
         self.server.gui.main_panel.dock_right()  # beside the 3D view, not over it
         self.server.gui.main_panel.set_width(PANEL_WIDTH)
         self.hardware = session.safety is not None  # a robot link: the Hardware tab, no object controls
+        self.safety_panel: SafetyPanel | None = None
         place(self.server.initial_camera, VIEWS[DEFAULT], self._focus(session.frame))
         self._model = None
         self._object_body: int | None = None
@@ -132,9 +139,8 @@ class App:
             self.message = gui.add_markdown("")
             self.readout = gui.add_markdown("")
             if self.hardware:
-                self.safety = gui.add_markdown("")
                 self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
-                                                hint="Zero velocity, held; disarms (E)")
+                                                hint="Zero velocity, held until a re-arm (E)")
                 self.btn_estop.on_click(lambda _: self.session.estop())
         self.status_panel.float(x=-12, y=12, width=STATUS_WIDTH)
 
@@ -148,10 +154,7 @@ class App:
         if self.hardware:
             self.tab_hardware = tabs.add_tab("Hardware", viser.Icon.SHIELD)
             with self.tab_hardware:
-                self.btn_arm = gui.add_button("Arm", color="green", icon=viser.Icon.PLAYER_PLAY,
-                                              hint="Allow motion commands (clears a fault)")
-                self.btn_disarm = gui.add_button("Disarm", icon=viser.Icon.PLAYER_PAUSE)
-                self.link = gui.add_markdown("")
+                self.safety_panel = SafetyPanel(gui, s, lambda act: self.feedback.guard(act, None))
         with self.tab_grasp:
             self._build_grasp_tab()
         with self.tab_tune:
@@ -161,7 +164,7 @@ class App:
             self.btn_csv = gui.add_button("Download CSV", icon=viser.Icon.FILE_SPREADSHEET,
                                           hint="The plotted series, one row per sample (also written on the server)")
         with self.tab_replay:
-            self.timeline = Timeline(self.server, s, self.feedback, self.sync_fields, out_dir=self.out_dir)
+            self.timeline = Timeline(self.server, s, self.feedback, self.sync_fields, self.files, out_dir=self.out_dir)
         self._wire()
 
     def _build_grasp_tab(self) -> None:
@@ -170,8 +173,8 @@ class App:
         self.method = gui.add_dropdown(method["label"], method["choices"], initial_value=s.params.method,
                                        hint=method["doc"])
         self.btn_reach = gui.add_button("Reach + grasp", icon=viser.Icon.TARGET,
-                                        hint="Reach the object (plus the perception error below), then grasp",
-                                        visible=not self.hardware)
+                                        hint="Reach the object (plus the perception error below), then grasp; "
+                                             "on a robot, reach the target marker's point")
         self.btn_grasp = gui.add_button("Reflexive grasp", color="green", icon=viser.Icon.HAND_GRAB,
                                         hint="Close → adjust → stable → lift, from the current pose (G)")
         self.btn_lift = gui.add_button("Lift", icon=viser.Icon.ARROW_UP)
@@ -184,6 +187,7 @@ class App:
         self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
                                                 hint="Reach target minus object centre, as in Sec. IV-C",
                                                 visible=not self.hardware)
+        self.reach_target = ReachTarget(self.server, s.frame.tip_x.mean(axis=0)) if self.hardware else None
         with gui.add_form("Object", visible=not self.hardware) as self.object_form:
             self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, "
                                             "sphere:R, capsule:RxL, mesh:FILE[:SCALE] (m); Enter applies")
@@ -221,7 +225,8 @@ class App:
     def _wire(self) -> None:
         s, fb = self.session, self.feedback
         self.method.on_update(lambda e: fb.guard(lambda: s.set_param("method", self.method.value), e.client))
-        self.btn_reach.on_click(lambda e: fb.guard(lambda: s.reach(np.array(self.perception_error.value)), e.client))
+        self.btn_reach.on_click(lambda e: fb.guard(lambda: s.reach(
+            np.array(self.perception_error.value), target=self.reach_target.value if self.reach_target else None), e.client))
         self.btn_grasp.on_click(lambda e: fb.guard(s.grasp, e.client))
         self.btn_lift.on_click(lambda e: fb.guard(s.lift, e.client))
         self.btn_release.on_click(lambda e: fb.guard(s.release, e.client))
@@ -242,9 +247,6 @@ class App:
         self.btn_csv.on_click(lambda e: fb.guard(lambda: self._download_csv(e.client), e.client))
         self.timeline.btn_compare.on_click(lambda e: fb.guard(
             lambda: self.timeline.start_compare(np.array(self.perception_error.value), e.client), e.client))
-        if self.hardware:
-            self.btn_arm.on_click(lambda e: fb.guard(s.arm, e.client, done="Armed"))
-            self.btn_disarm.on_click(lambda _: s.disarm())
 
     def _build_shortcuts(self) -> None:
         gui, s, fb = self.server.gui, self.session, self.feedback
@@ -346,7 +348,8 @@ class App:
         spec = self.object_spec.value.strip()
         if spec == self.session.object_spec:
             return
-        if self.feedback.guard(lambda: self.session.set_object_spec(spec), client, done=f"Object {spec}"):
+        if self.feedback.guard(lambda: self.session.set_object_spec(self.files.object_spec(spec)), client,
+                               done=f"Object {spec}"):
             self.timeline.clear_ghosts()
         else:
             self.object_spec.value = self.session.object_spec
@@ -370,14 +373,14 @@ class App:
         return f"downloaded {path.name} (also written {path})"
 
     def _save_preset(self, client: viser.ClientHandle | None) -> None:
-        path = Path(self.preset_path.value)
+        path = self.files.writable(self.preset_path.value)
         path.parent.mkdir(parents=True, exist_ok=True)
         Preset(self.session.params, self.session.sensor).save(path)
         where = self._download(client, path, path.read_bytes())
         self.feedback.ok(f"Preset saved: {where}", client)
 
     def _load_preset(self) -> None:
-        path = Path(self.preset_path.value)
+        path = self.files.readable(self.preset_path.value)
         preset = Preset.load(path)
         s = self.session
         s.set_params(preset.controller)
@@ -445,10 +448,12 @@ class App:
             self._show_scene(frame, replaying)
             self.truth_overlay.update(frame.truth)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
-            html = banner_html(frame.phase, reason, replay=replaying)
+            html = safety_banner_html(frame) or banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
                 self.banner.content = html
             self._show_gizmos(frame, replaying)
+            if self.safety_panel is not None and not replaying:
+                self.safety_panel.update(frame)
             if self._rendered % PLOT_EVERY == 0:
                 self._update_readouts(frame, replaying)
                 self._update_plots()
@@ -500,17 +505,13 @@ class App:
         else:
             first = f"t = {frame.time:.3f} s · tick {frame.tick} · " + (
                 f"**paused** (Step one tick: +{1000 * self.session.backend.control_period:.0f} ms)" if frame.paused else
-                f"running · control {frame.control_rate_hz:.0f} Hz · real time ×{frame.realtime_factor:.2f}")
+                control_readout(frame))
         gizmo = "" if replaying or self.hardware or frame.phase is Phase.IDLE else \
             "  \n*The hand's pre-closure gizmo shows when the robot is idle.*"
         self.readout.content = (
             f"{first}  \n"
             f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs · render {self.render_rate_hz():.0f} Hz  \n"
             f"{angle_text(frame)} · {tips}{gizmo}")
-        if self.hardware:
-            state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
-            self.safety.content = f"**{state}**" + (f" · {frame.message}" if frame.message else "")
-            self.link.content = f"dropped messages {frame.dropped} · clamped commands {frame.clamped}"
 
     def _update_plots(self) -> None:
         replayed = self.timeline.plot_series()
@@ -557,5 +558,7 @@ class App:
 
     @property
     def url(self) -> str:
+        """The page's address (with the token when served to the network)."""
         host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}"
+        token = f"/?token={self.token}" if self.token else ""
+        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}{token}"

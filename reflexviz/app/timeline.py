@@ -22,6 +22,7 @@ import viser
 
 from reflexviz.app.export import add_ghost
 from reflexviz.app.feedback import Feedback
+from reflexviz.app.page_files import PageFiles
 from reflexviz.app.replay import ReplayScene, describe, params_at, replay_series
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.config import METHODS, ControllerParams, logged_params, validated
@@ -60,8 +61,9 @@ class Timeline:
     """Builds its controls in the current GUI container (the app's Replay tab)."""
 
     def __init__(self, server: viser.ViserServer, session: Session, feedback: Feedback,
-                 on_restored: Callable[[], None], out_dir: Path = Path("out")):
+                 on_restored: Callable[[], None], files: PageFiles, out_dir: Path = Path("out")):
         self.server, self.session, self.feedback, self.on_restored = server, session, feedback, on_restored
+        self.files = files  # the paths the page may read
         self.out_dir = out_dir
         self.replay: ReplayState | None = None
         self.live_ghosts: list[Ghost] = []
@@ -98,7 +100,7 @@ class Timeline:
             self.btn_clear = gui.add_button("Clear ghosts", icon=viser.Icon.ERASER)
         fb = feedback
         self.episode.on_update(lambda e: fb.guard(self._pick_episode, e.client))
-        self.btn_open.on_click(lambda e: fb.guard(lambda: self.open(Path(self.path.value)), e.client))
+        self.btn_open.on_click(lambda e: fb.guard(lambda: self.open(self.files.readable(self.path.value)), e.client))
         self.upload.on_upload(lambda e: fb.guard(self._uploaded, e.client))
         self.time.on_update(lambda _: self._scrub())
         self.play.on_update(lambda _: self._set_playing())

@@ -180,7 +180,7 @@ class ReflexController:
             raise ValueError("observation stamp must be finite")
         for request in requests:
             self._apply(request, kin)
-        sensed = self._sense(obs, kin)
+        sensed = self.sense(obs, kin)
         self._transition(kin, sensed, obs.stamp)
         if self.state.phase is Phase.ADJUSTING and self.state.reflex.holding:
             sensed = self._held(kin, sensed)
@@ -197,7 +197,8 @@ class ReflexController:
         info.qp_status, info.qp_time_s = res.status, res.solve_time_s
         return Command(obs.stamp, res.qdot), info
 
-    def _sense(self, obs: Observation, kin: Kinematics) -> Sensed:
+    def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
+        """What the controller reads from one observation at the configuration of ``kin``."""
         touch, c, n, force, local = self._tactile(obs, kin)
         if self.state.contact_directions is not None:
             np.copyto(self.state.contact_directions, local, where=touch[:, None])
