@@ -1,7 +1,10 @@
-"""The real page in Debian's Chromium, driven by Playwright: it renders the robot, and its
-buttons, dropdown and fields reach the server-side session."""
+"""The real page in Debian's Chromium, driven by Playwright: what a person sees and does — the
+robot renders, the controls reach the session, a grasp draws its plots and overlays from the
+default camera with no error in the console, the plots fit a 1280×720 screen, a refusal shows
+in the viewport, compared ghosts come and go."""
 
 import io
+import math
 import os
 import shutil
 import time
@@ -10,12 +13,15 @@ import numpy as np
 import pytest
 
 from reflexviz.app.app import App
-from reflexviz.runtime.session import Session
+from reflexviz.app.overlays import CONTACT, NORMAL, angle_colour
+from reflexviz.app.plots import ANGLE_COLOUR
 from reflexviz.control.controller import Phase
+from reflexviz.runtime.session import Session
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
          "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
+WIDTH, HEIGHT = 1280, 720
 
 if not os.path.exists(CHROMIUM):
     if os.environ.get("CI"):
@@ -23,6 +29,7 @@ if not os.path.exists(CHROMIUM):
     pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)", allow_module_level=True)
 
 playwright = pytest.importorskip("playwright.sync_api")
+pytestmark = pytest.mark.slow  # a browser per module, seconds per page
 
 
 def _image(png: bytes) -> np.ndarray:
@@ -51,6 +58,38 @@ def _wait(predicate, timeout: float = 10.0) -> bool:
     return False
 
 
+def _near(image: np.ndarray, rgb, tolerance: float = 60.0) -> np.ndarray:
+    """Pixels within ``tolerance`` (RGB distance) of a colour."""
+    return np.linalg.norm(image - np.array(rgb, dtype=float), axis=2) < tolerance
+
+
+def _drawn(on: np.ndarray, off: np.ndarray, rgb) -> int:
+    """Pixels that showing something turned toward its colour (seen through the translucent
+    object the colour is tinted, so: nearer to it by a clear step, not equal to it)."""
+    target = np.array(rgb, dtype=float)
+    closer = np.linalg.norm(off - target, axis=2) - np.linalg.norm(on - target, axis=2)
+    return int(np.sum(closer > 60))
+
+
+def _hex(colour: str) -> tuple[int, int, int]:
+    return tuple(int(colour[i:i + 2], 16) for i in (1, 3, 5))
+
+
+def _project(camera, points: np.ndarray, box: dict) -> np.ndarray:
+    """World points to page pixels through a browser's perspective camera (+z up)."""
+    pos, target = np.array(camera.position), np.array(camera.look_at)
+    f = (target - pos) / np.linalg.norm(target - pos)
+    r = np.cross(f, [0.0, 0.0, 1.0])
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    d = points - pos
+    depth = d @ f
+    t = math.tan(camera.fov / 2)
+    x = (d @ r) / (depth * t * box["width"] / box["height"])
+    y = (d @ u) / (depth * t)
+    return np.stack([box["x"] + (x + 1) / 2 * box["width"], box["y"] + (1 - y) / 2 * box["height"]], axis=1)
+
+
 @pytest.fixture(scope="module")
 def pw():
     with playwright.sync_playwright() as p:  # one per module: the sync API allows only one at a time
@@ -59,25 +98,29 @@ def pw():
 
 @pytest.fixture(scope="module")
 def live(pw, tmp_path_factory):
-    session = Session.simulated(record_dir=tmp_path_factory.mktemp("logs"))
-    app = App(session, port=8400)
-    session.start()
+    # A rotated box: the fingers touch off-antipodal and adjust, so the angles have a life.
+    session = Session.simulated(record_dir=tmp_path_factory.mktemp("logs"), yaw=math.radians(25))
+    app = App(session, port=8400, presets_dir=tmp_path_factory.mktemp("out") / "presets")
     app.start()
     ctx = pw.chromium.launch_persistent_context(
         str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, args=FLAGS, headless=True,
-        viewport={"width": 1280, "height": 800})
+        viewport={"width": WIDTH, "height": HEIGHT})
     page = ctx.new_page()
+    errors: list[str] = []
+    page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.goto(app.url)
     page.wait_for_selector("#reflexviz-mode", timeout=60_000)
-    yield app, session, page
+    _scene_canvas(page)
+    time.sleep(3.0)  # the software renderer's first frames (shaders, meshes) keep the page busy
+    session.start()
+    yield app, session, page, errors
     ctx.close()
     app.close()
     session.close()
 
 
 def test_the_scene_renders_the_robot(live):
-    app, session, page = live
-    time.sleep(3.0)  # let the software renderer draw the meshes
+    app, session, page, _ = live
     canvas = _scene_canvas(page)
     with_robot = _image(canvas.screenshot())
     assert with_robot.std() > 10, "the 3D view is blank"
@@ -96,34 +139,56 @@ def test_the_scene_renders_the_robot(live):
 
 
 def test_method_and_a_field_set_in_the_page_reach_the_session(live):
-    app, session, page = live
+    app, session, page, _ = live
     page.get_by_label("Method").first.click()
     page.get_by_role("option", name="pgd").click()
     assert _wait(lambda: session.controller.params.method == "pgd"), "method did not reach the controller"
+    page.get_by_role("tab", name="Tune").click()
     field = page.get_by_label("V_c closing (m/s)")
     field.fill("0.05")
     field.press("Enter")
     assert _wait(lambda: session.controller.params.closing_speed == 0.05), "V_c did not reach the controller"
+    page.get_by_role("tab", name="Grasp").click()
+    page.get_by_label("Method").first.click()
+    page.get_by_role("option", name="cfgd").click()
+    assert _wait(lambda: session.controller.params.method == "cfgd")
+
+
+def test_a_refused_value_shows_a_message_in_the_viewport(live):
+    app, session, page, _ = live
+    page.get_by_role("tab", name="Tune").click()
+    field = page.get_by_label("Grip force (N)")
+    field.fill("1000")
+    field.press("Enter")
+    toast = page.locator(".mantine-Notification-root", has_text="Grip force")
+    toast.first.wait_for(state="visible", timeout=10_000)
+    text = toast.first.inner_text()
+    assert "1000" in text and "[0.5, 30.0] N" in text, text  # the field's label, the value and the range
+    box = toast.first.bounding_box()
+    assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["width"] <= WIDTH and box["y"] + box["height"] <= HEIGHT
+    assert _wait(lambda: field.input_value() == "4"), "the field does not show the value in force again"
+    assert session.params.grip_force == 4.0
+    page.get_by_role("tab", name="Grasp").click()
 
 
 def test_the_grasp_button_changes_the_mode_and_the_banner(live):
-    app, session, page = live
+    app, session, page, _ = live
     assert page.inner_text("#reflexviz-mode").strip() == "IDLE"
     t0 = time.monotonic()
     page.get_by_role("button", name="Reflexive grasp").click()
     assert _wait(lambda: session.frame.phase is Phase.CLOSING), "the session did not start closing"
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
     assert time.monotonic() - t0 < 10
-    page.get_by_role("button", name="Reset").click()
+    page.get_by_role("button", name="Reset", exact=True).click()
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", timeout=10_000)
 
 
 def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
-    app, session, page = live
-    page.mouse.click(300, 650)  # focus the 3D view, not a field
+    app, session, page, _ = live
+    page.mouse.click(300, 300)  # focus the 3D view, not a field
     page.keyboard.press("g")
     assert _wait(lambda: session.frame.phase is Phase.CLOSING), "the G hotkey did not start a grasp"
-    page.get_by_role("button", name="Reset").click()
+    page.get_by_role("button", name="Reset", exact=True).click()
     assert _wait(lambda: session.frame.phase is Phase.IDLE)
     ctx = pw.chromium.launch_persistent_context(str(tmp_path / "second"), executable_path=CHROMIUM, args=FLAGS,
                                                 headless=True)
@@ -133,11 +198,97 @@ def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
     assert _wait(lambda: len(app.server.get_clients()) == 2)
     ctx.close()  # one viewer leaves
     assert _wait(lambda: len(app.server.get_clients()) == 1)
+    page.bring_to_front()  # the first browser's page, in front again (a page behind another is throttled)
     tick = session.frame.tick
     assert _wait(lambda: session.frame.tick > tick + 20), "the session stopped when a viewer left"
     page.get_by_role("button", name="Reflexive grasp").click()
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
-    page.get_by_role("button", name="Reset").click()
+    page.get_by_role("button", name="Reset", exact=True).click()
+
+
+def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
+    app, session, page, errors = live
+    page.get_by_role("button", name="Reset", exact=True).click()
+    assert _wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0)  # the clock restarted
+    errors.clear()
+    page.get_by_role("button", name="Reach + grasp").click()
+
+    def both_touching() -> bool:  # stop with the fingers on the object, adjusting
+        s = session.history.series()
+        return s.t.size > 0 and np.sum(np.isfinite(s.mean_angle_deg)) > 100 and bool(
+            session.frame.info is not None and session.frame.info.in_contact.all())
+    assert _wait(both_touching, 30), f"no two-finger contact (mode {session.frame.phase})"
+    page.get_by_label("Pause").check()
+    assert _wait(lambda: session.frame.paused and session.frame.info.in_contact.all(), 5)
+    page.locator("strong", has_text="paused").first.wait_for(state="visible", timeout=5_000)  # the readout says so
+
+    # The plots tab at 1280×720: the three plots whole, the angle plot drawn in its colour.
+    page.get_by_role("tab", name="Plots").click()
+    time.sleep(2.0)
+    charts = page.locator(".uplot")
+    assert charts.count() == 3
+    for k in range(3):
+        box = charts.nth(k).bounding_box()
+        assert box is not None and box["y"] >= 0 and box["y"] + box["height"] <= HEIGHT, f"plot {k} not whole: {box}"
+        assert box["x"] >= 0 and box["x"] + box["width"] <= WIDTH
+    angle = _image(charts.nth(0).locator("canvas").screenshot())
+    drawn = _near(angle, _hex(ANGLE_COLOUR), 50).sum()
+    assert drawn > 40, f"the angle plot shows {drawn} pixels of its series colour"
+
+    # The default camera: around the fingertips, each overlay shows in its colour.
+    page.get_by_role("tab", name="Grasp").click()
+    canvas = _scene_canvas(page)
+    box = canvas.bounding_box()
+    camera = next(iter(app.server.get_clients().values())).camera
+    info = session.frame.info
+    tips = _project(camera, np.vstack([session.frame.tip_x, info.contacts]), box)
+    corner, size = np.array([box["x"], box["y"]]), np.array([box["width"], box["height"]])
+    assert np.all(tips > corner) and np.all(tips < corner + size), "the fingertips are out of the default view"
+    lo, hi = np.maximum(tips.min(axis=0) - 70, corner), np.minimum(tips.max(axis=0) + 70, corner + size)
+    clip = {"x": lo[0], "y": lo[1], "width": hi[0] - lo[0], "height": hi[1] - lo[1]}
+    toggles = app.overlay_toggles
+    shown = {"contacts": CONTACT, "normals": NORMAL,
+             "angle arcs": angle_colour(float(info.angles[0]), math.radians(session.params.stable_threshold_deg))}
+    try:
+        for t in toggles.values():
+            t.value = False
+        time.sleep(1.5)
+        off = _image(page.screenshot(clip=clip))
+        for name in shown:
+            toggles[name].value = True
+        time.sleep(1.5)
+        on = _image(page.screenshot(clip=clip))
+    finally:
+        for t in toggles.values():
+            t.value = True
+    for name, colour in shown.items():
+        gained = _drawn(on, off, colour)
+        assert gained > 25, f"{name}: {gained} pixels of its colour around the fingertips"
+    page.get_by_label("Pause").uncheck()
+    assert _wait(lambda: session.frame.phase in (Phase.LIFTING, Phase.HOLDING), 30)
+    assert errors == [], errors
+
+
+def test_compare_ghosts_appear_beside_the_robot_and_clear(live):
+    app, session, page, errors = live
+    page.get_by_role("tab", name="Replay").click()
+    page.get_by_role("button", name="Compare methods").click()
+    page.locator(".mantine-Notification-root", has_text="simulating").first.wait_for(state="visible", timeout=10_000)
+    assert _wait(lambda: len(app.timeline.live_ghosts) == 2, 120), app.message.content
+    page.get_by_role("tab", name="Grasp").click()
+    page.get_by_role("button", name="Overview").click()
+    canvas = _scene_canvas(page)
+    time.sleep(3.0)
+    with_ghosts = _image(canvas.screenshot())
+    page.get_by_role("tab", name="Replay").click()
+    page.get_by_role("button", name="Clear ghosts").click()
+    assert _wait(lambda: app.timeline.live_ghosts == [])
+    time.sleep(2.0)
+    cleared = _image(canvas.screenshot())
+    changed = np.abs(with_ghosts - cleared).max(axis=2) > 40
+    assert changed.mean() > 0.02, "clearing the ghosts changed nothing on screen"
+    page.get_by_role("button", name="Back to live").click()
+    assert errors == [], errors
 
 
 def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):

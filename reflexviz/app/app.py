@@ -5,8 +5,8 @@ answer in place (:mod:`reflexviz.app.feedback`); a render thread reads the sessi
 frame at ``fps`` and moves body frames, overlays, the mode banner, readouts and plots.
 
 Layout: the controls dock on the right in tabs (Grasp · Tune · Plots · Replay, and Hardware
-on a robot); the mode banner, the status line and the readouts float over the 3D view, so
-they stay in sight whatever tab is open. ``?`` lists the keyboard shortcuts.
+on a robot); the mode banner, the status line and the readouts float in the 3D view's bottom
+right corner, so they stay in sight whatever tab is open (toasts come top left). ``?`` lists the keyboard shortcuts.
 """
 
 from __future__ import annotations
@@ -44,8 +44,10 @@ PLOT_EVERY = 3  # render frames per plot update
 PANEL_WIDTH = 370  # px of the docked control panel
 STATUS_WIDTH = 350  # px of the floating status panel
 SEE_THROUGH = 0.2  # the object's opacity during a grasp (when "See-through object" is on)
+OVERVIEW_ROW = (1.6, -0.5, 0.9)  # the overview's offset with compared runs: from +x, the row across the view
 GRASPING = (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE, Phase.LIFTING, Phase.HOLDING, Phase.RELEASING)
 GIZMO_ABOVE = 0.06  # m: the object gizmo floats this far above the object's top, clear of the contacts
+SETTLE_S = 0.8  # s: a typed number is applied once it has not changed for this long, or on Enter
 
 # Parameters with a field in the GUI, labelled with the paper's symbols.
 LABELS = {
@@ -125,6 +127,8 @@ class App:
         self._dragging_palm = False
         self._dragging_object = False
         self._reverting = False
+        self._settling: dict[str, tuple[threading.Timer, tuple]] = {}  # fields being typed in
+        self._settle_lock = threading.Lock()
         self._plotted: tuple | None = None
         self._build_status()
         self.feedback = Feedback(self.server, self.message)
@@ -146,7 +150,7 @@ class App:
                 self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
                                                 hint="Zero velocity, held; disarms (E)")
                 self.btn_estop.on_click(lambda _: self.session.estop())
-        self.status_panel.float(x=-12, y=12, width=STATUS_WIDTH)
+        self.status_panel.float(x=-12, y=-12, width=STATUS_WIDTH)  # bottom right: toasts come top left
 
     def _build_tabs(self) -> None:
         gui, s = self.server.gui, self.session
@@ -171,7 +175,8 @@ class App:
             self.btn_csv = gui.add_button("Download CSV", icon=viser.Icon.FILE_SPREADSHEET,
                                           hint="The plotted series, one row per sample (also written on the server)")
         with self.tab_replay:
-            self.timeline = Timeline(self.server, s, self.feedback, self.sync_fields, out_dir=self.out_dir)
+            self.timeline = Timeline(self.server, s, self.feedback, self.sync_fields,
+                                     lambda: np.array(self.perception_error.value), out_dir=self.out_dir)
         self._wire()
 
     def _build_grasp_tab(self) -> None:
@@ -215,11 +220,12 @@ class App:
         gui, s = self.server.gui, self.session
         self.sliders: dict[str, viser.GuiInputHandle] = {}
         self._fields = {f.name: f for f in gui_fields(ControllerParams) + gui_fields(SensorParams)}
-        for f in gui_fields(ControllerParams):
-            self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
-        with gui.add_folder("Sensor", expand_by_default=False, visible=not self.hardware):
-            for f in gui_fields(SensorParams):
-                self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
+        with gui.add_form(None) as self.tune_form:  # Enter applies what is being typed
+            for f in gui_fields(ControllerParams):
+                self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
+            with gui.add_folder("Sensor", expand_by_default=False, visible=not self.hardware):
+                for f in gui_fields(SensorParams):
+                    self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
         with gui.add_folder("Presets", expand_by_default=False):
             self.preset_path = gui.add_text("File", str(self.presets_dir / "preset.toml"))
             self.btn_save = gui.add_button("Save preset", icon=viser.Icon.DEVICE_FLOPPY,
@@ -237,6 +243,7 @@ class App:
         self.pause.on_update(lambda _: s.set_paused(self.pause.value))
         self.btn_step.on_click(lambda _: self._step())
         self.object_form.on_submit(lambda e: self._apply_object(e.client))
+        self.tune_form.on_submit(lambda _: self._settled())
         self.btn_object.on_click(lambda e: self._apply_object(e.client))
         self.btn_randomise.on_click(lambda e: fb.guard(self._randomise, e.client))
         self.object_yaw.on_update(lambda e: fb.guard(self._set_yaw, e.client))
@@ -248,8 +255,6 @@ class App:
         self.btn_save.on_click(lambda e: fb.guard(lambda: self._save_preset(e.client), e.client))
         self.btn_load.on_click(lambda e: fb.guard(self._load_preset, e.client))
         self.btn_csv.on_click(lambda e: fb.guard(lambda: self._download_csv(e.client), e.client))
-        self.timeline.btn_compare.on_click(lambda e: fb.guard(
-            lambda: self.timeline.start_compare(np.array(self.perception_error.value), e.client), e.client))
         if self.hardware:
             self.btn_arm.on_click(lambda e: fb.guard(s.arm, e.client, done="Armed"))
             self.btn_disarm.on_click(lambda _: s.disarm())
@@ -282,9 +287,9 @@ class App:
         view = VIEWS[name]
         target = self._focus(self.session.frame)
         ghosts = len(self.timeline.ghost_curves())
-        if name == "Overview" and ghosts:
+        if name == "Overview" and ghosts:  # the live scene and the ghosts' tables in a row along +y
             target = target + np.array([0.0, 0.5 * GHOST_SPACING * ghosts, 0.0])
-            view = type(view)(tuple(1.0 + 0.6 * ghosts * v for v in view.offset), view.hint)
+            view = type(view)(tuple((1.0 + 0.5 * ghosts) * np.array(OVERVIEW_ROW)), view.hint)
         for c in [client] if client is not None else self.server.get_clients().values():
             place(c.camera, view, target)
 
@@ -303,8 +308,32 @@ class App:
 
     def _set_value(self, group: str, name: str, handle: viser.GuiInputHandle,
                    client: viser.ClientHandle | None = None) -> None:
-        """Validate a typed or slid value; out of range is refused with the field's label and
-        range, and the field shows the value in force again."""
+        """A field changed: from a browser, applied once the typing has settled (typing 1000
+        must not apply 1, 10 and 100 on the way); set here (a script), at once."""
+        if client is None or self._reverting:
+            self._apply_value(group, name, handle, client)
+            return
+        with self._settle_lock:
+            if name in self._settling:
+                self._settling[name][0].cancel()
+            timer = threading.Timer(SETTLE_S, self._settled, (name,))
+            timer.daemon = True
+            self._settling[name] = (timer, (group, name, handle, client))
+            timer.start()
+
+    def _settled(self, name: str | None = None) -> None:
+        """Apply the field ``name`` once its typing has settled; None: every field being typed in (Enter)."""
+        with self._settle_lock:
+            names = [name] if name is not None else list(self._settling)
+            pending = [self._settling.pop(n) for n in names if n in self._settling]
+        for timer, args in pending:
+            timer.cancel()
+            self._apply_value(*args)
+
+    def _apply_value(self, group: str, name: str, handle: viser.GuiInputHandle,
+                     client: viser.ClientHandle | None) -> None:
+        """Validate a field's value; out of range is refused with the field's label and range,
+        and the field shows the value in force again."""
         s = self.session
         current = getattr(s.params if group == "controller" else s.sensor, name)
         if self._reverting or handle.value == current:
@@ -506,11 +535,12 @@ class App:
             first = f"t = {frame.time:.3f} s · tick {frame.tick} · " + (
                 f"**paused** (Step one tick: +{1000 * self.session.backend.control_period:.0f} ms)" if frame.paused else
                 f"running · control {frame.control_rate_hz:.0f} Hz · real time ×{frame.realtime_factor:.2f}")
+        qp = "" if replaying else f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs · "
         gizmo = "" if replaying or self.hardware or frame.phase is Phase.IDLE else \
-            "  \n*The hand's pre-closure gizmo shows when the robot is idle.*"
+            "  \n*The hand's pose gizmo is back when the robot is idle.*"
         self.readout.content = (
             f"{first}  \n"
-            f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs · render {self.render_rate_hz():.0f} Hz  \n"
+            f"{qp}render {self.render_rate_hz():.0f} Hz  \n"
             f"½(φ₁+φ₂) = {mean} · {tips}{gizmo}")
         if self.hardware:
             state = "E-STOPPED" if frame.estopped else ("armed" if frame.armed else "disarmed")
@@ -555,6 +585,9 @@ class App:
         self._thread.start()
 
     def close(self) -> None:
+        with self._settle_lock:
+            for timer, _ in self._settling.values():
+                timer.cancel()
         self._running.clear()
         if self._thread is not None:
             self._thread.join(timeout=2.0)

@@ -22,7 +22,7 @@ class View:
 
 
 VIEWS = {
-    "Hand": View((0.30, -0.25, 0.12), "the fingertips and the object, close"),
+    "Hand": View((0.27, -0.23, 0.2), "the fingertips and the object, close"),
     "Side": View((0.36, 0.0, 0.03), "level with the fingertips, across the closing direction: both fingers close side on"),
     "Overview": View((1.0, -0.9, 0.7), "the robot, the table and any compared runs"),
 }

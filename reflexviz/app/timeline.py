@@ -5,8 +5,8 @@ the compare run whose other methods follow the live one as ghosts.
 What the app asks of it: :meth:`Timeline.current` (the replayed frame, or None when live),
 :meth:`plot_series`, :attr:`cursor`, :meth:`ghost_curves`, :meth:`overlay_params`,
 :meth:`readout`, :meth:`follow_live`, :meth:`poll_new_logs` and :meth:`clear_ghosts`. What it
-asks of the app: a :class:`Feedback` to answer with, and ``on_restored`` (the fields show the
-session's parameters again)."""
+asks of the app: a :class:`Feedback` to answer with, ``on_restored`` (the fields show the
+session's parameters again) and ``offset`` (the perception error a compared reach uses)."""
 
 from __future__ import annotations
 
@@ -59,7 +59,8 @@ class Timeline:
     """Builds its controls in the current GUI container (the app's Replay tab)."""
 
     def __init__(self, server: viser.ViserServer, session: Session, feedback: Feedback,
-                 on_restored: Callable[[], None], out_dir: Path = Path("out")):
+                 on_restored: Callable[[], None], offset: Callable[[], np.ndarray] = lambda: np.zeros(3),
+                 out_dir: Path = Path("out")):
         self.server, self.session, self.feedback, self.on_restored = server, session, feedback, on_restored
         self.out_dir = out_dir
         self.replay: ReplayState | None = None
@@ -105,6 +106,7 @@ class Timeline:
         self.btn_export.on_click(lambda e: self._export(e.client))
         self.btn_restore.on_click(lambda e: fb.guard(self._restore, e.client))
         self.btn_clear.on_click(lambda e: fb.guard(self.clear_ghosts, e.client, done="Ghosts cleared"))
+        self.btn_compare.on_click(lambda e: self._compare(offset(), e.client))
 
     # Loading ----------------------------------------------------------------------------------
     def open(self, path: Path, ghosts: tuple[Path, ...] = ()) -> Recording:
@@ -292,6 +294,12 @@ class Timeline:
             client.send_file_download(f"{r.rec.path.stem}.html", path.read_bytes(), save_immediately=True)
         progress.done(f"Exported {path}" + (" (downloaded)" if client is not None else ""))
         return path
+
+    def _compare(self, offset: np.ndarray, client: viser.ClientHandle | None) -> None:
+        try:
+            self.start_compare(offset, client)  # its progress toast answers from here on
+        except ValueError as e:
+            self.feedback.refused(str(e), client)
 
     def clear_ghosts(self) -> None:
         with self._lock:
