@@ -130,10 +130,6 @@ class Safety(Protocol):
         """Zero velocity published and held, every period, until a re-arm."""
         ...
 
-    def fault(self, reason: str) -> None:
-        """Hold still (zero velocity) until a re-arm; the first reason is kept."""
-        ...
-
     def check_watchdog(self) -> str | None:
         """Once per tick: armed with the link lost (state or tactile older than the fault age),
         fault; the reason when that happened now, else None."""

@@ -396,8 +396,10 @@ class Session:
         self._put(Stop())  # from fault to idle
 
     def disarm(self) -> None:
+        """No more motion commands; the controller stops (a grasp does not carry on unseen)."""
         if self.safety is not None:
             self.safety.disarm()
+            self._put(Stop())
 
     def estop(self) -> None:
         """Immediately: zero velocity published and held, disarmed; the controller stops."""
