@@ -23,7 +23,7 @@ from reflexviz.app.safety_panel import link_html
 from reflexviz.backends.base import SafetyState
 from reflexviz.runtime.loop import Loop
 from reflexviz.runtime.session import Session
-from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, HardwareBackend, wall_utime
+from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, HardwareBackend, LcmLink, wall_utime
 from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.controller import Phase, ReflexController
@@ -257,14 +257,16 @@ def hardware_session(tmp_path):
 @pytest.mark.slow
 def test_cfgd_grasp_across_processes(hardware_session):
     session, server = hardware_session
+    with pytest.raises(ValueError, match="disarmed: press Arm"):
+        session.reach(target=np.array([0.5, 0.0, 0.05]))
+    session.arm()
     with pytest.raises(ValueError, match="object's position is unknown"):
         session.reach()
     with pytest.raises(ValueError, match="robot"):
         session.set_object(np.array([0.5, 0.0, 0.05]))
-    session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
-    assert session.safety.dropped_total == 0
+    assert session.frame.safety.malformed == 0
     log = session.logs[-1]
     _, ticks, _ = read_log(log)
     lift = next(t for t in ticks if t["phase"] == "lifting")
@@ -338,9 +340,10 @@ def test_sixty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tm
 def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(hardware_session, robot):
     session, server = hardware_session
     s = session.backend.settings
-    lc = lcm.LCM(URL)
     commands = []
-    lc.subscribe(s.channel(COMMAND), lambda _c, data: commands.append(joint_command_t.decode(data)))
+    listener = LcmLink(URL)  # its own receive thread, at real-time priority as the robot's would be
+    listener.subscribe(s.channel(COMMAND), lambda data: commands.append(joint_command_t.decode(data)))
+    listener.start(priority=s.priority)
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: len(session.logs) == 1)
@@ -348,13 +351,13 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     start = time.monotonic()
     rng = np.random.default_rng(0)
     while time.monotonic() - start < 60.0:
-        lc.handle_timeout(20)
+        time.sleep(0.02)
         if rng.random() < 0.01:
             session.set_param("adjust_speed", float(rng.uniform(0.001, 0.002)))
     ticks_seen = session.frame.tick
     session.close()
-    for _ in range(20):
-        lc.handle_timeout(10)
+    time.sleep(0.2)
+    listener.close()
     vmax = robot.spec.velocity_limits
     assert len(commands) > 0.9 * 60 * 200  # 200 Hz for a minute, give or take scheduling
     q_des = np.array([c.q_des for c in commands])
