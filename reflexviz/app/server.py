@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import socket
 import sys
 import threading
 from pathlib import Path
@@ -84,4 +85,7 @@ def serve(args) -> int:
     session.start()
     app.start()
     print(f"reflexviz app: {app.url}  (scene {session.robot.spec.name}; Ctrl-C stops)", flush=True)
+    if app.token:
+        print(f"  from another machine: http://{socket.gethostname()}:{app.server.get_port()}/?token={app.token}",
+              flush=True)
     return _run_until_stopped(app, session)
