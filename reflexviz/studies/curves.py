@@ -105,7 +105,9 @@ def write_results(out: Path, config: dict, records: list[dict], label: str) -> d
 
 
 def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
-    """Success rate against the parameter, one panel per shape, one line per method in its 95 % band."""
+    """Success rate against the parameter, one panel per shape, one line per method in its 95 % band.
+    The values sit evenly spaced (sweeps often double), each method's line a little aside so that
+    equal ones stay visible."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -113,17 +115,20 @@ def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
 
     shapes = [s for s in SHAPES if any(r["shape"] == s for r in rows)]
     methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    values = sorted({r["value"] for r in rows})
+    where = {v: i for i, v in enumerate(values)}
+    markers = {"vanilla": "s", "pgd": "^", "cfgd": "o"}
     fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.4), sharey=True, squeeze=False)
     for ax, shape in zip(axes[0], shapes):
-        for m in methods:
+        for k, m in enumerate(methods):
             cell = [r for r in rows if r["shape"] == shape and r["method"] == m and r["success_rate"] is not None]
-            x = [r["value"] for r in cell]
-            ax.plot(x, [r["success_rate"] for r in cell], "o-", color=COLOURS[m], label=m, ms=4, lw=1.5)
+            x = [where[r["value"]] + 0.07 * (k - (len(methods) - 1) / 2) for r in cell]
             ax.fill_between(x, [r["success_low"] for r in cell], [r["success_high"] for r in cell],
-                            color=COLOURS[m], alpha=0.15, lw=0)
+                            color=COLOURS[m], alpha=0.12, lw=0)
+            ax.plot(x, [r["success_rate"] for r in cell], marker=markers[m], color=COLOURS[m], label=m, ms=5, lw=1.5)
         n = sorted({r["trials"] for r in rows if r["shape"] == shape})
-        ax.set_title(f"{shape} (n = {'–'.join(map(str, (n[0], n[-1]) if n[0] != n[-1] else n[:1]))} per point)",
-                     fontsize=10)
+        ax.set_title(f"{shape} (n = {n[0] if n[0] == n[-1] else f'{n[0]}–{n[-1]}'} per point)", fontsize=10)
+        ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
         ax.set_xlabel(label)
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
