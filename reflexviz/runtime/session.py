@@ -18,7 +18,6 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from datetime import datetime
 from pathlib import Path
 
 import mujoco
@@ -36,18 +35,15 @@ from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, val
 from reflexviz.control.controller import ReflexController, StepInfo
 from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
 from reflexviz.grasp import Phase
-from reflexviz.log import EpisodeLog, header, tick_record
+from reflexviz.log import header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
+from reflexviz.runtime.recorder import Recorder
 from reflexviz.runtime.truth import TruthObserver
 
 JOURNAL = 200  # applied requests remembered
 MOTION = (Grasp, Reach, Lift, Release, MovePalm)  # refused unless a robot link allows motion
-HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
-RELEASE_RECORDED_S = 1.0  # … or into the release
-FAULT_RECORDED_S = 0.5  # … or after a fault
-MAX_RECORDED_S = 60.0  # and is never longer than this
 WAITING = "waiting for the robot"
 
 
@@ -111,7 +107,6 @@ class Session:
         self._view = robot.create_data()  # the frames' own kinematics: never the controller's data
         self.params = validated(params)
         self.seed = seed
-        self.record_dir = record_dir
         self._robot_sensor = sensor  # a real robot's sensor is not emulated: only its rate matters
         self._sensor_asked: SensorParams | None = None  # the emulated sensor's parameters asked last
         self._queue: deque[tuple[int, Request | _Action]] = deque()
@@ -122,13 +117,9 @@ class Session:
         self._running = threading.Event()
         self._paused = False
         self._single_steps = 0
-        self._episode = 0
-        self._log: EpisodeLog | None = None
-        self._log_phase: Phase | None = None  # the recorded episode's mode, and since when
-        self._log_phase_since = 0.0
+        self.recorder = Recorder(record_dir)
         self._message = ""
         self._listeners: list[Callable[[Frame], None]] = []
-        self.logs: list[Path] = []
         self.journal: deque[Applied] = deque(maxlen=JOURNAL)
         self._rate: deque = deque(maxlen=200)
         self._restart()
@@ -197,15 +188,15 @@ class Session:
     @property
     def recording(self) -> Path | None:
         """The episode log being written, if any (its path is in :attr:`logs` from the start)."""
-        log = self._log
-        return None if log is None else log.path
+        return self.recorder.path
+
+    @property
+    def logs(self) -> list[Path]:
+        """Every episode log this session has written, oldest first."""
+        return self.recorder.logs
 
     def _close_log(self, reason: str) -> None:
-        """End the recording, saying why (held, released, stopped, fault, length cap, reset, new grasp, closed)."""
-        if self._log is not None:
-            self._log.event({"t": self.backend.time, "closed": reason})
-            self._log.close()
-            self._log = None
+        self.recorder.close(reason, self.backend.time)
 
     def _begin_episode(self, request: str, offset: np.ndarray | None = None) -> None:
         """A grasp episode starts from a fresh controller (no warm start or state from before it;
@@ -217,23 +208,16 @@ class Session:
         self._open_log(request, offset)
 
     def _open_log(self, request: str, offset: np.ndarray | None = None) -> None:
-        self._close_log("new grasp")
-        if self.record_dir is None:
-            return
-        self._log_phase, self._log_phase_since = None, self.backend.time
-        self._episode += 1
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        path = Path(self.record_dir) / f"episode-{stamp}-{self._episode:03d}.jsonl"
         sim = self.simulation
         pose = sim.start_pose if sim is not None else None
-        self._log = EpisodeLog(path, header(
+        self.recorder.open(header(
             source="app", backend="sim" if sim is not None else "lcm", scene=self.robot.spec.path,
             object_spec=self.object_spec, obj=self.object, method=self.params.method, seed=self.seed,
             yaw_deg=math.degrees(pose.yaw) if pose else 0.0, offset=None if offset is None else tuple(offset),
             params=self.params, sensor=self.sensor, object_start=sim.object_position() if sim else None,
             q_start=self.frame.q, request=request,
-            sim_state=sim.snapshot() if sim is not None else None))
-        self.logs.append(path)
+            sim_state=sim.snapshot() if sim is not None and self.recorder.folder is not None else None),
+            self.backend.time)
 
     # Requests (any thread): validated now, applied in order inside the next tick; each returns
     # its number in the queue, which the journal of applied requests names ------------------------
@@ -322,8 +306,7 @@ class Session:
             seq = self._put(SetParams(params))
 
             def note() -> None:
-                if self._log is not None:
-                    self._log.event({"t": self.backend.time, "params": asdict(params)})
+                self.recorder.note({"t": self.backend.time, "params": asdict(params)})
             self._act("log params", note)
         return seq
 
@@ -343,8 +326,7 @@ class Session:
 
             def act() -> None:
                 sim.set_sensor(sensor)
-                if self._log is not None:
-                    self._log.event({"t": self.backend.time, "sensor": asdict(sensor)})
+                self.recorder.note({"t": self.backend.time, "sensor": asdict(sensor)})
             self._act(f"sensor {name}", act)
         return sensor
 
@@ -484,33 +466,13 @@ class Session:
             if info.phase is Phase.FAULT and info.reason.startswith("bad observation"):
                 self._message = info.reason
             truth = self.truth.latest if self.truth is not None else None
-            if self._log is not None:
+            if self.recorder.path is not None:
                 sim = self.simulation
-                self._log.tick(tick_record(obs, tick.command, info,
-                                           sim.object_position() if sim else np.full(3, np.nan),
-                                           sim.object_quat() if sim else np.full(4, np.nan), truth))
-                ended = self._episode_over(info.phase, obs.stamp)
-                if ended:
-                    self._close_log(ended)
+                self.recorder.tick(tick_record(obs, tick.command, info,
+                                               sim.object_position() if sim else np.full(3, np.nan),
+                                               sim.object_quat() if sim else np.full(4, np.nan), truth),
+                                   info.phase, obs.stamp, self.backend.control_period)
             self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot, truth)
-
-    def _episode_over(self, phase: Phase, t: float) -> str | None:
-        """Why the recorded episode is over, if it is: its hold or release has lasted long enough,
-        the controller stopped or faulted, or the recording reached its length cap."""
-        if phase is not self._log_phase:
-            self._log_phase, self._log_phase_since = phase, t
-        lasted = t - self._log_phase_since
-        if phase is Phase.HOLDING and lasted >= HOLD_RECORDED_S:
-            return "held"
-        if phase is Phase.RELEASING and lasted >= RELEASE_RECORDED_S:
-            return "released"
-        if phase is Phase.FAULT and lasted >= FAULT_RECORDED_S:
-            return "fault"
-        if phase is Phase.IDLE:
-            return "stopped"
-        if self._log.ticks * self.backend.control_period >= MAX_RECORDED_S:
-            return "length cap"
-        return None
 
     def _check_link(self, safety: Safety) -> None:
         """The watchdog: a link lost while armed faults the backend and the controller, once (until a re-arm)."""
@@ -543,7 +505,7 @@ class Session:
             probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
             paused=self._paused, control_rate_hz=rate, realtime_factor=rtf,
-            qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self._episode, model=shown.model,
+            qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self.recorder.episodes, model=shown.model,
             safety=safety.status() if safety is not None else None,
             message=self._message, truth=self.truth.latest if self.truth is not None else None,
         )

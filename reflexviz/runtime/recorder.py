@@ -1,0 +1,84 @@
+"""The session's episode log: one file per grasp episode, opened when the episode begins,
+written every tick, and closed when the episode is over (into the hold, after a release or a
+fault, a stop, a reset, a new grasp, or the length cap), saying why."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from pathlib import Path
+
+from reflexviz.grasp import Phase
+from reflexviz.log import EpisodeLog
+
+HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
+RELEASE_RECORDED_S = 1.0  # … or into the release
+FAULT_RECORDED_S = 0.5  # … or after a fault
+MAX_RECORDED_S = 60.0  # and is never longer than this
+
+
+class Recorder:
+    """Writes the episode logs of one session into ``folder`` (None: records nothing)."""
+
+    def __init__(self, folder: Path | None):
+        self.folder = folder
+        self.logs: list[Path] = []
+        self.episodes = 0
+        self._log: EpisodeLog | None = None
+        self._phase: Phase | None = None  # the recorded episode's mode, and since when
+        self._since = 0.0
+
+    @property
+    def path(self) -> Path | None:
+        """The log being written, if any (its path is in :attr:`logs` from the start)."""
+        return None if self._log is None else self._log.path
+
+    def open(self, header: dict, t: float) -> None:
+        """A new episode's log (closing the one before: "new grasp")."""
+        self.close("new grasp", t)
+        if self.folder is None:
+            return
+        self.episodes += 1
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        path = Path(self.folder) / f"episode-{stamp}-{self.episodes:03d}.jsonl"
+        self._log = EpisodeLog(path, header)
+        self._phase, self._since = None, t
+        self.logs.append(path)
+
+    def note(self, event: dict) -> None:
+        """An event (a parameter change) in the open log, if one is."""
+        if self._log is not None:
+            self._log.event(event)
+
+    def tick(self, record: dict, phase: Phase, t: float, period: float) -> None:
+        """One tick of the open log; closes it when the episode is over."""
+        if self._log is None:
+            return
+        self._log.tick(record)
+        over = self._over(phase, t, period)
+        if over:
+            self.close(over, t)
+
+    def close(self, reason: str, t: float) -> None:
+        """End the recording, saying why."""
+        if self._log is not None:
+            self._log.event({"t": t, "closed": reason})
+            self._log.close()
+            self._log = None
+
+    def _over(self, phase: Phase, t: float, period: float) -> str | None:
+        """Why the recorded episode is over, if it is: its hold or release has lasted long enough,
+        the controller stopped or faulted, or the recording reached its length cap."""
+        if phase is not self._phase:
+            self._phase, self._since = phase, t
+        lasted = t - self._since
+        if phase is Phase.HOLDING and lasted >= HOLD_RECORDED_S:
+            return "held"
+        if phase is Phase.RELEASING and lasted >= RELEASE_RECORDED_S:
+            return "released"
+        if phase is Phase.FAULT and lasted >= FAULT_RECORDED_S:
+            return "fault"
+        if phase is Phase.IDLE:
+            return "stopped"
+        if self._log.ticks * period >= MAX_RECORDED_S:
+            return "length cap"
+        return None
