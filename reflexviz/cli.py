@@ -304,7 +304,7 @@ class Replay:
     """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
 
     file: tyro.conf.Positional[Path]
-    """The episode log (JSONL) to open."""
+    """The episode log (JSONL) to open, or a session recorded with lcm-logger."""
     port: int = 8080
     """First port to try; the next free one is used if it is taken."""
     host: str = "127.0.0.1"
@@ -340,7 +340,7 @@ class Export:
     """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it)."""
 
     file: tyro.conf.Positional[Path]
-    """The episode log (JSONL) to export."""
+    """The episode log (JSONL) to export, or a session recorded with lcm-logger."""
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/export")
     """Folder for index.html."""
     ghost: tuple[Path, ...] = ()
