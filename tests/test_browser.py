@@ -162,10 +162,9 @@ def test_a_refused_value_shows_a_message_in_the_viewport(live):
     field.press("Enter")
     toast = page.locator(".mantine-Notification-root", has_text="Grip force")
     toast.first.wait_for(state="visible", timeout=10_000)
-    text = toast.first.inner_text()
+    text, box = toast.first.evaluate("e => [e.innerText, e.getBoundingClientRect().toJSON()]")  # at once: it fades
     assert "1000" in text and "[0.5, 30.0] N" in text, text  # the field's label, the value and the range
-    box = toast.first.bounding_box()
-    assert box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["width"] <= WIDTH and box["y"] + box["height"] <= HEIGHT
+    assert box["x"] >= 0 and box["y"] >= 0 and box["right"] <= WIDTH and box["bottom"] <= HEIGHT, box
     assert _wait(lambda: field.input_value() == "4"), "the field does not show the value in force again"
     assert session.params.grip_force == 4.0
     page.get_by_role("tab", name="Grasp").click()
