@@ -205,3 +205,82 @@ def test_every_geom_type_becomes_a_mesh(tmp_path):
     np.testing.assert_allclose(box.extents, [0.2, 0.4, 0.6])
     terrain = geom_mesh(model, 1)
     assert len(terrain.vertices) == 20 and np.allclose(terrain.extents[:2], [1.0, 0.8])
+
+
+def _drag(gizmo, position, phases=("start", "update", "end")) -> None:
+    """What a drag in the page does: viser sets the handle's pose, then runs its callbacks."""
+    import viser
+
+    gizmo.position = tuple(map(float, position))
+    for phase in phases:
+        event = viser.TransformControlsEvent(client=None, client_id=None, target=gizmo, phase=phase)
+        for callback in list(gizmo._impl_aux.update_cb):
+            callback(event)
+
+
+def test_the_object_gizmo_stands_clear_of_the_object_and_a_pull_draws_its_spring(app, session):
+    obj = session.frame.object_position.copy()
+    app.render()
+    assert app.object_gizmo.position[2] > obj[2] + 0.05  # above the object, not over the contacts
+    _drag(app.object_gizmo, app.object_gizmo_at(obj + [0.02, 0.01, 0.0]))
+    session.tick()
+    np.testing.assert_allclose(session.frame.object_position[:2], obj[:2] + [0.02, 0.01], atol=1e-3)
+    session.grasp()
+    session.tick()
+    _drag(app.object_gizmo, app.object_gizmo_at(obj + [0.0, 0.1, 0.0]), phases=("start", "update"))
+    session.tick()
+    app.render()
+    assert app.overlays.spring.visible  # the pull shows as a line from the object to the target
+    np.testing.assert_allclose(app.overlays.spring.points[-1, 1], obj + [0.0, 0.1, 0.0], atol=1e-6)
+    _drag(app.object_gizmo, app.object_gizmo.position, phases=("end",))
+    app.render()
+    assert not app.overlays.spring.visible
+
+
+def test_readouts_tell_pause_and_step_at_once(app, session):
+    from reflexviz.app.app import PLOT_EVERY
+
+    def show() -> str:  # a tenth of a second of rendering: the readouts' refresh
+        for _ in range(PLOT_EVERY):
+            app.render()
+        return app.readout.content
+
+    session.tick()
+    app.pause.value = True  # the checkbox, as a click sets it
+    assert session.frame.paused and "**paused**" in show()
+    t = session.frame.time
+    app.btn_step.value = True
+    session.tick()  # what the control thread does for one step
+    assert session.frame.time == pytest.approx(t + 0.005)
+    assert f"t = {t + 0.005:.3f} s" in show()  # shown to the tick
+    app.pause.value = False
+    assert "running" in show()
+
+
+def test_the_object_spec_applies_from_the_form_and_a_refused_one_restores_the_field(app, session):
+    app.object_spec.value = "cylinder:0.03x0.12"
+    app.object_form.submit()  # Enter in the field
+    session.tick()
+    assert session.object_spec == "cylinder:0.03x0.12"
+    app.object_spec.value = "cylinder:abc"
+    app.object_form.submit()
+    assert "Refused" in app.message.content and app.object_spec.value == "cylinder:0.03x0.12"
+
+
+def test_a_recording_ends_with_its_episode(tmp_path):
+    from reflexviz.log import read_log
+
+    s = Session.simulated(record_dir=tmp_path, yaw=math.radians(20))
+    try:
+        s.reach()
+        assert s.run_until(lambda f: f.phase is Phase.HOLDING, 15)
+        assert s.run_until(lambda f: s.recording is None, 5)  # a little into the hold, not until the next action
+        header, ticks, events = read_log(s.logs[0])
+        assert events[-1]["closed"] == "held" and ticks[-1]["phase"] == "holding"
+        s.grasp()
+        s.tick()
+        s.reset()
+        s.tick()
+        assert s.recording is None and read_log(s.logs[1])[2][-1]["closed"] == "reset"
+    finally:
+        s.close()

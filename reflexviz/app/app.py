@@ -435,13 +435,18 @@ class App:
         obj = self.session.object
         return np.array([0.0, 0.0, (obj.half_height() if obj is not None else 0.0) + GIZMO_ABOVE])
 
+    def object_gizmo_at(self, position: np.ndarray) -> np.ndarray:
+        """Where the object's gizmo stands for the object at ``position`` (above it, clear of the
+        contacts): drag the gizmo there to move the object there."""
+        return np.asarray(position, dtype=float) + self._gizmo_lift()
+
     def _build_gizmos(self) -> None:
         f = self.session.frame
         self.palm_gizmo = self.server.scene.add_transform_controls(
             "/gizmos/pre_closure", scale=0.12, position=f.palm.translation, wxyz=pin.Quaternion(f.palm.rotation).coeffs()[[3, 0, 1, 2]])
         self.object_gizmo = self.server.scene.add_transform_controls(
             "/gizmos/object", scale=0.06, disable_rotations=True,
-            position=np.nan_to_num(f.object_position) + self._gizmo_lift(), visible=not self.hardware)
+            position=self.object_gizmo_at(np.nan_to_num(f.object_position)), visible=not self.hardware)
         self._pull: np.ndarray | None = None  # where the object is pulled to, while dragged
 
         @self.palm_gizmo.on_update
@@ -522,7 +527,7 @@ class App:
             self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
         self.object_gizmo.visible = not self.hardware and not replaying
         if not self._dragging_object and not self.hardware and np.all(np.isfinite(frame.object_position)):
-            self.object_gizmo.position = frame.object_position + self._gizmo_lift()
+            self.object_gizmo.position = self.object_gizmo_at(frame.object_position)
 
     def _update_readouts(self, frame: Frame, replaying: bool) -> None:
         info = frame.info
