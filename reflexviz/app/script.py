@@ -197,7 +197,7 @@ class ScenarioRunner:
             if "object_pose" in step:
                 a.object_yaw.value = float(step.get("yaw_deg", a.object_yaw.value))
                 target = np.asarray(step["object_pose"], dtype=float)
-                drag(a.object_gizmo, target + a.gizmo_lift(), phases=("start", "update"))  # held: a spring keeps pulling
+                drag(a.object_gizmo, a.object_gizmo_at(target), phases=("start", "update"))  # held: a spring keeps pulling
                 self._tick()
                 f = self.session.frame
                 if f.phase in (Phase.IDLE, Phase.REACHING):  # teleported
