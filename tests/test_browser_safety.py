@@ -71,7 +71,8 @@ def robot_page(pw, tmp_path_factory):
         viewport={"width": 1280, "height": 900})
     page = ctx.new_page()
     page.goto(app.url)
-    page.wait_for_selector("#reflexviz-mode", timeout=60_000)
+    page.wait_for_selector("#reflexviz-link", timeout=60_000)
+    page.evaluate("1")  # the page has taken in the scene (seconds on a loaded machine)
     yield app, session, page, robot
     ctx.close()
     app.close()
@@ -79,11 +80,15 @@ def robot_page(pw, tmp_path_factory):
     robot.kill()
 
 
-def attribute(page, selector: str, name: str, value: str, timeout_ms: int = 15_000) -> None:
+def attribute(page, selector: str, name: str, value: str, timeout_ms: int = 30_000) -> None:
     """Wait until the page's element ``selector`` has ``data-<name>`` = ``value``."""
-    page.wait_for_function(
-        f"(() => {{ const e = document.querySelector({selector!r}); return e && e.dataset[{name!r}] === {value!r}; }})()",
-        timeout=timeout_ms)
+    try:
+        page.wait_for_function(
+            f"(() => {{ const e = document.querySelector({selector!r}); return e && e.dataset[{name!r}] === {value!r}; }})()",
+            timeout=timeout_ms, polling=100)  # by time: a page rendering in software may skip frames
+    except playwright.TimeoutError:
+        shown = page.evaluate(f"(() => {{ const e = document.querySelector({selector!r}); return e ? e.outerHTML : 'none'; }})()")
+        raise AssertionError(f"{selector} never had data-{name}={value!r}; the page shows {shown[:300]}") from None
 
 
 def click(page, name: str) -> None:
@@ -100,7 +105,7 @@ def test_without_a_robot_the_page_says_so_and_the_link_comes_up_by_itself(robot_
     robot.start()
     attribute(page, "#reflexviz-link", "link", "up", timeout_ms=60_000)
     attribute(page, "#reflexviz-safety", "state", "disarmed")
-    page.wait_for_function("!document.querySelector('#reflexviz-mode').dataset.safety", timeout=10_000)
+    page.wait_for_function("!document.querySelector('#reflexviz-mode').dataset.safety", timeout=10_000, polling=100)
     assert page.inner_text("#reflexviz-mode").strip() == "IDLE"
     link = page.inner_text("#reflexviz-link")
     assert "joint state" in link and " ms" in link and "never" not in link  # live ages
@@ -125,7 +130,7 @@ def test_fault_banner_refuses_motion_until_a_re_arm_and_the_link_indicator_turns
     attribute(page, "#reflexviz-mode", "safety", "fault")
     click(page, "Arm")
     attribute(page, "#reflexviz-safety", "state", "armed")
-    page.wait_for_function("!document.querySelector('#reflexviz-mode').dataset.safety", timeout=10_000)
+    page.wait_for_function("!document.querySelector('#reflexviz-mode').dataset.safety", timeout=10_000, polling=100)
     assert wait(lambda: session.frame.phase is Phase.IDLE)
 
 

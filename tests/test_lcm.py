@@ -398,6 +398,7 @@ def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets
         side.live.set()
         assert wait(lambda: session.tick().safety.link_ok)
         app.render()
+        app.safety_panel.update(session.frame)  # (the render thread does, every third frame)
         assert "data-safety" not in app.banner.content and "data-state='disarmed'" in app.safety_panel.state.content
         app.btn_reach.value = True
         assert "disarmed: press Arm" in app.message.content

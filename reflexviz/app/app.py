@@ -302,9 +302,9 @@ class App:
                 self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
             if not self._dragging_object and not self.hardware:
                 self.object_gizmo.position = frame.object_position
-            if self.safety_panel is not None and not replaying:
-                self.safety_panel.update(frame)
             if self._rendered % PLOT_EVERY == 0:
+                if self.safety_panel is not None and not replaying:
+                    self.safety_panel.update(frame)
                 self._update_readouts(frame)
                 self._update_plots()
                 self.timeline.poll_new_logs()
