@@ -408,11 +408,12 @@ def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets
         app.reach_target.marker.position = tuple(target)  # as a drag in the scene would
         app.reach_target._sync(lambda: setattr(app.reach_target.field, "value", tuple(target)))
         app.btn_reach.value = True
-        assert session.tick().phase is Phase.REACHING
+        assert wait(lambda: session.tick().phase is Phase.REACHING)  # (a tick with stale input holds, and waits)
         np.testing.assert_allclose(session.controller.state.reach_target, target)
         app.safety_panel.btn_estop.value = True
-        frame = session.tick()
-        assert frame.safety.state is SafetyState.ESTOPPED and frame.phase is Phase.IDLE
+        assert wait(lambda: session.tick().phase is Phase.IDLE)
+        frame = session.frame
+        assert frame.safety.state is SafetyState.ESTOPPED
         app.render()
         assert "data-safety='e-stopped'" in app.banner.content and "E-STOP" in app.banner.content
         app.btn_grasp.value = True
