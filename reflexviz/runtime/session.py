@@ -37,6 +37,7 @@ from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Re
 from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
+from reflexviz.runtime.log_writer import BackgroundLog
 from reflexviz.runtime.loop import Loop, Tick
 
 HISTORY = 2000  # ticks of plot history kept (10 s at 200 Hz)
@@ -137,7 +138,7 @@ class Session:
         self._paused = False
         self._single_steps = 0
         self._episode = 0
-        self._log: EpisodeLog | None = None
+        self._log: BackgroundLog | None = None  # written off the control thread
         self._message = ""
         self._listeners: list[Callable[[Frame], None]] = []
         self.logs: list[Path] = []
@@ -218,12 +219,12 @@ class Session:
         path = Path(self.record_dir) / f"episode-{stamp}-{self._episode:03d}.jsonl"
         sim = self.simulation
         pose = sim.start_pose if sim is not None else None
-        self._log = EpisodeLog(path, header(
+        self._log = BackgroundLog(EpisodeLog(path, header(
             source="app", backend="sim" if sim is not None else "lcm", scene=self.robot.spec.path,
             object_spec=self.object_spec, obj=self.object, method=self.params.method, seed=self.seed,
             yaw_deg=math.degrees(pose.yaw) if pose else 0.0, offset=None if offset is None else tuple(offset),
             params=self.params, sensor=self.sensor, object_start=sim.object_position() if sim else None,
-            q_start=self.frame.q, request=request))
+            q_start=self.frame.q, request=request)))
         self.logs.append(path)
 
     # Requests (any thread): validated now, applied in order inside the next tick; each returns
