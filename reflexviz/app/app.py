@@ -486,9 +486,9 @@ class App:
             if self.banner.content != html:
                 self.banner.content = html
             self._show_gizmos(frame, replaying)
-            if self.safety_panel is not None and not replaying:
-                self.safety_panel.update(frame)
             if self._rendered % PLOT_EVERY == 0:
+                if self.safety_panel is not None and not replaying:
+                    self.safety_panel.update(frame)
                 self._update_readouts(frame, replaying)
                 self._update_plots()
                 self.timeline.poll_new_logs()

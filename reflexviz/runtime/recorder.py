@@ -9,6 +9,7 @@ from pathlib import Path
 
 from reflexviz.grasp import Phase
 from reflexviz.log import EpisodeLog
+from reflexviz.runtime.log_writer import BackgroundLog
 
 HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
 RELEASE_RECORDED_S = 1.0  # … or into the release
@@ -23,7 +24,8 @@ class Recorder:
         self.folder = folder
         self.logs: list[Path] = []
         self.episodes = 0
-        self._log: EpisodeLog | None = None
+        self._log: BackgroundLog | None = None  # written off the control thread
+        self._ticks = 0
         self._phase: Phase | None = None  # the recorded episode's mode, and since when
         self._since = 0.0
 
@@ -40,8 +42,8 @@ class Recorder:
         self.episodes += 1
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         path = Path(self.folder) / f"episode-{stamp}-{self.episodes:03d}.jsonl"
-        self._log = EpisodeLog(path, header)
-        self._phase, self._since = None, t
+        self._log = BackgroundLog(EpisodeLog(path, header))
+        self._phase, self._since, self._ticks = None, t, 0
         self.logs.append(path)
 
     def note(self, event: dict) -> None:
@@ -54,6 +56,7 @@ class Recorder:
         if self._log is None:
             return
         self._log.tick(record)
+        self._ticks += 1
         over = self._over(phase, t, period)
         if over:
             self.close(over, t)
@@ -79,6 +82,6 @@ class Recorder:
             return "fault"
         if phase is Phase.IDLE:
             return "stopped"
-        if self._log.ticks * period >= MAX_RECORDED_S:
+        if self._ticks * period >= MAX_RECORDED_S:
             return "length cap"
         return None
