@@ -43,10 +43,13 @@ class ControllerParams:
     closing_speed: float = _p(0.03, 0.001, 0.2, "m/s", "V_c closing", "gripper-closing speed V_c", slider=True)
     adjust_speed: float = _p(0.0015, 0.0, 0.02, "m²/(s·rad)", "V_a adjusting", "grasp-adjustment gain V_a", slider=True)
     rotation_speed: float = _p(1.0, 0.0, 5.0, "rad/s", "W rotation", "fingertip rotation speed W", slider=True)
-    normal_speed: float = _p(0.0, -0.05, 0.05, "m/s", "V_n normal",
+    normal_speed: float = _p(0.002, -0.05, 0.05, "m/s", "V_n normal",
                              "normal term V_n of eq. 14 while adjusting (> 0 eases off the object, < 0 presses in)",
                              slider=True)
-    contact_debounce_ms: float = _p(0.0, 0.0, 500.0, "ms", "Contact debounce",
+    stable_dwell_ms: float = _p(0.0, 0.0, 500.0, "ms", "Stable dwell",
+                                "lift once every finger has touched with ½f below the threshold this long "
+                                "(0: the paper's rule, on the first such sample)", slider=True)
+    contact_debounce_ms: float = _p(50.0, 0.0, 500.0, "ms", "Contact debounce",
                                     "while adjusting, ride out a contact loss shorter than this on the last contact "
                                     "points (0: the paper's rule, back to closing at once)", slider=True)
     horizon: float = _p(0.1, 0.005, 2.0, "s", "H horizon", "limit horizon H", slider=True)
@@ -130,9 +133,10 @@ def validated(params):
     return params
 
 
-PREDATED = {"contact_debounce_ms": 0.0}
+PREDATED = {"contact_debounce_ms": 0.0, "stable_dwell_ms": 0.0}
 """Controller parameters added since the first logs were written, at the value that a log which
-does not name them ran with (the paper's rule)."""
+does not name them ran with (the paper's rule). (A log names every parameter it ran with, V_n
+included, so a changed default does not change how an older log re-runs.)"""
 
 
 def logged_params(values: dict) -> ControllerParams:

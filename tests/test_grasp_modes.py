@@ -62,3 +62,19 @@ def test_a_debounce_rides_out_a_short_contact_loss_while_adjusting():
     s = ReflexState.initial(2).update([True, True], N, 0.4, 0.1).update([True, False], lost, np.nan, 0.1, now=0.005)
     assert s.mode is Phase.CLOSING
     assert next_mode(Phase.ADJUSTING, np.array([True, False]), np.nan, 0.1, lost_for=0.01, debounce=0.02) is Phase.ADJUSTING
+
+
+def test_a_dwell_asks_the_stable_condition_to_hold_before_stable():
+    s = ReflexState.initial(2).update([True, True], N, 0.4, 0.1, now=0.0, dwell=0.01)
+    s = s.update([True, True], N, 0.05, 0.1, now=0.005, dwell=0.01)
+    assert s.mode is Phase.ADJUSTING and s.stable_since == 0.005
+    s = s.update([True, True], N, 0.2, 0.1, now=0.010, dwell=0.01)  # one sample above: start again
+    assert s.mode is Phase.ADJUSTING and np.isnan(s.stable_since)
+    for now in (0.015, 0.020):
+        s = s.update([True, True], N, 0.05, 0.1, now=now, dwell=0.01)
+        assert s.mode is Phase.ADJUSTING
+    assert s.update([True, True], N, 0.05, 0.1, now=0.025, dwell=0.01).mode is Phase.STABLE
+    lost = s.update([True, False], np.vstack([N[0], [np.nan] * 3]), np.nan, 0.1, now=0.025, dwell=0.01)
+    assert lost.mode is Phase.CLOSING and np.isnan(lost.stable_since)  # a loss ends the dwell
+    # A dwell of 0 is the paper's rule: stable on the first sample below the threshold, closing or not.
+    assert ReflexState.initial(2).update([True, True], N, 0.05, 0.1, now=0.0).mode is Phase.STABLE

@@ -34,7 +34,7 @@ def _rotate_towards_the_cap(robot, collision, rotation_speed: float, ticks: int 
     """Adjusting with V_a = 0 on two contacts fixed in the world, tip 1 at θ = 60°, tip 2 at 20°
     (δ = 45°): the tip centres are held, so only eq. 5 can move a contact over its tip.
     Returns θ per tick (deg) and the ω_des per tick."""
-    params = ControllerParams(adjust_speed=0.0, stable_threshold_deg=0.5, rotation_speed=rotation_speed)
+    params = ControllerParams(adjust_speed=0.0, normal_speed=0.0, stable_threshold_deg=0.5, rotation_speed=rotation_speed)
     controller = ReflexController(robot, collision, params)
     data = robot.create_data()
     q = robot.spec.home.copy()

@@ -224,8 +224,8 @@ class ReflexController:
     # Phase transitions ------------------------------------------------------------------------
     def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
         """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift, a
-        contact loss while adjusting debounced by ``contact_debounce_ms``), and the end of the
-        lift; several may follow one another in one step."""
+        contact loss while adjusting debounced by ``contact_debounce_ms``, stable once it has held
+        ``stable_dwell_ms``), and the end of the lift; several may follow one another in one step."""
         s, p = self.state, self.params
         if s.phase is Phase.REACHING and np.linalg.norm(s.reach_target - np.mean(kin.x, axis=0)) < REACH_TOLERANCE:
             if s.grasp_on_arrival:
@@ -236,8 +236,9 @@ class ReflexController:
             threshold = np.inf if p.method == "vanilla" else 2 * np.deg2rad(p.stable_threshold_deg)
             touch = sensed.touch
             f = float(np.sum(sensed.angles)) if touch.all() else np.nan
+            dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
             s.reflex = s.reflex.update(touch, np.where(touch[:, None], sensed.n, np.nan), f, threshold, now,
-                                       p.contact_debounce_ms / 1000.0)
+                                       p.contact_debounce_ms / 1000.0, dwell)
             if s.reflex.mode is Phase.STABLE:
                 self._start_lift(kin)
             else:

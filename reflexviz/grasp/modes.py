@@ -8,7 +8,8 @@ for eq. 3); stable, an absorbing state, once f < threshold with every finger in 
 A contact-loss debounce (not in the paper) lets adjusting ride out a loss shorter than the
 debounce: a noisy sensor with a force floor drops a contact for a tick or two as a finger
 slides, and each drop would otherwise send every finger along its normal at the closing
-speed. A debounce of 0 is the paper's rule.
+speed. A stable dwell (not in the paper either) asks the stable condition to hold for a while
+rather than one noisy sample. A debounce and a dwell of 0 are the paper's rule.
 """
 
 from __future__ import annotations
@@ -36,10 +37,12 @@ class Phase(enum.Enum):
 
 
 def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float, lost_for: float = 0.0,
-              debounce: float = 0.0) -> Phase:
+              debounce: float = 0.0, stable_for: float = 0.0, dwell: float = 0.0) -> Phase:
     """The transition rule of Sec. III-A. ``f`` is ignored unless every finger is in contact.
     While adjusting, a contact loss that has lasted ``lost_for`` seconds, less than ``debounce``,
-    keeps adjusting (debounce 0: the paper's rule, back to closing at once)."""
+    keeps adjusting (debounce 0: the paper's rule, back to closing at once). A grasp that has
+    been stable for ``stable_for`` seconds, less than ``dwell``, keeps adjusting (dwell 0: the
+    paper's rule, stable on the first such sample)."""
     if mode not in (Phase.CLOSING, Phase.ADJUSTING):
         return mode  # STABLE is absorbing; the other phases are not the mode machine's
     if not bool(np.asarray(in_contact).all()):
@@ -47,17 +50,20 @@ def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float, l
         return Phase.ADJUSTING if held else Phase.CLOSING
     if not np.isfinite(f):
         raise ValueError(f"stability value f must be finite when all fingers touch, got {f}")
-    return Phase.STABLE if f < threshold else Phase.ADJUSTING
+    if f < threshold and stable_for >= dwell - 1e-9:
+        return Phase.STABLE
+    return Phase.ADJUSTING
 
 
 @dataclass(frozen=True)
 class ReflexState:
-    """Mode plus the last contact normal of each finger (NaN rows: never touched), and when
-    the contact was lost while adjusting (NaN: it is not)."""
+    """Mode plus the last contact normal of each finger (NaN rows: never touched), when the
+    contact was lost while adjusting and since when the grasp has been stable (NaN: it is not)."""
 
     mode: Phase
     retained_normals: np.ndarray
     lost_at: float = math.nan
+    stable_since: float = math.nan
 
     @property
     def holding(self) -> bool:
@@ -69,9 +75,10 @@ class ReflexState:
         return ReflexState(Phase.CLOSING, np.full((num_fingers, 3), np.nan))
 
     def update(self, in_contact: np.ndarray, normals: np.ndarray, f: float, threshold: float, now: float = 0.0,
-               debounce: float = 0.0) -> "ReflexState":
+               debounce: float = 0.0, dwell: float = 0.0) -> "ReflexState":
         """One tactile sample taken at ``now`` (s): retain the normals of fingers in contact, then
-        step the mode, a loss while adjusting debounced by ``debounce`` (s)."""
+        step the mode, a loss while adjusting debounced by ``debounce`` (s), stable once it has
+        held ``dwell`` (s)."""
         touch = np.asarray(in_contact, dtype=bool)
         nrm = np.asarray(normals, dtype=float)
         if touch.shape != (self.retained_normals.shape[0],) or nrm.shape != self.retained_normals.shape:
@@ -85,6 +92,10 @@ class ReflexState:
         lost_at = math.nan
         if self.mode is Phase.ADJUSTING and not touch.all():
             lost_at = self.lost_at if math.isfinite(self.lost_at) else float(now)
+        since = math.nan
+        if self.mode in (Phase.CLOSING, Phase.ADJUSTING) and touch.all() and f < threshold:
+            since = self.stable_since if math.isfinite(self.stable_since) else float(now)
         mode = next_mode(self.mode, touch, f, threshold, float(now) - lost_at if math.isfinite(lost_at) else 0.0,
-                         debounce)
-        return ReflexState(mode, retained, lost_at if mode is Phase.ADJUSTING else math.nan)
+                         debounce, float(now) - since if math.isfinite(since) else 0.0, dwell)
+        return ReflexState(mode, retained, lost_at if mode is Phase.ADJUSTING else math.nan,
+                           since if mode is Phase.ADJUSTING else math.nan)
