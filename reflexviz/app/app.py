@@ -108,7 +108,7 @@ class App:
         self.server.gui.configure_theme(show_share_button=False)
         self.server.gui.main_panel.dock_right()  # beside the 3D view, not over it
         self.server.gui.main_panel.set_width(PANEL_WIDTH)
-        self.hardware = session.safety is not None  # a robot link: the Hardware tab, no object controls
+        self.hardware = session.safety is not None  # a robot link: the Safety panel in the status panel, no object controls
         self.safety_panel: SafetyPanel | None = None
         place(self.server.initial_camera, VIEWS[DEFAULT], self._focus(session.frame))
         self._model = None
@@ -142,10 +142,8 @@ class App:
             self.banner = gui.add_html(banner_html(Phase.IDLE))
             self.message = gui.add_markdown("")
             self.readout = gui.add_markdown("")
-            if self.hardware:
-                self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
-                                                hint="Zero velocity, held until a re-arm (E)")
-                self.btn_estop.on_click(lambda _: self.session.estop())
+            if self.hardware:  # the safety state, the robot link and Arm / Disarm / E-stop: always in sight
+                self.safety_panel = SafetyPanel(gui, self.session, lambda act: self.feedback.guard(act, None))
         self.status_panel.float(x=-12, y=-12, width=STATUS_WIDTH)  # bottom right: toasts come top left
 
     def _build_tabs(self) -> None:
@@ -155,10 +153,6 @@ class App:
         self.tab_tune = tabs.add_tab("Tune", viser.Icon.ADJUSTMENTS)
         self.tab_plots = tabs.add_tab("Plots", viser.Icon.CHART_LINE)
         self.tab_replay = tabs.add_tab("Replay", viser.Icon.PLAYER_TRACK_PREV)
-        if self.hardware:
-            self.tab_hardware = tabs.add_tab("Hardware", viser.Icon.SHIELD)
-            with self.tab_hardware:
-                self.safety_panel = SafetyPanel(gui, s, lambda act: self.feedback.guard(act, None))
         with self.tab_grasp:
             self._build_grasp_tab()
         with self.tab_tune:
