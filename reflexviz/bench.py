@@ -35,40 +35,140 @@ def _grasp_trajectory() -> tuple[list, object]:
     return obs, (sim, header)
 
 
-def _control_step() -> dict[str, float]:
+def _stats(x: list[float]) -> dict[str, float]:
+    return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "n": len(x)}
+
+
+def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None) -> list[tuple[float, object]]:
+    """(µs, StepInfo) of every control step over ``passes`` replays of ``obs``, a fresh controller
+    sent Reach(start, then grasp) on the first tick of each; ``on_update`` sees OSQP's updates."""
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
 
-    obs, (sim, header) = _grasp_trajectory()
-    step_us, kin_us, qp_us, osqp_us = [], [], [], []
-    data, geometry = sim.robot.create_data(), sim.collision.create_data()
-    while len(step_us) < 2000:
+    out = []
+    for _ in range(passes):
         controller = ReflexController(sim.robot, sim.collision)
-        start = np.array(header["object_start"])
+        if on_update is not None:
+            solver, update = controller.qp.qp.solver, controller.qp.qp.solver.update
+            solver.update = lambda **kw: (on_update(kw), update(**kw))[1]
         requests = [Reach(start, then_grasp=True)]
         for o in obs:
             t0 = time.perf_counter()
             _, info = controller.step(o, requests)
+            out.append(((time.perf_counter() - t0) * 1e6, info))
             requests = []
-            step_us.append((time.perf_counter() - t0) * 1e6)
-            qp_us.append(info.qp_time_s * 1e6)
-            t1 = time.perf_counter()
-            kin = sim.robot.kinematics(o.q, data)
-            sim.collision.distances(kin, geometry, within=controller.params.collision_activation)
-            kin_us.append((time.perf_counter() - t1) * 1e6)
-    # OSQP alone, on the problems where some row binds (the rest are solved in closed form).
+    return out
+
+
+def _pressing_trajectory(sim, dt: float = 0.005, ticks: int = 1500) -> tuple[list, np.ndarray]:
+    """Observations of the fingertips reaching for a point 3 cm under the table top, the joints
+    integrated kinematically (q += q̇ dt, no contact): the table's collision rows bind once the
+    hand is down."""
+    from reflexviz.control.controller import ReflexController
+    from reflexviz.control.requests import Reach
+    from reflexviz.control.signals import Observation, TactileReading
+
+    target = np.array([0.5, 0.0, -0.03])
     controller = ReflexController(sim.robot, sim.collision)
-    qp = controller.qp.qp
-    for _ in range(2000):
+    q = sim.robot.spec.home.astype(float).copy()
+    none = tuple(TactileReading.none() for _ in range(sim.robot.num_fingers))
+    obs, requests = [], [Reach(target)]
+    for k in range(ticks):
+        o = Observation(k * dt, q.copy(), np.zeros_like(q), none)
+        obs.append(o)
+        cmd, _ = controller.step(o, requests)
+        requests = []
+        q = q + cmd.qdot * dt
+    return obs, target
+
+
+def _cluttered(extra_boxes: int, tmp) -> object:
+    """The table scene with ``extra_boxes`` more environment boxes (13 robot geoms each) on the
+    table, away from the grasp: more collision pairs to evaluate, none of them close."""
+    import shutil
+    from pathlib import Path
+
+    from reflexviz._data import scenes_dir
+    from reflexviz.studies.episode import Simulation
+
+    tmp = Path(tmp)
+    for f in scenes_dir().iterdir():
+        if f.suffix in (".xml", ".toml") and not (tmp / f.name).exists():
+            shutil.copy(f, tmp)
+    names, geoms = ["table"], []
+    for i in range(extra_boxes):
+        side, row = (1 if i % 2 else -1), i // 2
+        name = f"clutter_{i}"
+        names.append(name)
+        geoms.append(f'<geom name="{name}" type="box" size="0.02 0.02 0.02" '
+                     f'pos="{0.25 + 0.07 * (row % 7):.3f} {side * (0.35 + 0.07 * (row // 7)):.3f} 0.02"/>')
+    (tmp / f"clutter{extra_boxes}.xml").write_text(
+        f'<mujoco model="clutter"><include file="table.xml"/><worldbody>{"".join(geoms)}</worldbody></mujoco>')
+    (tmp / f"clutter{extra_boxes}.toml").write_text(
+        f'extends = "table.toml"\nname = "clutter{extra_boxes}"\nmjcf = "clutter{extra_boxes}.xml"\n'
+        f'[collision]\nenvironment = {names!r}\n'.replace("'", '"'))
+    return Simulation.for_scene(tmp / f"clutter{extra_boxes}.toml")
+
+
+def _control_step() -> dict:
+    """The full control step (tactile, mode machine, fields, FK/J, distances, QP) per phase on
+    the recorded grasp; on a trajectory pressing toward the table, its ticks where a collision
+    row binds and OSQP runs, and OSQP's update + solve alone replayed on those very problems;
+    and the step on the recorded grasp with 50, 102 and 206 collision pairs."""
+    import tempfile
+
+    obs, (sim, header) = _grasp_trajectory()
+    start = np.array(header["object_start"])
+    out: dict = {"ticks": len(obs)}
+    steps = _timed_steps(sim, obs, start, passes=2)
+    out["step_us"] = _stats([us for us, _ in steps])
+    phases: dict[str, list[float]] = {}
+    for us, info in steps:
+        phases.setdefault(info.phase.value, []).append(us)
+    for name in ("reaching", "closing", "adjusting", "lifting", "holding"):
+        if name in phases:
+            out[f"step_{name}_us"] = _stats(phases[name])
+    out["qp_us"] = _stats([info.qp_time_s * 1e6 for _, info in steps])
+    data, geometry = sim.robot.create_data(), sim.collision.create_data()
+    kin_us = []
+    for o in obs:
         t0 = time.perf_counter()
-        qp.solver.solve(raise_error=False)
-        osqp_us.append((time.perf_counter() - t0) * 1e6)
+        kin = sim.robot.kinematics(o.q, data)
+        sim.collision.distances(kin, geometry, within=0.05)
+        kin_us.append((time.perf_counter() - t0) * 1e6)
+    out["kinematics_distances_us"] = _stats(kin_us)
 
-    def stats(x: list[float]) -> dict[str, float]:
-        return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99))}
+    press, target = _pressing_trajectory(sim)
+    problems: list[dict] = []
+    steps = _timed_steps(sim, press, target, passes=2, on_update=problems.append)
+    binding = [(us, info) for us, info in steps if info.qp_iterations > 0]
+    out["pressing_ticks"] = f"{sum(1 for _, i in binding) // 2} of {len(press)} bind"
+    out["step_binding_us"] = _stats([us for us, _ in binding])
+    out["step_free_us"] = _stats([us for us, info in steps if info.qp_iterations == 0 and info.qp_status == "solved"])
+    out["qp_binding_us"] = _stats([info.qp_time_s * 1e6 for _, info in binding])
+    out["osqp_iterations"] = _stats([info.qp_iterations for _, info in binding])
+    # OSQP alone: the same update + solve sequence, on a solver of its own set up like the controller's.
+    from reflexviz.control.controller import ReflexController
 
-    return {"control_step_us": stats(step_us), "kinematics_distances_us": stats(kin_us),
-            "qp_us": stats(qp_us), "osqp_solve_us": stats(osqp_us), "ticks": len(step_us)}
+    solver = ReflexController(sim.robot, sim.collision).qp.qp.solver
+    update_us, solve_us = [], []
+    for kw in problems[: len(problems) // 2]:
+        t0 = time.perf_counter()
+        solver.update(**kw)
+        t1 = time.perf_counter()
+        solver.solve(raise_error=False)
+        t2 = time.perf_counter()
+        update_us.append((t1 - t0) * 1e6)
+        solve_us.append((t2 - t1) * 1e6)
+    out["osqp_update_us"] = _stats(update_us)
+    out["osqp_solve_us"] = _stats(solve_us)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        for extra in (4, 12):  # 50 pairs + 13 per extra environment box: 102 and 206 pairs
+            clutter = _cluttered(extra, tmp)
+            pairs = clutter.collision.num_pairs
+            out[f"step_{pairs}_pairs_us"] = _stats([us for us, _ in _timed_steps(clutter, obs, start, passes=1)])
+    return out
 
 
 def _episode_speed() -> dict[str, float]:
@@ -352,7 +452,7 @@ def _hardware(seconds: float) -> dict:
 
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
-    "control": ("control step on a recorded CFGD grasp (µs; target median ≤ 200, p99 ≤ 500)", _control_step),
+    "control": ("control step per phase, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),

@@ -54,6 +54,7 @@ class StepInfo:
     angular: np.ndarray  # ω_{i,des} (m, 3)
     qp_status: str = "idle"
     qp_time_s: float = 0.0
+    qp_iterations: int = 0  # OSQP's iterations; 0 when the unconstrained minimiser was feasible
     reason: str = ""
 
     @staticmethod
@@ -194,7 +195,7 @@ class ReflexController:
         d = self.collision.distances(kin, self.collision_data, within=p.collision_activation)
         res = self.qp.solve(kin, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
-        info.qp_status, info.qp_time_s = res.status, res.solve_time_s
+        info.qp_status, info.qp_time_s, info.qp_iterations = res.status, res.solve_time_s, res.iterations
         return Command(obs.stamp, res.qdot), info
 
     def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
