@@ -55,6 +55,9 @@ class JointVelocityQP:
             P, np.zeros(n), A, -np.full(self.m, BIG), np.full(self.m, BIG),
             verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=False,
             warm_starting=True, adaptive_rho=True,
+            # Warm-started from the last tick, a binding problem is solved in 1 iteration at the median
+            # (19 at most on the bench's pressing trajectory); OSQP's default checks only every 25th.
+            check_termination=1,
         )
 
     def solve(self, tasks: list[VelocityTask], limits: list[Rows], damping: np.ndarray, vmax: np.ndarray) -> QPResult:
