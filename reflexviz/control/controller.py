@@ -25,10 +25,10 @@ from reflexviz.grasp import (
     Phase,
     ReflexState,
     angles_and_gradients_from_directions,
-    cfgd_velocities,
+    cfgd_field,
     closing_velocities,
     orientation_field,
-    pgd_velocities,
+    pgd_field,
     with_normal_bias,
 )
 from reflexviz.robot.collision import CollisionModel
@@ -292,7 +292,7 @@ class ReflexController:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
-        field = cfgd_velocities if p.method == "cfgd" else pgd_velocities
+        field = cfgd_field if p.method == "cfgd" else pgd_field  # c, n finite and n unit by construction (_tactile)
         linear = with_normal_bias(field(sensed.c, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
         delta = np.deg2rad(p.delta_deg)
         angular = orientation_field(sensed.theta, sensed.theta_gradients, p.rotation_speed, delta)

@@ -4,7 +4,7 @@ Pure numpy, no I/O. Arrays of contacts ``c`` and unit normals ``n`` have shape
 (..., m, 3): m fingertips, any leading batch dimensions.
 """
 
-from reflexviz.grasp.adjustment import cfgd_velocities, pgd_velocities, with_normal_bias
+from reflexviz.grasp.adjustment import cfgd_field, cfgd_velocities, pgd_field, pgd_velocities, with_normal_bias
 from reflexviz.grasp.closing import closing_velocities
 from reflexviz.grasp.modes import Phase, ReflexState, next_mode
 from reflexviz.grasp.orientation import (
@@ -31,11 +31,13 @@ __all__ = [
     "Phase",
     "ReflexState",
     "StabilityFunction",
+    "cfgd_field",
     "cfgd_velocities",
     "closing_velocities",
     "next_mode",
     "orientation_field",
     "orientation_velocities",
+    "pgd_field",
     "pgd_velocities",
     "sensing_angle_gradients",
     "sensing_angles",

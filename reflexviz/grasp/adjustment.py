@@ -17,8 +17,13 @@ from reflexviz.grasp.stability import ANTIPODAL, StabilityFunction
 def pgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
     """Projected gradient descent, eq. 4: ẋ_i = −V_a (I − n_i n_iᵀ) ∇_{c_i} f."""
     c_, n_ = contacts_and_normals(c, n)
-    g = function.angle_gradients(c_, n_)  # (..., j, i, 3)
-    return -finite_scalar("speed", speed) * tangent_projection(np.sum(g, axis=-3), n_)
+    return pgd_field(c_, n_, finite_scalar("speed", speed), function)
+
+
+def pgd_field(c: np.ndarray, n: np.ndarray, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """:func:`pgd_velocities` on inputs already checked (finite contacts, unit normals, a finite speed)."""
+    g = function.angle_gradients(c, n)  # (..., j, i, 3)
+    return -speed * tangent_projection(np.sum(g, axis=-3), n)
 
 
 def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
@@ -35,11 +40,17 @@ def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunct
     finger i descends the sum of all the other fingers' angles.
     """
     c_, n_ = contacts_and_normals(c, n)
-    g = function.angle_gradients(c_, n_)
-    m = c_.shape[-2]
+    return cfgd_field(c_, n_, finite_scalar("speed", speed), function)
+
+
+def cfgd_field(c: np.ndarray, n: np.ndarray, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
+    """:func:`cfgd_velocities` (eq. 11) on inputs already checked (finite contacts, unit normals,
+    a finite speed): the controller's hot path, whose c and n it built itself."""
+    g = function.angle_gradients(c, n)
+    m = c.shape[-2]
     own = g[..., np.arange(m), np.arange(m), :]  # ∇_{c_i} φ_i
     cross = np.sum(g, axis=-3) - own  # Σ_{j≠i} ∇_{c_i} φ_j
-    return -finite_scalar("speed", speed) * tangent_projection(cross, n_)
+    return -speed * tangent_projection(cross, n)
 
 
 def with_normal_bias(v: object, n: object, normal_speed: float) -> np.ndarray:
