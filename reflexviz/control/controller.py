@@ -25,10 +25,10 @@ from reflexviz.grasp import (
     Phase,
     ReflexState,
     angles_and_gradients_from_directions,
-    cfgd_velocities,
+    cfgd_field,
     closing_velocities,
     orientation_field,
-    pgd_velocities,
+    pgd_field,
     with_normal_bias,
 )
 from reflexviz.robot.collision import CollisionModel
@@ -54,6 +54,7 @@ class StepInfo:
     angular: np.ndarray  # ω_{i,des} (m, 3)
     qp_status: str = "idle"
     qp_time_s: float = 0.0
+    qp_iterations: int = 0  # OSQP's iterations; 0 when the unconstrained minimiser was feasible
     reason: str = ""
 
     @staticmethod
@@ -194,7 +195,7 @@ class ReflexController:
         d = self.collision.distances(kin, self.collision_data, within=p.collision_activation)
         res = self.qp.solve(kin, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
-        info.qp_status, info.qp_time_s = res.status, res.solve_time_s
+        info.qp_status, info.qp_time_s, info.qp_iterations = res.status, res.solve_time_s, res.iterations
         return Command(obs.stamp, res.qdot), info
 
     def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
@@ -292,7 +293,7 @@ class ReflexController:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
-        field = cfgd_velocities if p.method == "cfgd" else pgd_velocities
+        field = cfgd_field if p.method == "cfgd" else pgd_field  # c, n finite and n unit by construction (_tactile)
         linear = with_normal_bias(field(sensed.c, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
         delta = np.deg2rad(p.delta_deg)
         angular = orientation_field(sensed.theta, sensed.theta_gradients, p.rotation_speed, delta)
