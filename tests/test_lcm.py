@@ -265,7 +265,8 @@ def test_cfgd_grasp_across_processes(hardware_session):
     with pytest.raises(ValueError, match="robot"):
         session.set_object(np.array([0.5, 0.0, 0.05]))
     session.reach(target=np.array([0.5, 0.0, 0.05]))
-    assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
+    assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), (session.frame.phase, session.frame.message,
+                                                                          session.frame.safety)
     assert session.frame.safety.malformed == 0
     log = session.logs[-1]
     _, ticks, _ = read_log(log)
