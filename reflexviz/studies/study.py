@@ -308,14 +308,14 @@ def angle_figure(path: Path, results: list[dict], threshold_deg: float = 10.0, s
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    axes[0][-1].legend(handles=[Patch(facecolor="#999", edgecolor="#999", label="true (simulator)"),
-                                Patch(facecolor="none", edgecolor="#555", ls="--", label="sensed (controller)"),
-                                Line2D([], [], color="green", ls="--", label="stable threshold"),
-                                Line2D([], [], marker="x", color="#a33", ls="", label="never lifted: last angle")],
-                       loc="upper right", fontsize=7)
+    fig.legend(handles=[Patch(facecolor="#999", edgecolor="#999", label="true (simulator)"),
+                        Patch(facecolor="none", edgecolor="#555", ls="--", label="sensed (controller)"),
+                        Line2D([], [], color="green", ls="--", label="stable threshold"),
+                        Line2D([], [], marker="x", color="#a33", ls="", label="never lifted: last angle")],
+               loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.suptitle("Fig. 9: mean angle at lift, true vs sensed" + (f" ({sensor_label})" if sensor_label else ""),
                  fontsize=11)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
