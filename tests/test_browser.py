@@ -150,17 +150,24 @@ def test_method_and_a_field_set_in_the_page_reach_the_session(live):
 def test_a_refused_value_shows_a_message_in_the_viewport(live):
     app, session, page, _ = live
     page.get_by_role("tab", name="Tune").click()
-    field = page.get_by_label("Grip force (N)")
-    field.fill("1000")
-    field.press("Enter")
-    toast = page.locator(".mantine-Notification-root", has_text="Grip force")
-    toast.first.wait_for(state="visible", timeout=10_000)
-    text, box = toast.first.evaluate("e => [e.innerText, e.getBoundingClientRect().toJSON()]")  # at once: it fades
-    assert "1000" in text and "[0.5, 30.0] N" in text, text  # the field's label, the value and the range
-    assert box["x"] >= 0 and box["y"] >= 0 and box["right"] <= WIDTH and box["bottom"] <= HEIGHT, box
-    assert wait(lambda: field.input_value() == "4"), "the field does not show the value in force again"
-    assert session.params.grip_force == 4.0
-    page.get_by_role("tab", name="Grasp").click()
+    try:
+        field = page.get_by_label("Grip force (N)")
+        field.fill("1000")
+        field.press("Enter")
+        toast = page.locator(".mantine-Notification-root", has_text="Grip force")
+        toast.first.wait_for(state="visible", timeout=10_000)
+        text = toast.first.inner_text()
+        assert "1000" in text and "[0.5, 30.0] N" in text, text  # the field's label, the value and the range
+
+        def inside() -> bool:  # once it has slid in (it enters from the left edge)
+            box = toast.first.evaluate("e => e.getBoundingClientRect().toJSON()")
+            return box["x"] >= 0 and box["y"] >= 0 and box["right"] <= WIDTH and box["bottom"] <= HEIGHT
+
+        assert wait(inside, timeout=5.0), "the refusal is not inside the viewport"
+        assert wait(lambda: field.input_value() == "4"), "the field does not show the value in force again"
+        assert session.params.grip_force == 4.0
+    finally:
+        page.get_by_role("tab", name="Grasp").click()  # the next tests start where a user starts
 
 
 def test_the_grasp_button_changes_the_mode_and_the_banner(live):
