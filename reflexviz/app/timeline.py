@@ -25,7 +25,7 @@ from reflexviz.app.feedback import Feedback
 from reflexviz.app.page_files import PageFiles
 from reflexviz.app.replay import ReplayScene, describe, params_at, replay_series
 from reflexviz.app.scene_view import MujocoSceneView
-from reflexviz.config import METHODS, ControllerParams, logged_params, validated
+from reflexviz.config import METHODS, logged_params
 from reflexviz.log import LogError
 from reflexviz.recording import Recording
 from reflexviz.runtime.history import PlotSeries

@@ -44,7 +44,6 @@ from reflexviz.runtime.truth import TruthObserver
 
 JOURNAL = 200  # applied requests remembered
 MOTION = (Grasp, Reach, Lift, Release, MovePalm)  # refused unless a robot link allows motion
-WAITING = "waiting for the robot"
 
 
 @dataclass(frozen=True)
