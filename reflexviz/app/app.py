@@ -527,7 +527,6 @@ class App:
         info = frame.info
         tips = " · ".join(f"tip {i + 1}: p={frame.probabilities[i]:.2f}, F={frame.forces[i]:.1f} N"
                           for i in range(len(frame.probabilities)))
-        mean = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.all(np.isfinite(info.angles)) else "–"
         if replaying:
             first = self.timeline.readout(frame)
         else:
