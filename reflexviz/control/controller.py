@@ -9,6 +9,7 @@ then asks that phase's task builder what the fingertips should do.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -26,11 +27,12 @@ from reflexviz.grasp import (
     ReflexState,
     angles_and_gradients_from_directions,
     cfgd_field,
-    closing_velocities,
+    closing_field,
     orientation_field,
     pgd_field,
     with_normal_bias,
 )
+from reflexviz.grasp.geometry import angle
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
@@ -70,18 +72,26 @@ class StepInfo:
 
 @dataclass
 class Sensed:
-    """One tactile sample as the controller reads it (Sec. III): contacts c_i, normals n_i,
-    forces, and — when every finger touches — φ_i (eq. 10), θ_i and ∇θ_i (eq. 5). ``directions``:
-    each touching finger's unit contact direction in its tip frame (NaN rows elsewhere)."""
+    """One tactile sample as the controller reads it (Sec. III): contacts c_i, normals n_i (NaN
+    rows for fingers not in contact), forces, and — when every finger touches — φ_j (eq. 10) with
+    the gradients ∇_{c_i} φ_j, θ_i and ∇_ω θ_i (eq. 5; the gradients only in the two modes, None
+    elsewhere). ``directions``: each touching finger's
+    unit contact direction in its tip frame (NaN rows elsewhere)."""
 
     touch: np.ndarray
     c: np.ndarray
     n: np.ndarray
     force: np.ndarray
     angles: np.ndarray
+    angle_gradients: np.ndarray | None
     theta: np.ndarray
     theta_gradients: np.ndarray | None
     directions: np.ndarray
+
+    @property
+    def every(self) -> bool:
+        """Every finger in contact (the angles are defined)."""
+        return bool(self.touch.all())
 
 
 @dataclass
@@ -158,33 +168,42 @@ class ReflexController:
     def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(in contact, contact points c, normals n, normal forces, tip-frame unit directions) of each fingertip."""
         m = self.robot.num_fingers
-        if len(obs.tactile) != m:
-            raise ValueError(f"observation has {len(obs.tactile)} tactile readings, the robot has {m} fingertips")
-        prob = np.array([r.probability for r in obs.tactile], dtype=float)
-        p = np.array([r.point_tip for r in obs.tactile], dtype=float).reshape(m, 3)
-        norm = np.sqrt((p * p).sum(axis=1))
+        readings = obs.tactile
+        if len(readings) != m:
+            raise ValueError(f"observation has {len(readings)} tactile readings, the robot has {m} fingertips")
+        p = np.array([r.point_tip for r in readings], dtype=float).reshape(m, 3)
+        prob = np.array([r.probability for r in readings], dtype=float)
+        force = np.array([r.force for r in readings], dtype=float)
+        norm = np.sqrt(np.vecdot(p, p))
         touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
-        local = np.where(touch[:, None], p / np.where(touch, norm, 1.0)[:, None], np.nan)
+        if touch.all():
+            local = p / norm[:, None]
+        else:
+            local = np.divide(p, norm[:, None], out=np.full((m, 3), np.nan), where=touch[:, None])
+        if not np.isfinite(force).all():
+            force = np.where(np.isfinite(force), force, 0.0)
         n, c = self._on_tips(kin, local)
-        force = np.array([r.force for r in obs.tactile], dtype=float)
-        return touch, c, n, np.where(np.isfinite(force), force, 0.0), local
+        return touch, c, n, force, local
 
     def _on_tips(self, kin: Kinematics, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normals n (the sphere's outward normal, world frame) and contact points c from unit
         contact directions in the tip frames."""
-        n = (kin.R @ local[..., None])[..., 0]
+        n = np.matvec(kin.R, local)
         return n, kin.x + self.robot.tip_radii[:, None] * n
 
     def step(self, obs: Observation, requests: Sequence[Request] = ()) -> tuple[Command, StepInfo]:
         kin = self.robot.kinematics(obs.q, self.data)  # requests read the current palm pose
-        if not np.isfinite(obs.stamp):
+        if not math.isfinite(obs.stamp):
             raise ValueError("observation stamp must be finite")
         for request in requests:
             self._apply(request, kin)
         sensed = self.sense(obs, kin)
         self._transition(kin, sensed, obs.stamp)
-        if self.state.phase is Phase.ADJUSTING and self.state.reflex.holding:
-            sensed = self._held(kin, sensed)
+        if self.state.phase is Phase.ADJUSTING:
+            if self.state.reflex.holding:
+                sensed = self._held(kin, sensed)
+            elif sensed.angle_gradients is None:  # adjusting from a phase read without gradients (a reach arriving in contact)
+                sensed = self._read(kin, sensed.touch, sensed.c, sensed.n, sensed.force, sensed.directions)
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
@@ -206,14 +225,19 @@ class ReflexController:
         return self._read(kin, touch, c, n, force, local)
 
     def _read(self, kin: Kinematics, touch, c, n, force, local) -> Sensed:
-        m = self.robot.num_fingers
-        angles, theta, theta_gradients = np.full(m, np.nan), np.full(m, np.nan), None
-        if touch.all():
-            # c and n are finite and n unit by construction (_tactile): the unchecked forms.
-            angles = ANTIPODAL.angles(c, n)
-            theta, theta_gradients = angles_and_gradients_from_directions(
-                (kin.R @ self.robot.reference_directions[..., None])[..., 0], c - kin.x)
-        return Sensed(touch, c, n, force, angles, theta, theta_gradients, local)
+        """φ_j (eq. 10) from c and n and θ_i (eq. 5) in each tip's frame (θ_i = ∠(a_i, the contact
+        direction), both fixed in the tip); and, in the two modes (the only phases whose fields
+        descend them), the gradients ∇_{c_i} φ_j and ∇_ω θ_i, turned into the world. c and n are
+        finite and n unit by construction (_tactile): the unchecked forms."""
+        if not touch.all():
+            nan = np.full(self.robot.num_fingers, np.nan)
+            return Sensed(touch, c, n, force, nan, None, nan.copy(), None, local)
+        if self.state.phase is not Phase.CLOSING and self.state.phase is not Phase.ADJUSTING:
+            theta = angle(self.robot.reference_directions, local)
+            return Sensed(touch, c, n, force, ANTIPODAL.angles(c, n), None, theta, None, local)
+        angles, gradients = ANTIPODAL.angles_and_gradients(c, n)
+        theta, theta_tip = angles_and_gradients_from_directions(self.robot.reference_directions, local)
+        return Sensed(touch, c, n, force, angles, gradients, theta, np.matvec(kin.R, theta_tip), local)
 
     def _held(self, kin: Kinematics, sensed: Sensed) -> Sensed:
         """Adjusting through a debounced contact loss: each lost finger at its last contact
@@ -229,18 +253,16 @@ class ReflexController:
         contact loss while adjusting debounced by ``contact_debounce_ms``, stable once it has held
         ``stable_dwell_ms``), and the end of the lift; several may follow one another in one step."""
         s, p = self.state, self.params
-        if s.phase is Phase.REACHING and np.linalg.norm(s.reach_target - np.mean(kin.x, axis=0)) < REACH_TOLERANCE:
+        if s.phase is Phase.REACHING and math.dist(s.reach_target, kin.centre()) < REACH_TOLERANCE:
             if s.grasp_on_arrival:
                 self._start_grasp()
             else:
                 s.phase, s.palm_target = Phase.IDLE, kin.palm_pose()
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
-            threshold = np.inf if p.method == "vanilla" else 2 * np.deg2rad(p.stable_threshold_deg)
-            touch = sensed.touch
-            f = float(np.sum(sensed.angles)) if touch.all() else np.nan
+            threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
+            f = float(sensed.angles.sum()) if sensed.every else math.nan
             dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
-            s.reflex = s.reflex.update(touch, np.where(touch[:, None], sensed.n, np.nan), f, threshold, now,
-                                       p.contact_debounce_ms / 1000.0, dwell)
+            s.reflex = s.reflex.update(sensed.touch, sensed.n, f, threshold, now, p.contact_debounce_ms / 1000.0, dwell)
             if s.reflex.mode is Phase.STABLE:
                 self._start_lift(kin)
             else:
@@ -262,11 +284,11 @@ class ReflexController:
         if phase is Phase.ADJUSTING:
             return self._adjusting(kin, sensed)
         if phase is Phase.CLOSING:
-            linear = closing_velocities(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
+            linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
         elif phase in (Phase.LIFTING, Phase.HOLDING):
             linear = self._lift_velocities(kin, sensed.force)
         elif phase is Phase.RELEASING:
-            linear = -closing_velocities(kin.x, self.params.closing_speed)
+            linear = -closing_field(kin.x, self.params.closing_speed)
         else:
             raise AssertionError(phase)
         return Targets(fingertip_tasks(kin, linear), linear, zero)
@@ -282,7 +304,7 @@ class ReflexController:
         """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
         orientation kept: the palm target moves with the centre's error."""
         s = self.state
-        error = s.reach_target - np.mean(kin.x, axis=0)
+        error = s.reach_target - kin.centre()
         palm = kin.palm_pose()
         goal = pin.SE3(s.palm_target.rotation, palm.translation + error)
         fingers = self.robot.finger_selection
@@ -293,9 +315,9 @@ class ReflexController:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
-        field = cfgd_field if p.method == "cfgd" else pgd_field  # c, n finite and n unit by construction (_tactile)
-        linear = with_normal_bias(field(sensed.c, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
-        delta = np.deg2rad(p.delta_deg)
+        field = cfgd_field if p.method == "cfgd" else pgd_field  # n unit by construction (_tactile)
+        linear = with_normal_bias(field(sensed.angle_gradients, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
+        delta = math.radians(p.delta_deg)
         angular = orientation_field(sensed.theta, sensed.theta_gradients, p.rotation_speed, delta)
         alpha = (sensed.theta > delta).astype(float)
         return Targets(fingertip_tasks(kin, linear, angular, alpha), linear, angular)
@@ -306,9 +328,10 @@ class ReflexController:
         12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""
         p, s = self.params, self.state
         retained = s.reflex.retained_normals
-        squeeze = np.where(np.isfinite(retained), retained, 0.0)
-        up = np.zeros_like(kin.x)
+        squeeze = retained if np.isfinite(retained).all() else np.where(np.isfinite(retained), retained, 0.0)
+        gain = np.minimum(np.maximum((p.grip_force - force) * (p.closing_speed / p.grip_force), -p.closing_speed),
+                          p.closing_speed)
+        v = gain[:, None] * squeeze
         if s.phase is Phase.LIFTING:
-            up[:, 2] = LIFT_SPEED
-        gain = np.clip((p.grip_force - force) / p.grip_force, -1.0, 1.0)
-        return up + p.closing_speed * gain[:, None] * squeeze
+            v[:, 2] += LIFT_SPEED
+        return v

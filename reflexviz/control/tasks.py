@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +22,9 @@ class VelocityTask:
     def __post_init__(self) -> None:
         if self.jacobian.ndim != 2 or self.target.shape != (self.jacobian.shape[0],):
             raise ValueError(f"task jacobian {self.jacobian.shape} and target {self.target.shape} do not match")
-        if not (np.isfinite(self.jacobian).all() and np.isfinite(self.target).all() and np.isfinite(self.weight)):
+        # One sum per array: NaN or ±inf anywhere makes it non-finite (so would an overflow of
+        # finite values, which no task of this robot comes near).
+        if not math.isfinite(self.jacobian.sum() + self.target.sum() + self.weight):
             raise ValueError("task contains NaN or infinite values")
         if self.weight < 0:
             raise ValueError(f"task weight must be non-negative, got {self.weight}")
@@ -45,14 +48,16 @@ def fingertip_tasks(
 
 def pose_twist(current: pin.SE3, target: pin.SE3, gain: float, max_linear: float, max_angular: float) -> np.ndarray:
     """A world-aligned twist (v, ω) that moves ``current`` toward ``target``, speed-bounded."""
-    v = gain * (target.translation - current.translation)
-    w = gain * pin.log3(target.rotation @ current.rotation.T)
-    nv, nw = np.linalg.norm(v), np.linalg.norm(w)
+    twist = np.empty(6)
+    v, w = twist[:3], twist[3:]
+    np.multiply(gain, target.translation - current.translation, out=v)
+    np.multiply(gain, pin.log3(target.rotation @ current.rotation.T), out=w)
+    nv, nw = math.sqrt(v @ v), math.sqrt(w @ w)
     if nv > max_linear:
         v *= max_linear / nv
     if nw > max_angular:
         w *= max_angular / nw
-    return np.concatenate([v, w])
+    return twist
 
 
 def frame_pose_task(jacobian6: np.ndarray, current: pin.SE3, target: pin.SE3, gain: float,

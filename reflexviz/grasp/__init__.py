@@ -5,7 +5,7 @@ Pure numpy, no I/O. Arrays of contacts ``c`` and unit normals ``n`` have shape
 """
 
 from reflexviz.grasp.adjustment import cfgd_field, cfgd_velocities, pgd_field, pgd_velocities, with_normal_bias
-from reflexviz.grasp.closing import closing_velocities
+from reflexviz.grasp.closing import closing_field, closing_velocities
 from reflexviz.grasp.modes import Phase, ReflexState, next_mode
 from reflexviz.grasp.orientation import (
     angles_and_gradients_from_directions,
@@ -33,6 +33,7 @@ __all__ = [
     "StabilityFunction",
     "cfgd_field",
     "cfgd_velocities",
+    "closing_field",
     "closing_velocities",
     "next_mode",
     "orientation_field",

@@ -17,13 +17,13 @@ from reflexviz.grasp.stability import ANTIPODAL, StabilityFunction
 def pgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
     """Projected gradient descent, eq. 4: ẋ_i = −V_a (I − n_i n_iᵀ) ∇_{c_i} f."""
     c_, n_ = contacts_and_normals(c, n)
-    return pgd_field(c_, n_, finite_scalar("speed", speed), function)
+    return pgd_field(function.angle_gradients(c_, n_), n_, finite_scalar("speed", speed))
 
 
-def pgd_field(c: np.ndarray, n: np.ndarray, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
-    """:func:`pgd_velocities` on inputs already checked (finite contacts, unit normals, a finite speed)."""
-    g = function.angle_gradients(c, n)  # (..., j, i, 3)
-    return -speed * tangent_projection(np.sum(g, axis=-3), n)
+def pgd_field(gradients: np.ndarray, n: np.ndarray, speed: float) -> np.ndarray:
+    """eq. 4 from the gradients G[..., j, i] = ∇_{c_i} φ_j at hand, ∇_{c_i} f = Σ_j G[j, i]
+    (unchecked: unit normals and a finite speed)."""
+    return -speed * tangent_projection(gradients.sum(axis=-3), n)
 
 
 def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
@@ -40,17 +40,14 @@ def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunct
     finger i descends the sum of all the other fingers' angles.
     """
     c_, n_ = contacts_and_normals(c, n)
-    return cfgd_field(c_, n_, finite_scalar("speed", speed), function)
+    return cfgd_field(function.angle_gradients(c_, n_), n_, finite_scalar("speed", speed))
 
 
-def cfgd_field(c: np.ndarray, n: np.ndarray, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
-    """:func:`cfgd_velocities` (eq. 11) on inputs already checked (finite contacts, unit normals,
-    a finite speed): the controller's hot path, whose c and n it built itself."""
-    g = function.angle_gradients(c, n)
-    m = c.shape[-2]
-    own = g[..., np.arange(m), np.arange(m), :]  # ∇_{c_i} φ_i
-    cross = np.sum(g, axis=-3) - own  # Σ_{j≠i} ∇_{c_i} φ_j
-    return -speed * tangent_projection(cross, n)
+def cfgd_field(gradients: np.ndarray, n: np.ndarray, speed: float) -> np.ndarray:
+    """eq. 11 from the gradients G[..., j, i] = ∇_{c_i} φ_j at hand: finger i descends
+    Σ_{j≠i} G[j, i] (unchecked: unit normals and a finite speed; the controller's hot path)."""
+    others = gradients.sum(axis=-3) - np.diagonal(gradients, axis1=-3, axis2=-2).swapaxes(-1, -2)
+    return -speed * tangent_projection(others, n)
 
 
 def with_normal_bias(v: object, n: object, normal_speed: float) -> np.ndarray:

@@ -17,13 +17,21 @@ def closing_velocities(x: object, speed: float, retained_normals: object | None 
     """
     x_ = as_points("fingertip positions x", x)
     vc = finite_scalar("speed", speed)
-    to_centre = np.mean(x_, axis=-2, keepdims=True) - x_
-    dist = np.linalg.norm(to_centre, axis=-1, keepdims=True)
-    v = np.where(dist > 1e-12, vc * to_centre / np.maximum(dist, 1e-12), 0.0)
     if retained_normals is None:
-        return v
+        return closing_field(x_, vc)
     nr = np.asarray(retained_normals, dtype=float)
     if nr.shape != x_.shape:
         raise ValueError(f"retained_normals must have shape {x_.shape}, got {nr.shape}")
-    known = np.all(np.isfinite(nr), axis=-1, keepdims=True)
-    return np.where(known, vc * np.where(known, nr, 0.0), v)
+    return closing_field(x_, vc, nr)
+
+
+def closing_field(x: np.ndarray, speed: float, retained_normals: np.ndarray | None = None) -> np.ndarray:
+    """:func:`closing_velocities` on inputs already checked (finite x, a finite speed, retained
+    normals of x's shape): the controller's hot path."""
+    to_centre = np.mean(x, axis=-2, keepdims=True) - x
+    dist = np.sqrt(np.vecdot(to_centre, to_centre))[..., None]
+    v = np.divide(speed * to_centre, dist, out=np.zeros_like(to_centre), where=dist > 1e-12)
+    if retained_normals is None:
+        return v
+    known = np.isfinite(retained_normals).all(axis=-1, keepdims=True)
+    return np.where(known, speed * retained_normals, v)

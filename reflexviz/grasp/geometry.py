@@ -1,4 +1,9 @@
-"""Angles between vectors and their gradients, robust at the ends of arccos."""
+"""Angles between vectors and their gradients, robust at the ends of arccos.
+
+Written for the controller's hot path as much as for batches: on the (m, 3) arrays of one
+tactile sample each numpy call costs about a microsecond whatever it computes, so these
+functions make few calls (``np.vecdot`` for dot products, one matmul for a cross product).
+"""
 
 from __future__ import annotations
 
@@ -6,16 +11,23 @@ import numpy as np
 
 EPS = 1e-12
 
+_LEVI_CIVITA = np.zeros((3, 3, 3))
+_LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
+_LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
+_CROSS = np.ascontiguousarray(_LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3))
+"""(a × b)_i = Σ_jk ε_ijk a_j b_k: the outer products a_j b_k (…, 9) times this (9, 3) matrix."""
+
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis; np.cross costs several times more on the small arrays used here."""
-    if a.shape != b.shape:
-        a, b = np.broadcast_arrays(a, b)
-    out = np.empty(a.shape)
-    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
-    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
-    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    return out
+    """a × b over the last axis, as one outer product and one matmul (exact: every term is
+    a_j b_k times ±1 or 0); np.cross costs several times more on the small arrays used here."""
+    outer = a[..., :, None] * b[..., None, :]
+    return outer.reshape(outer.shape[:-2] + (9,)) @ _CROSS
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    """‖v‖ over the last axis."""
+    return np.sqrt(np.vecdot(v, v))
 
 
 def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -24,23 +36,9 @@ def angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     The atan2 form is exact near 0 and π where arccos loses precision and its
     derivative blows up. A zero vector gives 0 (callers treat that case).
     """
-    return np.arctan2(np.linalg.norm(cross(a, b), axis=-1), np.sum(a * b, axis=-1))
-
-
-def angle_gradient_b(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """∂∠(a, b)/∂b for a fixed unit ``a``: −(I − b̂b̂ᵀ)a / (‖b‖ ‖(I − b̂b̂ᵀ)a‖).
-
-    Its norm is 1/‖b‖ wherever it is defined. Where it is not (a ∥ b, where the
-    angle has a cone-shaped minimum or maximum, or b = 0) it is zero.
-    """
-    bn = np.linalg.norm(b, axis=-1, keepdims=True)
-    bhat = b / np.maximum(bn, EPS)
-    w = a - np.sum(a * bhat, axis=-1, keepdims=True) * bhat
-    wn = np.linalg.norm(w, axis=-1, keepdims=True)
-    ok = (wn > 1e-9) & (bn > EPS)
-    return np.where(ok, -w / np.maximum(wn * bn, EPS), 0.0)
+    return np.arctan2(norm(cross(a, b)), np.vecdot(a, b))
 
 
 def tangent_projection(v: np.ndarray, n: np.ndarray) -> np.ndarray:
     """(I − n nᵀ) v for unit normals ``n`` over the last axis."""
-    return v - np.sum(v * n, axis=-1, keepdims=True) * n
+    return v - np.vecdot(v, n)[..., None] * n

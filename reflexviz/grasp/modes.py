@@ -43,12 +43,17 @@ def next_mode(mode: Phase, in_contact: np.ndarray, f: float, threshold: float, l
     keeps adjusting (debounce 0: the paper's rule, back to closing at once). A grasp that has
     been stable for ``stable_for`` seconds, less than ``dwell``, keeps adjusting (dwell 0: the
     paper's rule, stable on the first such sample)."""
-    if mode not in (Phase.CLOSING, Phase.ADJUSTING):
+    return _next_mode(mode, bool(np.asarray(in_contact).all()), f, threshold, lost_for, debounce, stable_for, dwell)
+
+
+def _next_mode(mode: Phase, all_in_contact: bool, f: float, threshold: float, lost_for: float, debounce: float,
+               stable_for: float, dwell: float) -> Phase:
+    if mode is not Phase.CLOSING and mode is not Phase.ADJUSTING:
         return mode  # STABLE is absorbing; the other phases are not the mode machine's
-    if not bool(np.asarray(in_contact).all()):
+    if not all_in_contact:
         held = mode is Phase.ADJUSTING and lost_for < debounce - 1e-9  # stamps carry float error
         return Phase.ADJUSTING if held else Phase.CLOSING
-    if not np.isfinite(f):
+    if not math.isfinite(f):
         raise ValueError(f"stability value f must be finite when all fingers touch, got {f}")
     if f < threshold and stable_for >= dwell - 1e-9:
         return Phase.STABLE
@@ -86,16 +91,21 @@ class ReflexState:
                 f"expected in_contact of shape ({self.retained_normals.shape[0]},) and normals of shape "
                 f"{self.retained_normals.shape}, got {touch.shape} and {nrm.shape}"
             )
-        if (touch & ~np.isfinite(nrm).all(axis=1)).any():
+        every = bool(touch.all())
+        finite = np.isfinite(nrm).all(axis=1)
+        if not finite.all() and (touch & ~finite).any():
             raise ValueError("a finger in contact has a non-finite normal")
-        retained = np.where(touch[:, None], nrm, self.retained_normals)
+        retained = nrm.copy() if every else np.where(touch[:, None], nrm, self.retained_normals)
+        now = float(now)
+        adjusting = self.mode is Phase.ADJUSTING
         lost_at = math.nan
-        if self.mode is Phase.ADJUSTING and not touch.all():
-            lost_at = self.lost_at if math.isfinite(self.lost_at) else float(now)
+        if adjusting and not every:
+            lost_at = self.lost_at if math.isfinite(self.lost_at) else now
         since = math.nan
-        if self.mode in (Phase.CLOSING, Phase.ADJUSTING) and touch.all() and f < threshold:
-            since = self.stable_since if math.isfinite(self.stable_since) else float(now)
-        mode = next_mode(self.mode, touch, f, threshold, float(now) - lost_at if math.isfinite(lost_at) else 0.0,
-                         debounce, float(now) - since if math.isfinite(since) else 0.0, dwell)
-        return ReflexState(mode, retained, lost_at if mode is Phase.ADJUSTING else math.nan,
-                           since if mode is Phase.ADJUSTING else math.nan)
+        if (adjusting or self.mode is Phase.CLOSING) and every and f < threshold:
+            since = self.stable_since if math.isfinite(self.stable_since) else now
+        mode = _next_mode(self.mode, every, f, threshold, now - lost_at if math.isfinite(lost_at) else 0.0,
+                          debounce, now - since if math.isfinite(since) else 0.0, dwell)
+        if mode is not Phase.ADJUSTING:
+            lost_at = since = math.nan
+        return ReflexState(mode, retained, lost_at, since)

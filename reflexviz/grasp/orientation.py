@@ -55,20 +55,21 @@ def sensing_angles_and_gradients(x: object, R: object, c: object, ref_dir: objec
 
 
 def angles_and_gradients_from_directions(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """θ_i and ∇_ω θ_i from world-frame unit reference directions â (m, 3) and contact
-    offsets b = c_i − x_i (m, 3). Unchecked: for callers whose arrays are finite by
-    construction (the controller's own kinematics); others use the functions above."""
+    """θ_i and ∇_ω θ_i from unit reference directions â (m, 3) and contact offsets
+    b = c_i − x_i (m, 3), both in one frame (the world, or each tip's own: θ does not change
+    under a rotation of both, and the gradient turns with them). Unchecked: for callers whose
+    arrays are finite by construction (the controller's own kinematics); others use the functions above."""
     axis = cross(a, b)
-    s = np.sqrt((axis * axis).sum(axis=-1, keepdims=True))
-    theta = np.arctan2(s[..., 0], np.sum(a * b, axis=-1))
-    defined = s > 1e-9 * np.sqrt((b * b).sum(axis=-1, keepdims=True))
+    s = np.sqrt(np.vecdot(axis, axis))
+    theta = np.arctan2(s, np.vecdot(a, b))
+    defined = s > 1e-9 * np.sqrt(np.vecdot(b, b))
     if defined.all():
-        return theta, -axis / s
+        return theta, axis / -s[..., None]
     # θ ∈ {0, π}: any axis perpendicular to â; a fixed one is chosen.
     helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0]))
     perp = cross(a, helper)
     perp /= np.linalg.norm(perp, axis=-1, keepdims=True)
-    return theta, -np.where(defined, axis / np.maximum(s, 1e-300), perp)
+    return theta, -np.where(defined[..., None], axis / np.maximum(s, 1e-300)[..., None], perp)
 
 
 def orientation_velocities(

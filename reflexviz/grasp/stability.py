@@ -6,12 +6,13 @@ those angles and the gradients ∇_{c_i} φ_j, so that is the interface.
 
 from __future__ import annotations
 
+import functools
 from typing import Protocol
 
 import numpy as np
 
 from reflexviz.grasp._checks import contacts_and_normals
-from reflexviz.grasp.geometry import angle, angle_gradient_b
+from reflexviz.grasp.geometry import cross
 
 COINCIDENT = 1e-9
 """Contacts closer than this (m) give no direction: each angle is then π/2."""
@@ -31,12 +32,23 @@ class StabilityFunction(Protocol):
         """G[..., j, i, :] = ∇_{c_i} φ_j with the normals held fixed: shape (..., m, m, 3)."""
         ...
 
+    def angles_and_gradients(self, c: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both of the above from one evaluation of the contact geometry."""
+        ...
+
+
+@functools.cache
+def _chain(m: int) -> np.ndarray:
+    """W[j, i] = ∂d_j/∂c_i / I: −1 on the diagonal, 1/(m−1) elsewhere (read-only, one per m)."""
+    w = np.full((m, m), 1.0 / (m - 1))
+    np.fill_diagonal(w, -1.0)
+    w.flags.writeable = False
+    return w
+
 
 def _others_direction(c: np.ndarray) -> np.ndarray:
-    """d_j = (mean of the other contacts) − c_j; for two fingers d₁ = c₂ − c₁, d₂ = c₁ − c₂."""
-    m = c.shape[-2]
-    others = (np.sum(c, axis=-2, keepdims=True) - c) / (m - 1)
-    return others - c
+    """d_j = (mean of the other contacts) − c_j = Σ_i W[j, i] c_i; for two fingers d₁ = c₂ − c₁, d₂ = c₁ − c₂."""
+    return _chain(c.shape[-2]) @ c
 
 
 class AntipodalStability:
@@ -52,18 +64,36 @@ class AntipodalStability:
 
     def angles(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
         d = _others_direction(c)
-        phi = angle(n, d)
-        return np.where(np.linalg.norm(d, axis=-1) > COINCIDENT, phi, np.pi / 2)
+        phi = np.arctan2(np.sqrt(np.vecdot(x := cross(n, d), x)), np.vecdot(n, d))
+        apart = np.vecdot(d, d) > COINCIDENT**2
+        return phi if apart.all() else np.where(apart, phi, np.pi / 2)
 
     def angle_gradients(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
+        return self.angles_and_gradients(c, n)[1]
+
+    def angles_and_gradients(self, c: np.ndarray, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """φ_j = ∠(n_j, d_j) = atan2(‖x_j‖, n_j·d_j) with x_j = n_j × d_j, and
+
+            ∂φ_j/∂d_j = −(I − d̂_j d̂_jᵀ) n_j / (‖d_j‖ ‖(I − d̂_j d̂_jᵀ) n_j‖) = (x_j × d_j) / (‖d_j‖² ‖x_j‖)
+
+        (for unit n_j, d × (n × d) = ‖d‖² (I − d̂d̂ᵀ) n and ‖(I − d̂d̂ᵀ) n‖ = ‖x‖/‖d‖): both cross
+        products stay accurate as φ → 0, where n − (n·d̂)d̂ would cancel. Where it is undefined
+        (n ∥ d, a cone-shaped minimum or maximum, or coincident contacts) the gradient is zero."""
         m = c.shape[-2]
         d = _others_direction(c)
-        g = angle_gradient_b(n, d)  # ∂φ_j/∂d_j, (..., m, 3)
-        g = np.where(np.linalg.norm(d, axis=-1, keepdims=True) > COINCIDENT, g, 0.0)
+        x = cross(n, d)
+        dd, s = np.vecdot(d, d), np.sqrt(np.vecdot(x, x))
+        phi = np.arctan2(s, np.vecdot(n, d))
+        apart = dd > COINCIDENT**2
+        defined = (s > 1e-9 * np.sqrt(dd)) & apart
+        g = cross(x, d)
+        np.divide(g, (dd * s)[..., None], out=g, where=defined[..., None])
+        if not defined.all():
+            g[~defined] = 0.0
+            phi = np.where(apart, phi, np.pi / 2)
         # d_j = (Σ_{k≠j} c_k)/(m−1) − c_j, so ∂d_j/∂c_i = −I if i = j else I/(m−1).
-        weight = np.full((m, m), 1.0 / (m - 1))
-        np.fill_diagonal(weight, -1.0)
-        return weight[..., :, :, None] * g[..., :, None, :]
+        return phi, _chain(m)[..., :, :, None] * g[..., :, None, :]
+
 
 
 ANTIPODAL = AntipodalStability()

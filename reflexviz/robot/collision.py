@@ -135,26 +135,30 @@ class CollisionModel:
         results = data.results
         values = np.array([r.min_distance for r in results])
         k = values.size
-        witness = np.full((k, 2, 3), np.nan)
         jacobian = np.zeros((k, model.nv))
-        near = np.flatnonzero(values < within)
+        witness = np.full((k, 2, 3), np.nan)
+        near = (values < within).nonzero()[0]
         if near.size == 0:
             return Distances(values, jacobian, witness)
-        p1 = np.array([results[i].getNearestPoint1() for i in near])
-        p2 = np.array([results[i].getNearestPoint2() for i in near])
-        witness[near, 0], witness[near, 1] = p1, p2
+        points = []
+        for i in near.tolist():
+            points += (results[i].getNearestPoint1(), results[i].getNearestPoint2())
+        p = np.array(points).reshape(-1, 2, 3)  # (k', 2, 3)
+        witness[near] = p
         v = values[near]
         # coal's witness points satisfy p₂ − p₁ = Γ n̂ for either sign of Γ.
-        apart = np.abs(v) > 1e-9
-        normal = (p2 - p1) / np.where(apart, v, 1.0)[:, None]
-        for a in np.flatnonzero(~apart):
-            normal[a] = results[near[a]].normal
+        if np.abs(v).min() > 1e-9:
+            normal = (p[:, 1] - p[:, 0]) / v[:, None]
+        else:
+            apart = np.abs(v) > 1e-9
+            normal = (p[:, 1] - p[:, 0]) / np.where(apart, v, 1.0)[:, None]
+            for a in np.flatnonzero(~apart):
+                normal[a] = results[near[a]].normal
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
-        # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J.
+        # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J,
+        # and n̂ᵀ(ω_j × p) = (p × n̂)ᵀ ω_j.
         J = robot_data.J
-        nJv = normal @ J[:3]
-        mask = self._mask[near]
-        k = near.size
-        both = cross(np.concatenate([p1, p2]), np.concatenate([normal, normal])) @ J[3:]  # (2k, n)
-        jacobian[near] = mask[:, 1] * (nJv + both[k:]) - mask[:, 0] * (nJv + both[:k])
+        rows = (normal @ J[:3])[:, None] + cross(p, normal[:, None]) @ J[3:]
+        rows *= self._mask[near]  # (k', 2, n): only the joints that support each witness point's body
+        jacobian[near] = rows[:, 1] - rows[:, 0]
         return Distances(values, jacobian, witness)

@@ -48,6 +48,10 @@ class Kinematics:
             raise RuntimeError("stale kinematics: its RobotData has since been evaluated at another configuration")
         return self._data.pin
 
+    def centre(self) -> np.ndarray:
+        """The fingertip centroid x_c (eq. 2)."""
+        return self.x.sum(axis=0) / self.x.shape[0]
+
     def palm_pose(self) -> pin.SE3:
         """The palm frame in the world (a copy)."""
         return pin.SE3(self.data.oMf[self.robot.palm_frame])
