@@ -56,11 +56,13 @@ def test_requests_apply_at_the_next_tick_and_bad_values_are_refused(session):
 
 
 def test_the_frames_kinematics_are_the_views_own_not_the_controllers(session):
-    """The view evaluates its own data at the pose after the physics step; the controller's
-    data still holds the configuration its step saw (reading it would fail were it re-evaluated)."""
+    """The view evaluates its own data at the pose after the physics step, when it reads the
+    frame (not on the control thread); the controller's data still holds the configuration its
+    step saw (reading it would fail were it re-evaluated)."""
     session.reach(target=np.array([0.5, 0.05, 0.1]), then_grasp=False)
     for _ in range(20):
         frame = session.tick()
+    assert "_kinematics" not in frame.__dict__  # the tick did not evaluate the view's kinematics
     kin = session.controller.data.current
     np.testing.assert_array_equal(kin.q, session._last_obs.q)
     assert not np.allclose(kin.q, frame.q)  # the physics moved the robot after the step

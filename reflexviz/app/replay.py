@@ -38,7 +38,6 @@ class ReplayScene:
         self.model = build_model(self.spec, obj)
         self.data = mujoco.MjData(self.model)
         self.robot = RobotModel(self.spec)
-        self.robot_data = self.robot.create_data()
         m = self.model
         self.qpos_adr = np.array([m.jnt_qposadr[m.joint(n).id] for n in self.robot.joint_names])
         self.object_adr = m.jnt_qposadr[m.body_jntadr[m.body(OBJECT_BODY).id]] if obj is not None else None
@@ -51,16 +50,14 @@ class ReplayScene:
             quat = r.object_quat[i] if np.all(np.isfinite(r.object_quat[i])) else np.array([1.0, 0, 0, 0])
             d.qpos[self.object_adr + 3:self.object_adr + 7] = quat
         mujoco.mj_kinematics(self.model, d)
-        kin = self.robot.kinematics(r.q[i], self.robot_data)
         m = self.robot.num_fingers
         touch = np.all(np.isfinite(r.contacts[i]), axis=1)
         phase = Phase(r.phase[i])
         info = StepInfo(phase, touch, r.contacts[i], r.normals[i], r.angles[i], r.theta[i],
                         np.nan_to_num(r.linear[i]), np.zeros((m, 3)))
         return Frame(
-            tick=i, time=float(r.t[i]), phase=phase, info=info, q=r.q[i].copy(),
-            body_xpos=d.xpos.copy(), body_xquat=d.xquat.copy(), palm=kin.palm_pose(), palm_target=None,
-            tip_x=kin.x, tip_R=kin.R, object_position=r.object_position[i].copy(),
+            tick=i, time=float(r.t[i]), phase=phase, info=info, robot=self.robot, q=r.q[i].copy(),
+            body_xpos=d.xpos.copy(), body_xquat=d.xquat.copy(), palm_target=None, object_position=r.object_position[i].copy(),
             probabilities=np.nan_to_num(r.probability[i]), forces=np.nan_to_num(r.force[i]), paused=True,
             control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model, truth=r.truth_at(i))
 

@@ -121,6 +121,8 @@ class ReflexController:
         self.robot, self.collision = robot, collision
         self.data, self.collision_data = robot.create_data(), collision.create_data()  # this controller's own
         self.qp = TrackingQP(robot, collision)
+        fingers = robot.finger_selection
+        self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
         self.params = validated(params)
         self.state = ControllerState()
 
@@ -307,9 +309,8 @@ class ReflexController:
         error = s.reach_target - kin.centre()
         palm = kin.palm_pose()
         goal = pin.SE3(s.palm_target.rotation, palm.translation + error)
-        fingers = self.robot.finger_selection
         return [frame_pose_task(kin.palm_jacobian(), palm, goal, self.params.reach_gain, max_linear=REACH_SPEED),
-                VelocityTask(fingers, np.zeros(fingers.shape[0]), 1.0)]
+                self._fingers_still]
 
     def _adjusting(self, kin: Kinematics, sensed: Sensed) -> Targets:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),

@@ -28,10 +28,11 @@ def closing_velocities(x: object, speed: float, retained_normals: object | None 
 def closing_field(x: np.ndarray, speed: float, retained_normals: np.ndarray | None = None) -> np.ndarray:
     """:func:`closing_velocities` on inputs already checked (finite x, a finite speed, retained
     normals of x's shape): the controller's hot path."""
-    to_centre = np.mean(x, axis=-2, keepdims=True) - x
+    if retained_normals is not None:
+        known = np.isfinite(retained_normals).all(axis=-1, keepdims=True)
+        if known.all():  # every finger has touched: eq. 3 alone
+            return speed * retained_normals
+    to_centre = x.sum(axis=-2, keepdims=True) / x.shape[-2] - x
     dist = np.sqrt(np.vecdot(to_centre, to_centre))[..., None]
     v = np.divide(speed * to_centre, dist, out=np.zeros_like(to_centre), where=dist > 1e-12)
-    if retained_normals is None:
-        return v
-    known = np.isfinite(retained_normals).all(axis=-1, keepdims=True)
-    return np.where(known, speed * retained_normals, v)
+    return v if retained_normals is None else np.where(known, speed * retained_normals, v)

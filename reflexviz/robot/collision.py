@@ -140,20 +140,14 @@ class CollisionModel:
         near = (values < within).nonzero()[0]
         if near.size == 0:
             return Distances(values, jacobian, witness)
-        points = []
+        points, normals = [], []
         for i in near.tolist():
-            points += (results[i].getNearestPoint1(), results[i].getNearestPoint2())
+            r = results[i]
+            points += (r.getNearestPoint1(), r.getNearestPoint2())
+            normals.append(r.normal)  # coal's n̂, with p₂ − p₁ = Γ n̂ for either sign of Γ
         p = np.array(points).reshape(-1, 2, 3)  # (k', 2, 3)
+        normal = np.array(normals)
         witness[near] = p
-        v = values[near]
-        # coal's witness points satisfy p₂ − p₁ = Γ n̂ for either sign of Γ.
-        if np.abs(v).min() > 1e-9:
-            normal = (p[:, 1] - p[:, 0]) / v[:, None]
-        else:
-            apart = np.abs(v) > 1e-9
-            normal = (p[:, 1] - p[:, 0]) / np.where(apart, v, 1.0)[:, None]
-            for a in np.flatnonzero(~apart):
-                normal[a] = results[near[a]].normal
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
         # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J,
         # and n̂ᵀ(ω_j × p) = (p × n̂)ᵀ ω_j.

@@ -18,6 +18,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
+from functools import cached_property
 from pathlib import Path
 
 import mujoco
@@ -37,6 +38,7 @@ from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Re
 from reflexviz.grasp import Phase
 from reflexviz.log import header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
+from reflexviz.robot.model import Kinematics
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.recorder import Recorder
@@ -54,13 +56,11 @@ class Frame:
     time: float
     phase: Phase
     info: StepInfo | None
+    robot: RobotModel
     q: np.ndarray
     body_xpos: np.ndarray  # (nbody, 3) MuJoCo body positions
     body_xquat: np.ndarray  # (nbody, 4) wxyz
-    palm: pin.SE3
     palm_target: pin.SE3 | None  # the pre-closure pose the arm is moving to, if any
-    tip_x: np.ndarray  # (m, 3) fingertip centres
-    tip_R: np.ndarray  # (m, 3, 3)
     object_position: np.ndarray  # NaN where the backend cannot know it (hardware)
     probabilities: np.ndarray
     forces: np.ndarray
@@ -73,6 +73,26 @@ class Frame:
     safety: SafetyStatus | None = None  # a robot link's state, ages and counts (None in simulation)
     message: str = ""
     truth: ContactTruth | None = None  # the simulator's true contacts at the tick's observation (None on hardware)
+
+    # The robot's frames at q, evaluated by the first view that reads them, on its own thread and
+    # in a data of its own: the control thread never computes what only a view needs.
+    @cached_property
+    def _kinematics(self) -> Kinematics:
+        return self.robot.kinematics(self.q, self.robot.create_data())
+
+    @property
+    def palm(self) -> pin.SE3:
+        return self._kinematics.palm_pose()
+
+    @property
+    def tip_x(self) -> np.ndarray:
+        """(m, 3) fingertip centres."""
+        return self._kinematics.x
+
+    @property
+    def tip_R(self) -> np.ndarray:
+        """(m, 3, 3) fingertip frames."""
+        return self._kinematics.R
 
 
 @dataclass(frozen=True)
@@ -103,7 +123,6 @@ class Session:
         self.priority = priority  # of the control thread (SCHED_FIFO) while a real robot's period runs
         self.scheduling = "not started"
         self.collision = collision or CollisionModel(robot)
-        self._view = robot.create_data()  # the frames' own kinematics: never the controller's data
         self.params = validated(params)
         self.seed = seed
         self._robot_sensor = sensor  # a real robot's sensor is not emulated: only its rate matters
@@ -481,8 +500,7 @@ class Session:
 
     def _snapshot(self, info: StepInfo | None, tick: int = 0) -> Frame:
         b, r = self.backend, self.robot
-        shown = b.display()
-        kin = r.kinematics(shown.q, self._view)  # the pose after this tick's physics (the controller saw the one before)
+        shown = b.display()  # the pose after this tick's physics (the controller saw the one before)
         now = time.perf_counter()
         self._rate.append((now, b.time))
         if len(self._rate) > 1:
@@ -496,10 +514,8 @@ class Session:
         state = self.controller.state
         return Frame(
             tick=tick, time=b.time, phase=state.phase, info=info,
-            q=shown.q, body_xpos=shown.body_xpos, body_xquat=shown.body_xquat,
-            palm=kin.palm_pose(),
+            robot=r, q=shown.q, body_xpos=shown.body_xpos, body_xquat=shown.body_xquat,
             palm_target=pin.SE3(state.palm_target) if state.palm_target is not None else None,
-            tip_x=kin.x, tip_R=kin.R,
             object_position=sim.object_position() if sim is not None else np.full(3, np.nan),
             probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
