@@ -93,8 +93,19 @@ def test_the_true_angle_at_lift_is_recomputed_from_the_logged_truth(episodes, tm
     assert math.degrees(float(np.mean(phi))) == pytest.approx(result["true_angle_at_lift_deg"], rel=1e-12)
     hold = [math.degrees(float(np.mean(t["truth"]["angles"]))) for t in ticks if t["phase"] == "holding"]
     assert np.median(hold) == pytest.approx(result["true_angle_hold_deg"], rel=1e-12)
-    # The decision passed the threshold on a noisy sample: the truth at lift and over the hold is worse.
-    assert result["mean_angle_at_lift_deg"] < 10.0 < result["true_angle_at_lift_deg"]
+
+
+def test_the_sensed_angle_at_lift_is_biased_low_on_a_noisy_sensor():
+    """The mode machine lifts on the first sample whose sensed f passes the threshold, so on a
+    noisy sensor the sample that passes is, more often than not, one that reads low: the truth at
+    lift is worse. A statistical claim, checked over seeds (one episode's truth moves with any
+    change of rounding: the contact dynamics are chaotic)."""
+    sim = Simulation.for_scene(None)
+    runs = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed)), sim) for seed in range(1, 7)]
+    sensed = np.array([r["mean_angle_at_lift_deg"] for r in runs])
+    true = np.array([r["true_angle_at_lift_deg"] for r in runs])
+    assert (sensed < 10.0).all()  # the threshold, on the sensed angle
+    assert np.sum(true > sensed) >= 5 and np.median(true - sensed) > 1.0
 
 
 def test_a_vanilla_episode_s_true_angle_equals_its_sensed_one_only_by_chance(episodes):
