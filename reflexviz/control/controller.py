@@ -19,7 +19,7 @@ import pinocchio as pin
 from reflexviz.config import ControllerParams, validated
 from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
 from reflexviz.control.signals import Command, Observation
-from reflexviz.control.tasks import VelocityTask, fingertip_tasks, frame_pose_task
+from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks, frame_pose_task
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.grasp import (
     ANTIPODAL,
@@ -305,12 +305,10 @@ class ReflexController:
     def _reach_tasks(self, kin: Kinematics) -> list[VelocityTask]:
         """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
         orientation kept: the palm target moves with the centre's error."""
-        s = self.state
-        error = s.reach_target - kin.centre()
-        palm = kin.palm_pose()
-        goal = pin.SE3(s.palm_target.rotation, palm.translation + error)
-        return [frame_pose_task(kin.palm_jacobian(), palm, goal, self.params.reach_gain, max_linear=REACH_SPEED),
-                self._fingers_still]
+        s, gain = self.state, self.params.reach_gain
+        turn = pin.log3(s.palm_target.rotation @ kin.palm_pose().rotation.T)
+        twist = bounded_twist(gain * (s.reach_target - kin.centre()), gain * turn, REACH_SPEED, 1.0)
+        return [VelocityTask(kin.palm_jacobian(), twist), self._fingers_still]
 
     def _adjusting(self, kin: Kinematics, sensed: Sensed) -> Targets:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),

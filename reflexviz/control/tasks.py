@@ -46,18 +46,16 @@ def fingertip_tasks(
     return tasks
 
 
+def bounded_twist(v: np.ndarray, w: np.ndarray, max_linear: float, max_angular: float) -> np.ndarray:
+    """The twist (v, ω), each part scaled down to at most its speed."""
+    nv, nw = math.sqrt(v @ v), math.sqrt(w @ w)
+    return np.concatenate((v * (max_linear / nv) if nv > max_linear else v, w * (max_angular / nw) if nw > max_angular else w))
+
+
 def pose_twist(current: pin.SE3, target: pin.SE3, gain: float, max_linear: float, max_angular: float) -> np.ndarray:
     """A world-aligned twist (v, ω) that moves ``current`` toward ``target``, speed-bounded."""
-    twist = np.empty(6)
-    v, w = twist[:3], twist[3:]
-    np.multiply(gain, target.translation - current.translation, out=v)
-    np.multiply(gain, pin.log3(target.rotation @ current.rotation.T), out=w)
-    nv, nw = math.sqrt(v @ v), math.sqrt(w @ w)
-    if nv > max_linear:
-        v *= max_linear / nv
-    if nw > max_angular:
-        w *= max_angular / nw
-    return twist
+    return bounded_twist(gain * (target.translation - current.translation),
+                         gain * pin.log3(target.rotation @ current.rotation.T), max_linear, max_angular)
 
 
 def frame_pose_task(jacobian6: np.ndarray, current: pin.SE3, target: pin.SE3, gain: float,
