@@ -82,15 +82,17 @@ class AntipodalStability:
         m = c.shape[-2]
         d = _others_direction(c)
         x = cross(n, d)
-        dd, s = np.vecdot(d, d), np.sqrt(np.vecdot(x, x))
+        xx, dd = np.vecdot(x, x), np.vecdot(d, d)
+        s = np.sqrt(xx)
         phi = np.arctan2(s, np.vecdot(n, d))
-        apart = dd > COINCIDENT**2
-        defined = (s > 1e-9 * np.sqrt(dd)) & apart
         g = cross(x, d)
-        np.divide(g, (dd * s)[..., None], out=g, where=defined[..., None])
-        if not defined.all():
+        defined = (xx > 1e-18 * dd) & (dd > COINCIDENT**2)  # sin φ > 1e-9, contacts apart
+        if defined.all():
+            g /= (dd * s)[..., None]
+        else:
+            np.divide(g, (dd * s)[..., None], out=g, where=defined[..., None])
             g[~defined] = 0.0
-            phi = np.where(apart, phi, np.pi / 2)
+            phi = np.where(dd > COINCIDENT**2, phi, np.pi / 2)
         # d_j = (Σ_{k≠j} c_k)/(m−1) − c_j, so ∂d_j/∂c_i = −I if i = j else I/(m−1).
         return phi, _chain(m)[..., :, :, None] * g[..., :, None, :]
 
