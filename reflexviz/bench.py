@@ -41,7 +41,8 @@ def _stats(x: list[float]) -> dict[str, float]:
 
 def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None) -> list[tuple[float, object]]:
     """(µs, StepInfo) of every control step over ``passes`` replays of ``obs``, a fresh controller
-    sent Reach(start, then grasp) on the first tick of each; ``on_update`` sees OSQP's updates."""
+    sent Reach(start, then grasp) on the first tick of each; ``on_update`` sees each OSQP set-up
+    (JointVelocityQP's ``_Setup``) as its problem is handed to OSQP."""
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
 
@@ -49,8 +50,10 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None)
     for _ in range(passes):
         controller = ReflexController(sim.robot, sim.collision)
         if on_update is not None:
-            solver, update = controller.qp.qp.solver, controller.qp.qp.solver.update
-            solver.update = lambda **kw: (on_update(kw), update(**kw))[1]
+            qp = controller.qp.qp
+            update, build = qp._update, qp._osqp
+            qp._update = lambda s: (on_update(s), update(s))[1]
+            qp._osqp = lambda s: (on_update(s), build(s))[1]
         requests = [Reach(start, then_grasp=True)]
         for o in obs:
             t0 = time.perf_counter()
@@ -139,27 +142,42 @@ def _control_step() -> dict:
     out["kinematics_distances_us"] = _stats(kin_us)
 
     press, target = _pressing_trajectory(sim)
-    problems: list[dict] = []
-    steps = _timed_steps(sim, press, target, passes=2, on_update=problems.append)
+    problems: list[tuple] = []
+    steps = _timed_steps(sim, press, target, passes=2,
+                         on_update=lambda s: problems.append((s.active, s.data.copy(), s.l.copy(), s.u.copy())))
     binding = [(us, info) for us, info in steps if info.qp_iterations > 0]
     out["pressing_ticks"] = f"{sum(1 for _, i in binding) // 2} of {len(press)} bind"
     out["step_binding_us"] = _stats([us for us, _ in binding])
     out["step_free_us"] = _stats([us for us, info in steps if info.qp_iterations == 0 and info.qp_status == "solved"])
     out["qp_binding_us"] = _stats([info.qp_time_s * 1e6 for _, info in binding])
     out["osqp_iterations"] = _stats([info.qp_iterations for _, info in binding])
-    # OSQP alone: the same update + solve sequence, on a solver of its own set up like the controller's.
+    # OSQP alone: the same update + solve sequence, on set-ups of their own made like the
+    # controller's (one per set of collision rows in force, warm-started on a switch).
     from reflexviz.control.controller import ReflexController
 
-    solver = ReflexController(sim.robot, sim.collision).qp.qp.solver
-    update_us, solve_us = [], []
-    for kw in problems[: len(problems) // 2]:
+    qp = ReflexController(sim.robot, sim.collision).qp.qp
+    update_us, setup_us, solve_us = [], [], []
+    for active, data, lower, upper in problems[: len(problems) // 2]:
+        s = qp._setup(active)
+        np.copyto(s.data, data)
+        np.copyto(s.l, lower)
+        np.copyto(s.u, upper)
+        new = s.solver is None  # a new set of rows in force: OSQP is set up on this problem
         t0 = time.perf_counter()
-        solver.update(**kw)
+        if new:
+            s.solver = qp._osqp(s)
+        else:
+            qp._update(s)
         t1 = time.perf_counter()
-        solver.solve(raise_error=False)
+        if s is not qp._last:
+            qp._warm_start(s)
         t2 = time.perf_counter()
-        update_us.append((t1 - t0) * 1e6)
-        solve_us.append((t2 - t1) * 1e6)
+        s.solver.solve()
+        t3 = time.perf_counter()
+        qp._last = s
+        (setup_us if new else update_us).append((t1 - t0) * 1e6)
+        solve_us.append((t3 - t2) * 1e6)
+    out["osqp_setup_us"] = _stats(setup_us)
     out["osqp_update_us"] = _stats(update_us)
     out["osqp_solve_us"] = _stats(solve_us)
 

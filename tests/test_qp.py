@@ -49,8 +49,8 @@ def test_solutions_meet_every_constraint(datas, scene, robot, collision, offset,
     lower = np.concatenate([-vmax, (robot.q_min - q) / H, (MARGIN - d.values[near]) / H])
     upper = np.concatenate([vmax, (robot.q_max - q) / H, np.full(near.sum(), np.inf)])
     z = np.clip(Ax, lower, upper)
-    settings = tracking.qp.solver.settings
-    tol = settings.eps_abs + settings.eps_rel * max(np.abs(Ax).max(), np.abs(z).max())
+    settings = tracking.qp.settings
+    tol = settings["eps_abs"] + settings["eps_rel"] * max(np.abs(Ax).max(), np.abs(z).max())
     assert np.all(np.abs(x) <= vmax + tol)  # velocity bounds
     qn = q + x * H  # the horizon joint limits
     assert np.all(qn >= robot.q_min - tol * H) and np.all(qn <= robot.q_max + tol * H)
@@ -68,12 +68,16 @@ def test_tracking_is_exact_when_nothing_binds(tracking, datas, scene, robot, col
 
 
 def test_infeasible_problem_gives_zero_and_a_status():
-    qp = JointVelocityQP(2, [np.eye(2, dtype=bool)])
     from reflexviz.control import VelocityTask
 
+    qp = JointVelocityQP(2, np.eye(2, dtype=bool))
     task = VelocityTask(np.eye(2), np.array([1.0, 1.0]))
-    res = qp.solve([task], [Rows(np.eye(2), np.array([2.0, 2.0]), np.array([1.0, 1.0]))], np.full(2, 1e-4), np.ones(2))
+    rows = Rows(np.eye(2), np.array([0, 1]), np.array([2.0, 2.0]), np.array([1.0, 1.0]))  # lower > upper
+    res = qp.solve([task], -np.ones(2), np.ones(2), rows, np.full(2, 1e-4))
     assert not res.solved and res.status != "solved"
+    np.testing.assert_array_equal(res.qdot, 0.0)
+    res = qp.solve([task], np.ones(2), -np.ones(2), None, np.full(2, 1e-4))  # an empty box
+    assert not res.solved and "primal infeasible" in res.status
     np.testing.assert_array_equal(res.qdot, 0.0)
 
 

@@ -1,5 +1,5 @@
-"""Constraint families of the joint-space QP (eq. 12), each returning its own rows
-lower ≤ A q̇ ≤ upper with a sparsity pattern fixed at construction."""
+"""Constraint families of the joint-space QP (eq. 12): one box per joint (the velocity limits
+and the horizon joint limits, both identity rows, merged) and the collision rows in force."""
 
 from __future__ import annotations
 
@@ -10,49 +10,47 @@ import numpy as np
 from reflexviz.robot.collision import Distances
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Rows:
+    """lower ≤ A[active] q̇ ≤ upper: the rows in force (ascending indices) out of the k rows of
+    A (k, n); the others are open and left out of the problem."""
+
     A: np.ndarray
+    active: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    constant: bool = False
-    """A is the same (unmodified) array every time: the QP copies it once."""
 
 
-class VelocityLimit:
-    """q̇_min ≤ q̇ ≤ q̇_max."""
-
-    def __init__(self, vmax: np.ndarray):
-        self.vmax = np.asarray(vmax, dtype=float)
-        self.pattern = np.eye(self.vmax.size, dtype=bool)
-        self._A = np.eye(self.vmax.size)
-
-    def rows(self, scale: float) -> Rows:
-        v = scale * self.vmax
-        return Rows(self._A, -v, v, constant=True)
-
-
-class PositionLimit:
-    """q_min ≤ q + q̇ H ≤ q_max, its bounds clipped into the velocity box so that a
-    configuration already past a limit asks for the fastest allowed return, never an
-    infeasible problem. Unlimited joints (±inf) get ±inf rows."""
+class JointBox:
+    """q̇_min ≤ q̇ ≤ q̇_max ∩ q_min ≤ q + q̇ H ≤ q_max, one box per joint:
+    clip((q_min − q)/H, −v, v) ≤ q̇ ≤ clip((q_max − q)/H, −v, v), v = scale · q̇_max.
+    A configuration already past a limit so asks for the fastest allowed return, never an
+    infeasible problem; an unlimited joint (±inf) keeps its velocity box."""
 
     def __init__(self, q_min: np.ndarray, q_max: np.ndarray, vmax: np.ndarray):
-        self.q_min, self.q_max, self.vmax = q_min, q_max, np.asarray(vmax, dtype=float)
-        self.pattern = np.eye(q_min.size, dtype=bool)
-        self._A = np.eye(q_min.size)
+        self.vmax = np.asarray(vmax, dtype=float)
+        self._limits = np.stack([q_min, q_max]).astype(float)
+        self._bounds = np.empty_like(self._limits)  # reused: the QP reads it before the next call
+        self._scale, self._v, self._minus_v = None, self.vmax, -self.vmax
 
-    def rows(self, q: np.ndarray, horizon: float, scale: float) -> Rows:
-        v = scale * self.vmax
-        # np.minimum/np.maximum rather than np.clip: the same here, several times cheaper.
-        lo = np.minimum((self.q_min - q) / horizon, v)
-        hi = np.maximum((self.q_max - q) / horizon, -v)
-        return Rows(self._A, lo, hi, constant=True)
+    def bounds(self, q: np.ndarray, horizon: float, scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper), each (n,), valid until the next call."""
+        if scale != self._scale:
+            if not scale >= 0:
+                raise ValueError(f"the velocity scale must be non-negative, got {scale}")
+            self._scale, self._v, self._minus_v = scale, scale * self.vmax, -scale * self.vmax
+        if not horizon > 0:
+            raise ValueError(f"the horizon must be positive, got {horizon}")
+        b = np.subtract(self._limits, q, out=self._bounds)
+        b *= 1.0 / horizon
+        np.minimum(b, self._v, out=b)
+        np.maximum(b, self._minus_v, out=b)
+        return b[0], b[1]
 
 
 class CollisionLimit:
-    """Γ(q) + dΓ/dq q̇ H ≥ ε_Γ for every collision pair closer than ``activation``;
-    farther pairs keep their rows with an open bound (fixed sparsity)."""
+    """Γ(q) + dΓ/dq q̇ H ≥ ε_Γ for every collision pair closer than the activation distance;
+    the farther pairs' rows would be open, so they are left out."""
 
     def __init__(self, pattern: np.ndarray, activation: float = 0.05):
         self.pattern = pattern.astype(bool)
@@ -60,6 +58,8 @@ class CollisionLimit:
         self._upper = np.full(self.pattern.shape[0], np.inf)
 
     def rows(self, d: Distances, horizon: float, margin: float, activation: float | None = None) -> Rows:
-        near = d.values < (self.activation if activation is None else activation)
-        lower = np.where(near, (margin - d.values) / horizon, -np.inf)
-        return Rows(np.where(near[:, None], d.jacobian, 0.0), lower, self._upper[: d.values.size])
+        active = (d.values < (self.activation if activation is None else activation)).nonzero()[0]
+        if not active.size:
+            return Rows(d.jacobian, active, self._upper[:0], self._upper[:0])
+        lower = (margin - d.values[active]) / horizon
+        return Rows(d.jacobian, active, lower, self._upper[: active.size])

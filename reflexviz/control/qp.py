@@ -1,12 +1,18 @@
-"""The joint-space QP of eq. 12, solved with OSQP on a sparsity pattern fixed at set-up.
+"""The joint-space QP of eq. 12: tasks and damping in, bounded joint velocities out.
 
-minimise Σ_t w_t ‖v_t − J_t q̇‖² + λ‖q̇‖²  subject to the rows of each limit. The OSQP
-object is built once and then only ``update``d and warm-started.
+minimise ½ q̇ᵀHq̇ − bᵀq̇, H = Σ_t w_t J_tᵀJ_t + diag(λ), b = Σ_t w_t J_tᵀv_t
+(Σ_t w_t ‖v_t − J_t q̇‖² + λ‖q̇‖² up to a constant), subject to one box per joint,
+lo ≤ q̇ ≤ hi, and the rows in force, lower ≤ A[active] q̇ ≤ upper.
+
+When the unconstrained minimiser H⁻¹b is feasible it is the solution (a Cholesky solve);
+otherwise OSQP solves. OSQP fixes its sparsity at set-up, so there is one set-up per set
+of rows in force, kept in a small LRU cache: the set changes a few times per grasp.
 """
 
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,7 +23,7 @@ from scipy.linalg import lapack
 from reflexviz.control.limits import Rows
 from reflexviz.control.tasks import VelocityTask
 
-BIG = 1e20  # OSQP's infinity
+BIG = 1e20  # beyond OSQP's infinity (1e30 would do too): an open bound
 
 
 @dataclass(frozen=True)
@@ -26,103 +32,204 @@ class QPResult:
     status: str
     solved: bool
     solve_time_s: float
+    """This call's wall time: assembly, Cholesky and, when a row binds, OSQP."""
     iterations: int
+    """OSQP's iterations; 0 when the unconstrained minimiser was feasible."""
     unclipped: np.ndarray
-    """The solver's q̇ before the ±vmax clip (zero when not solved)."""
+    """The solver's q̇ before the clip into the box (zero when not solved)."""
+
+
+@dataclass
+class _Setup:
+    """OSQP set up for one set of rows in force: A = [I; A[active]] with A's pattern."""
+
+    active: np.ndarray
+    solver: object | None
+    """The OSQP wrapper's extension object, driven directly: the wrapper's ``solve`` builds a
+    namespace of every info field per call (8 µs here)."""
+    A: sp.csc_matrix
+    """A's pattern (the box rows first), in OSQP's CSC order."""
+    take: np.ndarray
+    """Flat indices into the rows' A of A's non-box entries, in OSQP's (CSC) order..."""
+    where: np.ndarray
+    """...and their positions among OSQP's Ax (the box entries stay 1)."""
+    data: np.ndarray
+    """One buffer (one finiteness check) holding OSQP's P values (upper triangle), q and A
+    values (non-box), viewed as:"""
+    Px: np.ndarray
+    q: np.ndarray
+    Ax: np.ndarray
+    l: np.ndarray
+    u: np.ndarray
+    gap: np.ndarray
+    """Scratch for l − u."""
 
 
 class JointVelocityQP:
-    """OSQP set up once for ``n`` variables and the given row patterns (in order)."""
+    """Eq. 12 over ``n`` joint velocities; ``pattern`` (k, n) bool holds the structural
+    non-zeros of the k rows that may come into force (the collision pairs')."""
 
-    def __init__(self, n: int, patterns: list[np.ndarray], eps: float = 1e-4, max_iter: int = 200):
+    # Measured on the binding problems of the bench's pressing trajectory (tests/test_qp.py and
+    # the closing note of issue 16): warm-started from the last tick, 1 iteration at the median.
+    SETTINGS = dict(
+        verbose=False, polishing=False, warm_starting=True, adaptive_rho=True,
+        check_termination=1,  # OSQP's default checks every 25th iteration only
+    )
+
+    def __init__(self, n: int, pattern: np.ndarray, eps: float = 1e-4, max_iter: int = 200, cache_size: int = 8):
         self.n = n
-        pattern = np.vstack(patterns).astype(bool)
-        self.m = pattern.shape[0]
-        # Structural entries of A and of P's upper triangle, in CSC order, for Ax/Px updates.
-        A = sp.csc_matrix(pattern.astype(float))
-        A.sort_indices()
-        self._a_rows, self._a_cols = A.indices, np.repeat(np.arange(n), np.diff(A.indptr))
-        P = sp.csc_matrix(np.triu(np.ones((n, n))))
-        P.sort_indices()
-        self._p_rows, self._p_cols = P.indices, np.repeat(np.arange(n), np.diff(P.indptr))
-        self._A, self._lower, self._upper = np.zeros((self.m, n)), np.zeros(self.m), np.zeros(self.m)
-        self._blocks: list[np.ndarray | None] = [None] * len(patterns)
-        self._sizes = [p.shape[0] for p in patterns]
+        self.pattern = np.asarray(pattern, dtype=bool).reshape(-1, n)
+        self.settings = dict(self.SETTINGS, eps_abs=eps, eps_rel=eps, max_iter=max_iter)
+        self.cache_size = cache_size
+        self._cache: OrderedDict[bytes, _Setup] = OrderedDict()
+        self._last: _Setup | None = None  # the set-up of the last OSQP solve
+        self._H, self._b = np.zeros((n, n)), np.zeros(n)
+        self._S, self._s = np.empty((16, n)), np.empty(16)  # grown to the tasks' rows
+        self._diag = self._H.reshape(-1)[:: n + 1]  # a view: H's diagonal
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))  # CSC order of P's upper triangle
+        self._P = sp.csc_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+        self._P.sort_indices()
+        self._p_take = (rows * n + cols)[order]
         self._damping: np.ndarray | None = None
-        self._H0 = np.zeros((n, n))
-        self.solver = osqp.OSQP()
-        self.solver.setup(
-            P, np.zeros(n), A, -np.full(self.m, BIG), np.full(self.m, BIG),
-            verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=False,
-            warm_starting=True, adaptive_rho=True,
-            # Warm-started from the last tick, a binding problem is solved in 1 iteration at the median
-            # (19 at most on the bench's pressing trajectory); OSQP's default checks only every 25th.
-            check_termination=1,
-        )
+        self._no_rows = Rows(np.zeros(self.pattern.shape), np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))
 
-    def solve(self, tasks: list[VelocityTask], limits: list[Rows], damping: np.ndarray, vmax: np.ndarray) -> QPResult:
-        """Solve; a result that is not "solved" is zero velocity, and every command is clipped to ±vmax.
-        ``damping`` is λ per joint (n,)."""
+    def solve(self, tasks: list[VelocityTask], lower: np.ndarray, upper: np.ndarray,
+              rows: Rows | None, damping: np.ndarray) -> QPResult:
+        """Solve; a result that is not "solved" is zero velocity, and every command is clipped
+        into the box [lower, upper]. ``damping`` is λ per joint (n,); ``rows`` None: none in force."""
+        t0 = time.perf_counter()
         n = self.n
+        if damping is not self._damping:
+            self._set_damping(damping)
+        # The tasks' rows, each weighted by √w, stacked: H = SᵀS + diag(λ), b = Sᵀs.
+        r = 0
         for t in tasks:
             if t.jacobian.shape[1] != n:
                 raise ValueError(f"task jacobian has {t.jacobian.shape[1]} columns, the robot has {n} joints")
-        damping = np.asarray(damping, dtype=float)
-        if damping.shape != (n,):
-            damping = np.full(n, float(damping)) if damping.size == 1 else damping
-            if damping.shape != (n,):
-                raise ValueError(f"damping must be a number or {n} numbers, got shape {damping.shape}")
-        if self._damping is None or not np.array_equal(damping, self._damping):
-            self._damping, self._H0 = damping.copy(), np.diag(damping)
-        H = self._H0.copy()
-        g = np.zeros(n)
-        if tasks:
-            J = np.concatenate([t.jacobian for t in tasks])
-            v = np.concatenate([t.target for t in tasks])
-            w = np.repeat([t.weight for t in tasks], [t.target.size for t in tasks])
-            JtW = J.T * w
-            H += JtW @ J
-            g -= JtW @ v
-        if len(limits) != len(self._sizes) or any(r.A.shape != (k, n) for r, k in zip(limits, self._sizes)):
-            shape = (sum(r.A.shape[0] for r in limits), limits[0].A.shape[1] if limits else 0)
-            raise ValueError(f"limit rows have shape {shape}, the QP was set up for {(self.m, n)}")
-        A, lower, upper = self._A, self._lower, self._upper
-        k = 0
-        for j, r in enumerate(limits):
-            e = k + r.A.shape[0]
-            if r.A is not self._blocks[j]:  # constant blocks (the identities) are copied and checked once
-                if not np.isfinite(r.A).all():
-                    raise ValueError("QP data contains NaN or infinite values")
-                A[k:e] = r.A
-                self._blocks[j] = r.A if r.constant else None
-            lower[k:e], upper[k:e] = r.lower, r.upper
+            r += t.target.size
+        if r > self._S.shape[0]:
+            self._S, self._s = np.empty((r, n)), np.empty(r)
+        S, s, k = self._S[:r], self._s[:r], 0
+        for t in tasks:
+            e = k + t.target.size
+            if t.weight == 1.0:
+                S[k:e], s[k:e] = t.jacobian, t.target
+            else:
+                w = np.sqrt(t.weight)
+                np.multiply(t.jacobian, w, out=S[k:e])
+                np.multiply(t.target, w, out=s[k:e])
             k = e
-        if not (np.isfinite(H).all() and np.isfinite(g).all()):
+        H, b = self._H, self._b
+        np.dot(S.T, S, out=H)
+        np.dot(S.T, s, out=b)
+        self._diag += self._damping
+        rows = self._no_rows if rows is None else rows
+        if rows.A.shape != self.pattern.shape:
+            raise ValueError(f"rows have shape {rows.A.shape}, the QP was set up for {self.pattern.shape}")
+        # A convex QP whose unconstrained minimiser is feasible has it as its solution: exact,
+        # and far cheaper than OSQP. NaN anywhere fails these comparisons: checked below.
+        _, x, info = lapack.dposv(H, b)
+        if info == 0 and (lower <= x).all() and (x <= upper).all():
+            if not rows.active.size:
+                return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
+            Ax = rows.A[rows.active] @ x
+            if (rows.lower <= Ax).all() and (Ax <= rows.upper).all():
+                return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
+        # OSQP's data, in the buffers of the set-up for these rows (±inf bounds as ±BIG).
+        s = self._setup(rows.active)
+        np.take(H, self._p_take, out=s.Px)
+        np.negative(b, out=s.q)
+        np.take(rows.A, s.take, out=s.Ax)
+        np.maximum(lower, -BIG, out=s.l[:n])
+        np.minimum(upper, BIG, out=s.u[:n])
+        np.maximum(rows.lower, -BIG, out=s.l[n:])
+        np.minimum(rows.upper, BIG, out=s.u[n:])
+        if not np.isfinite(s.data.sum()):
             raise ValueError("QP data contains NaN or infinite values")
-        if np.isnan(lower).any() or np.isnan(upper).any():
+        gap = np.subtract(s.l, s.u, out=s.gap).max()  # NaN if a bound is
+        if gap != gap:
             raise ValueError("QP bounds contain NaN")
-        if (lower > upper).any():
+        if gap > 0:
             # OSQP refuses such bounds in ``update`` and would then solve the previous problem.
-            return QPResult(np.zeros(n), "primal infeasible (lower bound above upper bound)", False, 0.0, 0, np.zeros(n))
-        t0 = time.perf_counter()
-        # A convex QP whose unconstrained minimiser is feasible has it as its solution:
-        # exact, and far cheaper than OSQP, which is only called when some row binds.
-        _, x, info = lapack.dposv(H, -g)  # H is positive definite (damping > 0): Cholesky, 1/4 the cost of solve
+            return self._failed("primal infeasible (lower bound above upper bound)", t0)
         if info != 0:
-            return QPResult(np.zeros(n), f"Hessian not positive definite (LAPACK info {info})", False, 0.0, 0, np.zeros(n))
-        Ax = A @ x
-        if (Ax >= lower).all() and (Ax <= upper).all() and (np.abs(x) <= vmax).all():
-            return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
-        self.solver.update(
-            q=g,
-            l=np.maximum(lower, -BIG),
-            u=np.minimum(upper, BIG),
-            Px=H[self._p_rows, self._p_cols],
-            Ax=A[self._a_rows, self._a_cols],
-        )
-        result = self.solver.solve(raise_error=False)
-        elapsed = time.perf_counter() - t0
-        status = str(result.info.status)
-        solved = status == "solved" and result.x is not None and np.isfinite(result.x).all()
-        x = result.x if solved else np.zeros(n)
-        return QPResult(np.minimum(np.maximum(x, -vmax), vmax), status, bool(solved), elapsed, int(result.info.iter), x)
+            return self._failed(f"Hessian not positive definite (LAPACK info {info})", t0)
+        if s.solver is None:
+            s.solver = self._osqp(s)
+        else:
+            self._update(s)
+        if s is not self._last:
+            self._warm_start(s)
+        s.solver.solve()
+        self._last = s
+        info = s.solver.info
+        status, iterations, x = info.status, info.iter, s.solver.solution.x
+        solved = status == "solved" and np.isfinite(x).all()
+        if not solved:
+            x = np.zeros(n)
+        return QPResult(np.minimum(np.maximum(x, lower), upper), status, bool(solved),
+                        time.perf_counter() - t0, int(iterations), x)
+
+    def _update(self, s: _Setup) -> None:
+        """Hand this tick's problem (P, q, A, l, u) to the set-up ``s``."""
+        s.solver.update_data_vec(q=s.q, l=s.l, u=s.u)
+        s.solver.update_data_mat(P_x=s.Px, P_i=None, A_x=s.Ax, A_i=s.where)
+
+    def _set_damping(self, damping: np.ndarray) -> None:
+        damping = np.asarray(damping, dtype=float)
+        if damping.shape != (self.n,):
+            raise ValueError(f"damping must be {self.n} numbers, got shape {damping.shape}")
+        if not np.isfinite(damping).all():
+            raise ValueError("QP data contains NaN or infinite values")
+        self._damping = damping
+
+    def _failed(self, status: str, t0: float) -> QPResult:
+        zero = np.zeros(self.n)
+        return QPResult(zero, status, False, time.perf_counter() - t0, 0, zero)
+
+    def _setup(self, active: np.ndarray) -> _Setup:
+        """The cached set-up for the rows ``active``; a new one (its OSQP built by ``_osqp``
+        from the first problem's data) when this set is new, the least recently used dropped."""
+        key = active.tobytes()
+        s = self._cache.get(key)
+        if s is not None:
+            self._cache.move_to_end(key)
+            return s
+        n, active = self.n, active.copy()
+        # A's non-box entries: rows n + r of A in column c, read from the rows' A[active[r], c].
+        A = sp.vstack([sp.eye(n), sp.csc_matrix(self.pattern[active].astype(float))], format="csc")
+        A.sort_indices()
+        col = np.repeat(np.arange(n), np.diff(A.indptr))
+        where = np.flatnonzero(A.indices >= n)
+        take = active[A.indices[where] - n] * n + col[where]
+        m = n + active.size
+        data = np.empty(self._p_take.size + n + where.size)
+        Px, q, Ax = np.split(data, np.cumsum([self._p_take.size, n]))
+        s = _Setup(active, None, A, take, where.astype(np.int32), data, Px, q, Ax, np.empty(m), np.empty(m), np.empty(m))
+        self._cache[key] = s
+        if len(self._cache) > self.cache_size:
+            if self._cache.popitem(last=False)[1] is self._last:
+                self._last = None
+        return s
+
+    def _osqp(self, s: _Setup):
+        """OSQP set up on this tick's problem (its scaling computed from it)."""
+        P = sp.csc_matrix((s.Px.copy(), self._P.indices, self._P.indptr), shape=self._P.shape)
+        A = s.A.copy()
+        A.data[s.where] = s.Ax
+        solver = osqp.OSQP()
+        solver.setup(P, s.q.copy(), A, s.l.copy(), s.u.copy(), **self.settings)
+        return solver._solver
+
+    def _warm_start(self, s: _Setup) -> None:
+        """Start ``s`` from the last OSQP solution: x, the box duals, and the duals of the rows
+        still in force (zero for the rows new to the problem)."""
+        last = self._last
+        if last is None:
+            return
+        x, y = last.solver.solution.x, last.solver.solution.y
+        n = self.n
+        full = np.zeros(self.pattern.shape[0])
+        full[last.active] = y[n:]
+        s.solver.warm_start(x, np.concatenate([y[:n], full[s.active]]))
