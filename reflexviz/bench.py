@@ -144,7 +144,7 @@ def _control_step() -> dict:
     press, target = _pressing_trajectory(sim)
     problems: list[tuple] = []
     steps = _timed_steps(sim, press, target, passes=2,
-                         on_update=lambda s: problems.append((s.active, s.data.copy(), s.l.copy(), s.u.copy())))
+                         on_update=lambda s: problems.append((s.active, s.robust, s.data.copy(), s.l.copy(), s.u.copy())))
     binding = [(us, info) for us, info in steps if info.qp_iterations > 0]
     out["pressing_ticks"] = f"{sum(1 for _, i in binding) // 2} of {len(press)} bind"
     out["step_binding_us"] = _stats([us for us, _ in binding])
@@ -157,8 +157,8 @@ def _control_step() -> dict:
 
     qp = ReflexController(sim.robot, sim.collision).qp.qp
     update_us, setup_us, solve_us = [], [], []
-    for active, data, lower, upper in problems[: len(problems) // 2]:
-        s = qp._setup(active)
+    for active, robust, data, lower, upper in problems[: len(problems) // 2]:
+        s = qp._setup(active, robust)
         np.copyto(s.data, data)
         np.copyto(s.l, lower)
         np.copyto(s.u, upper)

@@ -16,8 +16,8 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
-import osqp
 import scipy.sparse as sp
+from osqp import ext_builtin as osqp_ext  # OSQP's C extension, its built-in linear algebra
 from scipy.linalg import lapack
 
 from reflexviz.control.limits import Rows
@@ -44,9 +44,11 @@ class _Setup:
     """OSQP set up for one set of rows in force: A = [I; A[active]] with A's pattern."""
 
     active: np.ndarray
+    robust: bool
+    """With OSQP's Ruiz scaling (see ``JointVelocityQP.SETTINGS``)."""
     solver: object | None
-    """The OSQP wrapper's extension object, driven directly: the wrapper's ``solve`` builds a
-    namespace of every info field per call (8 µs here)."""
+    """OSQP's extension object, driven directly: the ``osqp.OSQP`` wrapper's ``solve`` builds
+    a namespace of every info field per call (8 µs here)."""
     A: sp.csc_matrix
     """A's pattern (the box rows first), in OSQP's CSC order."""
     take: np.ndarray
@@ -65,23 +67,40 @@ class _Setup:
     """Scratch for l − u."""
 
 
+def _osqp_settings(settings: dict):
+    """OSQP's defaults, then ``settings`` (names as in ``osqp.OSQP.setup``)."""
+    out = osqp_ext.OSQPSettings()
+    osqp_ext.osqp_set_default_settings(out)
+    for k, v in settings.items():
+        setattr(out, k, v)
+    return out
+
+
 class JointVelocityQP:
     """Eq. 12 over ``n`` joint velocities; ``pattern`` (k, n) bool holds the structural
     non-zeros of the k rows that may come into force (the collision pairs')."""
 
-    # Measured on the binding problems of the bench's pressing trajectory (tests/test_qp.py and
-    # the closing note of issue 16): warm-started from the last tick, 1 iteration at the median.
+    # Measured on the binding problems of the bench's pressing trajectory (the closing note of
+    # issue 16). Warm-started from the last tick, OSQP needs 1 iteration at the median, 15 at
+    # most; checking termination every iteration (OSQP's default: every 25th) pays. Without Ruiz
+    # scaling its update (a KKT refactorisation) costs 4.7 µs instead of 12 (OSQP rescales P and
+    # A on every update), but cold problems converge 3× slower: when 200 iterations did not do,
+    # the same problem goes to a scaled set-up, warm-started from where the first stopped.
     SETTINGS = dict(
         verbose=False, polishing=False, warm_starting=True, adaptive_rho=True,
-        check_termination=1,  # OSQP's default checks every 25th iteration only
+        check_termination=1, scaling=0,
     )
+    ROBUST = dict(scaling=10)
+    RETRY = ("maximum iterations reached", "solved inaccurate")
 
     def __init__(self, n: int, pattern: np.ndarray, eps: float = 1e-4, max_iter: int = 200, cache_size: int = 8):
         self.n = n
         self.pattern = np.asarray(pattern, dtype=bool).reshape(-1, n)
         self.settings = dict(self.SETTINGS, eps_abs=eps, eps_rel=eps, max_iter=max_iter)
+        self._osqp_settings = {False: _osqp_settings(self.settings),
+                               True: _osqp_settings(dict(self.settings, **self.ROBUST))}
         self.cache_size = cache_size
-        self._cache: OrderedDict[bytes, _Setup] = OrderedDict()
+        self._cache: OrderedDict[tuple[bytes, bool], _Setup] = OrderedDict()
         self._last: _Setup | None = None  # the set-up of the last OSQP solve
         self._H, self._b = np.zeros((n, n)), np.zeros(n)
         self._S, self._s = np.empty((16, n)), np.empty(16)  # grown to the tasks' rows
@@ -102,24 +121,7 @@ class JointVelocityQP:
         n = self.n
         if damping is not self._damping:
             self._set_damping(damping)
-        # The tasks' rows, each weighted by √w, stacked: H = SᵀS + diag(λ), b = Sᵀs.
-        r = 0
-        for t in tasks:
-            if t.jacobian.shape[1] != n:
-                raise ValueError(f"task jacobian has {t.jacobian.shape[1]} columns, the robot has {n} joints")
-            r += t.target.size
-        if r > self._S.shape[0]:
-            self._S, self._s = np.empty((r, n)), np.empty(r)
-        S, s, k = self._S[:r], self._s[:r], 0
-        for t in tasks:
-            e = k + t.target.size
-            if t.weight == 1.0:
-                S[k:e], s[k:e] = t.jacobian, t.target
-            else:
-                w = np.sqrt(t.weight)
-                np.multiply(t.jacobian, w, out=S[k:e])
-                np.multiply(t.target, w, out=s[k:e])
-            k = e
+        S, s = self._stack(tasks)  # H = SᵀS + diag(λ), b = Sᵀs
         H, b = self._H, self._b
         np.dot(S.T, S, out=H)
         np.dot(S.T, s, out=b)
@@ -137,7 +139,7 @@ class JointVelocityQP:
             if (rows.lower <= Ax).all() and (Ax <= rows.upper).all():
                 return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
         # OSQP's data, in the buffers of the set-up for these rows (±inf bounds as ±BIG).
-        s = self._setup(rows.active)
+        s = self._setup(rows.active, robust=False)
         np.take(H, self._p_take, out=s.Px)
         np.negative(b, out=s.q)
         np.take(rows.A, s.take, out=s.Ax)
@@ -155,6 +157,47 @@ class JointVelocityQP:
             return self._failed("primal infeasible (lower bound above upper bound)", t0)
         if info != 0:
             return self._failed(f"Hessian not positive definite (LAPACK info {info})", t0)
+        status, iterations = self._run(s)
+        if status in self.RETRY:
+            r = self._setup(rows.active, robust=True)
+            np.copyto(r.data, s.data)
+            np.copyto(r.l, s.l)
+            np.copyto(r.u, s.u)
+            s = r
+            status, more = self._run(s)
+            iterations += more
+        x = s.solver.solution.x
+        solved = status == "solved" and np.isfinite(x).all()
+        if not solved:
+            x = np.zeros(n)
+        return QPResult(np.minimum(np.maximum(x, lower), upper), status, bool(solved),
+                        time.perf_counter() - t0, int(iterations), x)
+
+    def _stack(self, tasks: list[VelocityTask]) -> tuple[np.ndarray, np.ndarray]:
+        """The tasks' rows, each weighted by √w, stacked (one task of weight 1: its own arrays)."""
+        n = self.n
+        for t in tasks:
+            if t.jacobian.shape[1] != n:
+                raise ValueError(f"task jacobian has {t.jacobian.shape[1]} columns, the robot has {n} joints")
+        if len(tasks) == 1 and tasks[0].weight == 1.0:
+            return tasks[0].jacobian, tasks[0].target
+        r = sum(t.target.size for t in tasks)
+        if r > self._S.shape[0]:
+            self._S, self._s = np.empty((r, n)), np.empty(r)
+        S, s, k = self._S[:r], self._s[:r], 0
+        for t in tasks:
+            e = k + t.target.size
+            if t.weight == 1.0:
+                S[k:e], s[k:e] = t.jacobian, t.target
+            else:
+                w = np.sqrt(t.weight)
+                np.multiply(t.jacobian, w, out=S[k:e])
+                np.multiply(t.target, w, out=s[k:e])
+            k = e
+        return S, s
+
+    def _run(self, s: _Setup) -> tuple[str, int]:
+        """Solve the problem in the buffers of ``s`` with its OSQP: (status, iterations)."""
         if s.solver is None:
             s.solver = self._osqp(s)
         else:
@@ -164,12 +207,7 @@ class JointVelocityQP:
         s.solver.solve()
         self._last = s
         info = s.solver.info
-        status, iterations, x = info.status, info.iter, s.solver.solution.x
-        solved = status == "solved" and np.isfinite(x).all()
-        if not solved:
-            x = np.zeros(n)
-        return QPResult(np.minimum(np.maximum(x, lower), upper), status, bool(solved),
-                        time.perf_counter() - t0, int(iterations), x)
+        return info.status, info.iter
 
     def _update(self, s: _Setup) -> None:
         """Hand this tick's problem (P, q, A, l, u) to the set-up ``s``."""
@@ -188,10 +226,11 @@ class JointVelocityQP:
         zero = np.zeros(self.n)
         return QPResult(zero, status, False, time.perf_counter() - t0, 0, zero)
 
-    def _setup(self, active: np.ndarray) -> _Setup:
-        """The cached set-up for the rows ``active``; a new one (its OSQP built by ``_osqp``
-        from the first problem's data) when this set is new, the least recently used dropped."""
-        key = active.tobytes()
+    def _setup(self, active: np.ndarray, robust: bool) -> _Setup:
+        """The cached set-up for the rows ``active``, scaled if ``robust``; a new one (its OSQP
+        built by ``_osqp`` on the first problem) when this set is new, the least recently used
+        dropped."""
+        key = (active.tobytes(), robust)
         s = self._cache.get(key)
         if s is not None:
             self._cache.move_to_end(key)
@@ -206,7 +245,7 @@ class JointVelocityQP:
         m = n + active.size
         data = np.empty(self._p_take.size + n + where.size)
         Px, q, Ax = np.split(data, np.cumsum([self._p_take.size, n]))
-        s = _Setup(active, None, A, take, where.astype(np.int32), data, Px, q, Ax, np.empty(m), np.empty(m), np.empty(m))
+        s = _Setup(active, robust, None, A, take, where.astype(np.int32), data, Px, q, Ax, np.empty(m), np.empty(m), np.empty(m))
         self._cache[key] = s
         if len(self._cache) > self.cache_size:
             if self._cache.popitem(last=False)[1] is self._last:
@@ -214,13 +253,15 @@ class JointVelocityQP:
         return s
 
     def _osqp(self, s: _Setup):
-        """OSQP set up on this tick's problem (its scaling computed from it)."""
+        """OSQP set up on the problem in the buffers of ``s``, through its extension: the
+        ``osqp.OSQP`` wrapper's ``setup`` takes 250 µs here (it looks for the CUDA and MKL
+        algebras on disk every time), the extension 20 µs."""
         P = sp.csc_matrix((s.Px.copy(), self._P.indices, self._P.indptr), shape=self._P.shape)
         A = s.A.copy()
         A.data[s.where] = s.Ax
-        solver = osqp.OSQP()
-        solver.setup(P, s.q.copy(), A, s.l.copy(), s.u.copy(), **self.settings)
-        return solver._solver
+        m, n = A.shape
+        return osqp_ext.OSQPSolver(osqp_ext.CSC(P), s.q.copy(), osqp_ext.CSC(A), s.l.copy(), s.u.copy(), m, n,
+                                   self._osqp_settings[s.robust])
 
     def _warm_start(self, s: _Setup) -> None:
         """Start ``s`` from the last OSQP solution: x, the box duals, and the duals of the rows
