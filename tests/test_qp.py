@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from reflexviz.control import fingertip_tasks
+from reflexviz.control import VelocityTask, fingertip_tasks
 from reflexviz.control.limits import Rows
 from reflexviz.control.qp import JointVelocityQP
 from reflexviz.control.tracking import TrackingQP
@@ -100,3 +100,144 @@ def test_bad_inputs_are_rejected(tracking, datas, scene, robot, collision):
     broken = Distances(np.zeros_like(d.values), np.full_like(d.jacobian, np.nan), d.witness)  # every row active
     with pytest.raises(ValueError, match="NaN"):
         tracking.solve(kin, [], broken, H, MARGIN, 1.0, 1e-4)
+
+
+def _full_problem_reference(robot, collision, q, tasks, d, scale, damping=1e-4, activation=0.05):
+    """The eq. 12 QP as set up before the rows were reduced — velocity rows, horizon joint-limit
+    rows clipped into the velocity box, one row per collision pair (open when farther than the
+    activation distance) — solved tightly by OSQP: (status, q̇)."""
+    import osqp
+    import scipy.sparse as sp
+
+    n = robot.nv
+    v = scale * robot.spec.velocity_limits
+    J = np.concatenate([t.jacobian * np.sqrt(t.weight) for t in tasks])
+    s = np.concatenate([t.target * np.sqrt(t.weight) for t in tasks])
+    P = J.T @ J + np.diag(damping * np.asarray(robot.spec.damping_weights, dtype=float))
+    near = d.values < activation
+    A = np.vstack([np.eye(n), np.eye(n), np.where(near[:, None], d.jacobian, 0.0)])
+    lower = np.concatenate([-v, np.minimum((robot.q_min - q) / H, v), np.where(near, (MARGIN - d.values) / H, -np.inf)])
+    upper = np.concatenate([v, np.maximum((robot.q_max - q) / H, -v), np.full(d.values.size, np.inf)])
+    solver = osqp.OSQP()
+    solver.setup(sp.csc_matrix(np.triu(P)), -J.T @ s, sp.csc_matrix(A), lower, upper, verbose=False,
+                 eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+    res = solver.solve(raise_error=False)
+    return res.info.status, res.x
+
+
+def _near_table_and_limits(robot, collision, scene, rng, count):
+    """Random configurations around home, half of them with some joints at, inside or past a
+    limit, and fingertip velocities biased toward the table."""
+    data, geometry = robot.create_data(), collision.create_data()
+    span = np.where(np.isfinite(robot.q_max - robot.q_min), robot.q_max - robot.q_min, np.inf)
+    for i in range(count):
+        q = np.clip(scene.home + rng.uniform(-0.6, 0.6, robot.nv), robot.q_min, robot.q_max)
+        if i % 2:
+            at = (rng.random(robot.nv) < 0.3) & np.isfinite(span)
+            q = np.where(at, np.where(rng.random(robot.nv) < 0.5, robot.q_min, robot.q_max), q)
+            q = q + at * np.where(q == robot.q_max, 1, -1) * rng.uniform(-0.02, 0.05, robot.nv) * np.minimum(span, 1)
+        kin = robot.kinematics(q, data)
+        v = rng.uniform(-0.2, 0.2, (2, 3)) + [0.0, 0.0, -0.1]
+        yield q, kin, fingertip_tasks(kin, v), collision.distances(kin, geometry, within=0.05), rng.uniform(0.1, 1.0)
+
+
+def test_reduced_problem_solves_the_full_one(robot, collision, scene):
+    # One box row per joint and only the collision rows in force is the same QP as the full one:
+    # the same q̇, both solved tightly (at the controller's eps 1e-4, q̇ is only determined to
+    # ~1 rad/s along the joint motions the tasks do not see, where the curvature is λ = 1e-4),
+    # over a sequence of unrelated problems on one QP (its set-ups warm-started from each
+    # other), near the table and near or past joint limits.
+    tracking = TrackingQP(robot, collision)
+    tracking.qp = JointVelocityQP(robot.nv, tracking.collision_limit.pattern, eps=1e-9, max_iter=100000)
+    rng = np.random.default_rng(7)
+    compared = binding = 0
+    for q, kin, tasks, d, scale in _near_table_and_limits(robot, collision, scene, rng, 120):
+        res = tracking.solve(kin, tasks, d, H, MARGIN, scale, 1e-4)
+        status, ref = _full_problem_reference(robot, collision, q, tasks, d, scale)
+        if status != "solved":
+            assert not res.solved
+            continue
+        assert res.solved, res.status
+        np.testing.assert_allclose(res.qdot, ref, rtol=0, atol=1e-4)
+        compared += 1
+        binding += res.iterations > 0
+    assert compared >= 80 and binding >= 20, (compared, binding)
+
+
+def _tight(P, q, A, lower, upper):
+    import osqp
+    import scipy.sparse as sp
+
+    solver = osqp.OSQP()
+    solver.setup(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper, verbose=False,
+                 eps_abs=1e-10, eps_rel=1e-10, max_iter=200000, polishing=True)
+    return solver.solve(raise_error=False).x
+
+
+@pytest.mark.parametrize("cache_size", [1, 8])
+def test_a_cached_setup_reused_after_the_rows_change_back(cache_size):
+    from reflexviz.control import VelocityTask
+
+    pattern = np.array([[1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=bool)
+    A = pattern.astype(float)
+    qp = JointVelocityQP(3, pattern, cache_size=cache_size)
+    box = np.full(3, 2.0)
+    setups = []
+    for k, active in enumerate([[0], [1, 2], [0], [1, 2], [], [0]]):
+        v = np.array([1.0, 1.2, 0.9]) + 0.05 * k  # every row in force binds, the box alone too
+        rows = Rows(A, np.array(active, dtype=int), np.full(len(active), -np.inf), np.full(len(active), 0.5))
+        res = qp.solve([VelocityTask(np.eye(3), v)], -box, box if active else np.full(3, 0.6), rows, np.full(3, 1e-4))
+        assert res.solved and res.iterations > 0, res.status
+        upper = box if active else np.full(3, 0.6)
+        ref = _tight(np.eye(3) * (1 + 1e-4), -v, np.vstack([np.eye(3), A[active]]),
+                     np.concatenate([-box, np.full(len(active), -np.inf)]), np.concatenate([upper, np.full(len(active), 0.5)]))
+        np.testing.assert_allclose(res.qdot, ref, atol=1e-3)
+        setups.append(qp._last)
+    assert len(qp._cache) <= cache_size
+    if cache_size > 2:
+        assert setups[0] is setups[2] is setups[5] and setups[1] is setups[3]  # reused, not set up again
+
+
+def test_a_configuration_past_a_joint_limit_returns_at_the_allowed_speed(robot, collision, scene, datas):
+    tracking = TrackingQP(robot, collision)
+    scale = 0.5
+
+    def past_limit(j, past):
+        q = scene.home.copy()
+        q[j] = robot.q_max[j] + past
+        kin = robot.kinematics(q, datas[0])
+        return kin, collision.distances(kin, datas[1], within=0.05)
+
+    # A joint limited in range whose excursion keeps every collision pair clear (feasible).
+    j = next(j for j in np.flatnonzero(np.isfinite(robot.q_max))
+             if min(past_limit(j, p)[1].values.min() for p in (1.0, 0.01)) > 2 * MARGIN)
+    v = scale * scene.velocity_limits[j]
+    for past, expected in [(1.0, -v), (0.01, -0.01 / H)]:  # far past: full speed; just past: back in H
+        kin, d = past_limit(j, past)
+        tasks = fingertip_tasks(kin, np.zeros((2, 3)))
+        tasks.append(VelocityTask(np.eye(robot.nv)[[j]], np.array([1.0])))  # pulling further out
+        for _ in range(2):  # set up, then updated
+            res = tracking.solve(kin, tasks, d, H, MARGIN, scale, 1e-4)
+            assert res.solved, res.status
+            assert res.qdot[j] == pytest.approx(expected, abs=1e-9)
+            assert np.all(np.abs(res.qdot) <= scale * scene.velocity_limits)
+
+
+def test_bad_configurations_and_limits_are_rejected(tracking, datas, scene, robot, collision):
+    kin = robot.kinematics(scene.home, datas[0])
+    d = collision.distances(kin, datas[1], within=0.05)
+    tasks = fingertip_tasks(kin, np.zeros((2, 3)))
+    bad = type("K", (), {"q": np.full(robot.nv, np.nan)})()
+    with pytest.raises(ValueError, match="NaN"):
+        tracking.solve(bad, tasks, d, H, MARGIN, 1.0, 1e-4)
+    with pytest.raises(ValueError, match="scale"):
+        tracking.solve(kin, tasks, d, H, MARGIN, -1.0, 1e-4)
+    with pytest.raises(ValueError, match="horizon"):
+        tracking.solve(kin, tasks, d, 0.0, MARGIN, 1.0, 1e-4)
+    short = Distances(d.values[:-1], d.jacobian[:-1], d.witness[:-1])
+    with pytest.raises(ValueError, match="shape"):
+        tracking.solve(kin, tasks, short, H, MARGIN, 1.0, 1e-4)
+    with pytest.raises(ValueError, match="columns"):
+        tracking.solve(kin, [VelocityTask(np.ones((1, 3)), np.ones(1))], d, H, MARGIN, 1.0, 1e-4)
+    with pytest.raises(ValueError, match="damping"):
+        JointVelocityQP(2, np.zeros((0, 2), bool)).solve([], -np.ones(2), np.ones(2), None, np.ones(3))

@@ -212,7 +212,10 @@ class JointVelocityQP:
     def _update(self, s: _Setup) -> None:
         """Hand this tick's problem (P, q, A, l, u) to the set-up ``s``."""
         s.solver.update_data_vec(q=s.q, l=s.l, u=s.u)
-        s.solver.update_data_mat(P_x=s.Px, P_i=None, A_x=s.Ax, A_i=s.where)
+        if s.where.size:
+            s.solver.update_data_mat(P_x=s.Px, P_i=None, A_x=s.Ax, A_i=s.where)
+        else:  # the box alone: OSQP would read empty A_x, A_i as a whole new Ax (and crash)
+            s.solver.update_data_mat(P_x=s.Px, P_i=None, A_x=None, A_i=None)
 
     def _set_damping(self, damping: np.ndarray) -> None:
         damping = np.asarray(damping, dtype=float)
