@@ -80,12 +80,13 @@ class JointVelocityQP:
     """Eq. 12 over ``n`` joint velocities; ``pattern`` (k, n) bool holds the structural
     non-zeros of the k rows that may come into force (the collision pairs')."""
 
-    # Measured on the binding problems of the bench's pressing trajectory (the closing note of
-    # issue 16). Warm-started from the last tick, OSQP needs 1 iteration at the median, 15 at
-    # most; checking termination every iteration (OSQP's default: every 25th) pays. Without Ruiz
+    # Measured on the 1310 binding problems of the bench's pressing trajectory (the closing note
+    # of issue 16). Warm-started from the last tick, OSQP needs 1 iteration at the median, 15 at
+    # most, when it checks termination every iteration (its default: every 25th). Without Ruiz
     # scaling its update (a KKT refactorisation) costs 4.7 µs instead of 12 (OSQP rescales P and
-    # A on every update), but cold problems converge 3× slower: when 200 iterations did not do,
-    # the same problem goes to a scaled set-up, warm-started from where the first stopped.
+    # A on every update), but cold problems take 3× the iterations: when 200 do not do, the same
+    # problem goes to a scaled set-up, warm-started from where the first stopped. Polishing
+    # (+7.6 µs a solve), adaptive ρ off, its interval, σ, α, the duality-gap check: no gain.
     SETTINGS = dict(
         verbose=False, polishing=False, warm_starting=True, adaptive_rho=True,
         check_termination=1, scaling=0,
