@@ -178,12 +178,15 @@ class ReflexController:
         force = np.array([r.force for r in readings], dtype=float)
         norm = np.sqrt(np.vecdot(p, p))
         touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
+        if not np.isfinite(force).all():
+            force = np.where(np.isfinite(force), force, 0.0)
+        if not touch.any():  # no contact (reaching, closing in free space): nothing to place on the tips
+            nan = np.full((m, 3), np.nan)
+            return touch, nan, nan.copy(), force, nan.copy()
         if touch.all():
             local = p / norm[:, None]
         else:
             local = np.divide(p, norm[:, None], out=np.full((m, 3), np.nan), where=touch[:, None])
-        if not np.isfinite(force).all():
-            force = np.where(np.isfinite(force), force, 0.0)
         n, c = self._on_tips(kin, local)
         return touch, c, n, force, local
 

@@ -17,11 +17,12 @@ class RobotData:
     """One user's Pinocchio data (FK, frame placements, joint Jacobians) for a :class:`RobotModel`.
     ``current`` is the :class:`Kinematics` it holds now; evaluating it again makes that one stale."""
 
-    __slots__ = ("robot", "pin", "current")
+    __slots__ = ("robot", "pin", "oMf", "current")
 
     def __init__(self, robot: RobotModel):
         self.robot = robot
         self.pin = robot.model.createData()
+        self.oMf = self.pin.oMf  # the frame placements, a view held once (looking it up costs per call)
         self.current: Kinematics | None = None
 
 
@@ -36,7 +37,8 @@ class Kinematics:
         self.robot, self.q, self._data = robot, q, data
         d = data.pin
         tips = robot.tip_frames
-        T = np.array([d.oMf[f].homogeneous for f in tips])
+        oMf = data.oMf
+        T = np.array([oMf[f].homogeneous for f in tips])
         J = np.array([pin.getFrameJacobian(robot.model, d, f, WORLD) for f in tips])
         # x contiguous: the grasp fields do elementwise arithmetic on it (twice as fast as on a strided view).
         self.x, self.R, self.Jx, self.JR = T[:, :3, 3].copy(), T[:, :3, :3], J[:, :3], J[:, 3:]
