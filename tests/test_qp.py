@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -7,7 +9,7 @@ from reflexviz.control import VelocityTask, fingertip_tasks
 from reflexviz.control.limits import Rows
 from reflexviz.control.qp import JointVelocityQP
 from reflexviz.control.tracking import TrackingQP
-from reflexviz.robot.collision import Distances
+
 
 H, MARGIN = 0.1, 0.005
 
@@ -84,7 +86,7 @@ def test_infeasible_problem_gives_zero_and_a_status():
 def test_deep_penetration_beyond_speed_limits_is_infeasible(tracking, datas, scene, robot, collision):
     kin = robot.kinematics(scene.home, datas[0])
     d = collision.distances(kin, datas[1])
-    deep = Distances(np.full_like(d.values, -1.0), d.jacobian, d.witness)
+    deep = replace(d, values=np.full_like(d.values, -1.0))
     res = tracking.solve(kin, fingertip_tasks(kin, np.zeros((2, 3))), deep, H, MARGIN, 1.0, 1e-4)
     assert not res.solved
     np.testing.assert_array_equal(res.qdot, 0.0)
@@ -97,7 +99,7 @@ def test_bad_inputs_are_rejected(tracking, datas, scene, robot, collision):
     with pytest.raises(ValueError, match="do not match"):
         fingertip_tasks(kin, np.zeros((2, 2)))
     d = collision.distances(kin, datas[1])
-    broken = Distances(np.zeros_like(d.values), np.full_like(d.jacobian, np.nan), d.witness)  # every row active
+    broken = replace(d, values=np.zeros_like(d.values), jacobian=np.full_like(d.jacobian, np.nan))  # every row active
     with pytest.raises(ValueError, match="NaN"):
         tracking.solve(kin, [], broken, H, MARGIN, 1.0, 1e-4)
 
@@ -234,7 +236,7 @@ def test_bad_configurations_and_limits_are_rejected(tracking, datas, scene, robo
         tracking.solve(kin, tasks, d, H, MARGIN, -1.0, 1e-4)
     with pytest.raises(ValueError, match="horizon"):
         tracking.solve(kin, tasks, d, 0.0, MARGIN, 1.0, 1e-4)
-    short = Distances(d.values[:-1], d.jacobian[:-1], d.witness[:-1])
+    short = replace(d, values=d.values[:-1], jacobian=d.jacobian[:-1])
     with pytest.raises(ValueError, match="shape"):
         tracking.solve(kin, tasks, short, H, MARGIN, 1.0, 1e-4)
     with pytest.raises(ValueError, match="columns"):

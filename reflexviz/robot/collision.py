@@ -22,14 +22,21 @@ from reflexviz.robot.scene import SceneError
 
 @dataclass(frozen=True)
 class Distances:
-    """Γ (k,) signed distances (negative: penetration), dΓ/dq (k, n), witness points (k, 2, 3).
-
-    Pairs farther than the ``within`` of :meth:`CollisionModel.distances` have zero
-    Jacobian rows and NaN witness points (their rows are open in the QP)."""
+    """Γ (k,) signed distances (negative: penetration) and dΓ/dq (k, n); ``near``: the pairs
+    closer than the ``within`` of :meth:`CollisionModel.distances`, ``points`` their witness
+    points (len(near), 2, 3). The other pairs have zero Jacobian rows (open in the QP)."""
 
     values: np.ndarray
     jacobian: np.ndarray
-    witness: np.ndarray
+    near: np.ndarray
+    points: np.ndarray
+
+    @property
+    def witness(self) -> np.ndarray:
+        """(k, 2, 3) witness points, NaN for the pairs not near."""
+        w = np.full((self.values.size, 2, 3), np.nan)
+        w[self.near] = self.points
+        return w
 
 
 def _coal_shape(geom_type: int, size: np.ndarray) -> coal.ShapeBase:
@@ -136,10 +143,9 @@ class CollisionModel:
         values = np.array([r.min_distance for r in results])
         k = values.size
         jacobian = np.zeros((k, model.nv))
-        witness = np.full((k, 2, 3), np.nan)
         near = (values < within).nonzero()[0]
         if near.size == 0:
-            return Distances(values, jacobian, witness)
+            return Distances(values, jacobian, near, np.zeros((0, 2, 3)))
         points, normals = [], []
         for i in near.tolist():
             r = results[i]
@@ -147,7 +153,6 @@ class CollisionModel:
             normals.append(r.normal)  # coal's n̂, with p₂ − p₁ = Γ n̂ for either sign of Γ
         p = np.array(points).reshape(-1, 2, 3)  # (k', 2, 3)
         normal = np.array(normals)
-        witness[near] = p
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
         # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J,
         # and n̂ᵀ(ω_j × p) = (p × n̂)ᵀ ω_j.
@@ -155,4 +160,4 @@ class CollisionModel:
         rows = (normal @ J[:3])[:, None] + cross(p, normal[:, None]) @ J[3:]
         rows *= self._mask[near]  # (k', 2, n): only the joints that support each witness point's body
         jacobian[near] = rows[:, 1] - rows[:, 0]
-        return Distances(values, jacobian, witness)
+        return Distances(values, jacobian, near, p)
