@@ -123,6 +123,10 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         fingers = robot.finger_selection
         self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
+        # Read-only (m, 3) arrays for what a step reports as none (no contact) or zero (no fingertip
+        # twist): shared by every StepInfo rather than allocated per step.
+        self._none, self._zero = np.full((robot.num_fingers, 3), np.nan), np.zeros((robot.num_fingers, 3))
+        self._none.flags.writeable = self._zero.flags.writeable = False
         self.params = validated(params)
         self.state = ControllerState()
 
@@ -176,13 +180,13 @@ class ReflexController:
         p = np.array([r.point_tip for r in readings], dtype=float).reshape(m, 3)
         prob = np.array([r.probability for r in readings], dtype=float)
         force = np.array([r.force for r in readings], dtype=float)
-        norm = np.sqrt(np.vecdot(p, p))
-        touch = (prob > self.params.contact_probability) & (norm > 1e-9)  # NaN compares False
         if not np.isfinite(force).all():
             force = np.where(np.isfinite(force), force, 0.0)
+        touch = prob > self.params.contact_probability  # NaN compares False
         if not touch.any():  # no contact (reaching, closing in free space): nothing to place on the tips
-            nan = np.full((m, 3), np.nan)
-            return touch, nan, nan.copy(), force, nan.copy()
+            return touch, self._none, self._none, force, self._none
+        norm = np.sqrt(np.vecdot(p, p))
+        touch &= norm > 1e-9
         if touch.all():
             local = p / norm[:, None]
         else:
@@ -277,15 +281,14 @@ class ReflexController:
 
     # Task builders, one per phase ---------------------------------------------------------------
     def _targets(self, kin: Kinematics, sensed: Sensed) -> Targets:
-        m = self.robot.num_fingers
-        zero = np.zeros((m, 3))
+        zero = self._zero
         phase = self.state.phase
         if phase is Phase.FAULT:
-            return Targets(None, zero, zero.copy())
+            return Targets(None, zero, zero)
         if phase is Phase.IDLE:
-            return Targets(self._idle_tasks(kin), zero, zero.copy())
+            return Targets(self._idle_tasks(kin), zero, zero)
         if phase is Phase.REACHING:
-            return Targets(self._reach_tasks(kin), zero, zero.copy())
+            return Targets(self._reach_tasks(kin), zero, zero)
         if phase is Phase.ADJUSTING:
             return self._adjusting(kin, sensed)
         if phase is Phase.CLOSING:

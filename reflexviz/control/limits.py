@@ -58,7 +58,9 @@ class CollisionLimit:
         self._upper = np.full(self.pattern.shape[0], np.inf)
 
     def rows(self, d: Distances, horizon: float, margin: float, activation: float | None = None) -> Rows:
-        active = (d.values < (self.activation if activation is None else activation)).nonzero()[0]
+        activation = self.activation if activation is None else activation
+        # The pairs the distances were read within are these rows, when it is the same distance.
+        active = d.near if activation == d.within else (d.values < activation).nonzero()[0]
         if not active.size:
             return Rows(d.jacobian, active, self._upper[:0], self._upper[:0])
         lower = (margin - d.values[active]) / horizon

@@ -24,13 +24,14 @@ from reflexviz.robot.scene import SceneError
 @dataclass(frozen=True)
 class Distances:
     """Γ (k,) signed distances (negative: penetration) and dΓ/dq (k, n); ``near``: the pairs
-    closer than the ``within`` of :meth:`CollisionModel.distances`, ``points`` their witness
-    points (len(near), 2, 3). The other pairs have zero Jacobian rows (open in the QP)."""
+    closer than ``within`` (ascending indices), ``points`` their witness points (len(near), 2, 3).
+    The other pairs have zero Jacobian rows (open in the QP)."""
 
     values: np.ndarray
     jacobian: np.ndarray
     near: np.ndarray
     points: np.ndarray
+    within: float = np.inf
 
     @property
     def witness(self) -> np.ndarray:
@@ -152,7 +153,7 @@ class CollisionModel:
         jacobian = np.zeros((k, model.nv))
         near = (values < within).nonzero()[0]
         if near.size == 0:
-            return Distances(values, jacobian, near, np.zeros((0, 2, 3)))
+            return Distances(values, jacobian, near, np.zeros((0, 2, 3)), within)
         read = []
         for i in near.tolist():
             r = results[i]
@@ -167,4 +168,4 @@ class CollisionModel:
         rows = wrench @ robot_data.J  # (k', 2, n)
         rows *= self._signed.take(near, axis=0)
         jacobian[near] = rows.sum(axis=1)
-        return Distances(values, jacobian, near, p)
+        return Distances(values, jacobian, near, p, within)
