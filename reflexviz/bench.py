@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import time
@@ -39,27 +40,52 @@ def _stats(x: list[float]) -> dict[str, float]:
     return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "n": len(x)}
 
 
-def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None) -> list[tuple[float, object]]:
-    """(µs, StepInfo) of every control step over ``passes`` replays of ``obs``, a fresh controller
-    sent Reach(start, then grasp) on the first tick of each; ``on_update`` sees each OSQP set-up
+def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None) -> dict[str, np.ndarray]:
+    """Every control step over ``passes`` replays of ``obs``, a fresh controller sent Reach(start,
+    then grasp) on the first tick of each: its µs, phase, OSQP iterations, QP status and time, in
+    arrays allocated up front (keeping each StepInfo would itself set off the garbage collector),
+    and the pauses of every collection that ran meanwhile. ``on_update`` sees each OSQP set-up
     (JointVelocityQP's ``_Setup``) as its problem is handed to OSQP."""
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
+    from reflexviz.grasp import Phase
 
-    out = []
-    for _ in range(passes):
-        controller = ReflexController(sim.robot, sim.collision)
-        if on_update is not None:
-            qp = controller.qp.qp
-            update, build = qp._update, qp._osqp
-            qp._update = lambda s: (on_update(s), update(s))[1]
-            qp._osqp = lambda s: (on_update(s), build(s))[1]
-        requests = [Reach(start, then_grasp=True)]
-        for o in obs:
-            t0 = time.perf_counter()
-            _, info = controller.step(o, requests)
-            out.append(((time.perf_counter() - t0) * 1e6, info))
-            requests = []
+    n = passes * len(obs)
+    out = {"us": np.empty(n), "phase": np.empty(n, dtype=object), "iterations": np.empty(n, dtype=int),
+           "solved": np.empty(n, dtype=bool), "qp_us": np.empty(n)}
+    names = {p: p.value for p in Phase}
+    began, pauses, stepping = [0.0], [], [False]
+
+    def collector(event: str, _info: dict) -> None:  # the collections that run inside a step
+        if event == "start":
+            began[0] = time.perf_counter()
+        elif stepping[0]:
+            pauses.append((time.perf_counter() - began[0]) * 1e6)
+
+    k = 0
+    gc.callbacks.append(collector)
+    try:
+        for _ in range(passes):
+            controller = ReflexController(sim.robot, sim.collision)
+            if on_update is not None:
+                qp = controller.qp.qp
+                update, build = qp._update, qp._osqp
+                qp._update = lambda s: (on_update(s), update(s))[1]
+                qp._osqp = lambda s: (on_update(s), build(s))[1]
+            requests = [Reach(start, then_grasp=True)]
+            for o in obs:
+                stepping[0] = True
+                t0 = time.perf_counter()
+                _, info = controller.step(o, requests)
+                out["us"][k] = (time.perf_counter() - t0) * 1e6
+                stepping[0] = False
+                out["phase"][k], out["iterations"][k] = names[info.phase], info.qp_iterations
+                out["solved"][k], out["qp_us"][k] = info.qp_status == "solved", info.qp_time_s * 1e6
+                requests = []
+                k += 1
+    finally:
+        gc.callbacks.remove(collector)
+    out["gc_pauses_us"] = np.array(pauses)
     return out
 
 
@@ -124,14 +150,14 @@ def _control_step() -> dict:
     start = np.array(header["object_start"])
     out: dict = {"ticks": len(obs)}
     steps = _timed_steps(sim, obs, start, passes=2)
-    out["step_us"] = _stats([us for us, _ in steps])
-    phases: dict[str, list[float]] = {}
-    for us, info in steps:
-        phases.setdefault(info.phase.value, []).append(us)
+    out["step_us"] = _stats(steps["us"])
     for name in ("reaching", "closing", "adjusting", "lifting", "holding"):
-        if name in phases:
-            out[f"step_{name}_us"] = _stats(phases[name])
-    out["qp_us"] = _stats([info.qp_time_s * 1e6 for _, info in steps])
+        if (steps["phase"] == name).any():
+            out[f"step_{name}_us"] = _stats(steps["us"][steps["phase"] == name])
+    out["qp_us"] = _stats(steps["qp_us"])
+    pauses = steps["gc_pauses_us"]
+    out["gc"] = (f"{pauses.size} collections inside {steps['us'].size} steps"
+                 + (f", {np.median(pauses):.0f} / {pauses.max():.0f} µs median / max" if pauses.size else ""))
     data, geometry = sim.robot.create_data(), sim.collision.create_data()
     kin_us = []
     for o in obs:
@@ -145,12 +171,12 @@ def _control_step() -> dict:
     problems: list[tuple] = []
     steps = _timed_steps(sim, press, target, passes=2,
                          on_update=lambda s: problems.append((s.active, s.robust, s.data.copy(), s.l.copy(), s.u.copy())))
-    binding = [(us, info) for us, info in steps if info.qp_iterations > 0]
-    out["pressing_ticks"] = f"{sum(1 for _, i in binding) // 2} of {len(press)} bind"
-    out["step_binding_us"] = _stats([us for us, _ in binding])
-    out["step_free_us"] = _stats([us for us, info in steps if info.qp_iterations == 0 and info.qp_status == "solved"])
-    out["qp_binding_us"] = _stats([info.qp_time_s * 1e6 for _, info in binding])
-    out["osqp_iterations"] = _stats([info.qp_iterations for _, info in binding])
+    binding = steps["iterations"] > 0
+    out["pressing_ticks"] = f"{binding.sum() // 2} of {len(press)} bind"
+    out["step_binding_us"] = _stats(steps["us"][binding])
+    out["step_free_us"] = _stats(steps["us"][~binding & steps["solved"]])
+    out["qp_binding_us"] = _stats(steps["qp_us"][binding])
+    out["osqp_iterations"] = _stats(steps["iterations"][binding])
     # OSQP alone: the same update + solve sequence, on set-ups of their own made like the
     # controller's (one per set of collision rows in force, warm-started on a switch).
     from reflexviz.control.controller import ReflexController
@@ -185,7 +211,7 @@ def _control_step() -> dict:
         for extra in (4, 12):  # 50 pairs + 13 per extra environment box: 102 and 206 pairs
             clutter = _cluttered(extra, tmp)
             pairs = clutter.collision.num_pairs
-            out[f"step_{pairs}_pairs_us"] = _stats([us for us, _ in _timed_steps(clutter, obs, start, passes=1)])
+            out[f"step_{pairs}_pairs_us"] = _stats(_timed_steps(clutter, obs, start, passes=1)["us"])
     return out
 
 

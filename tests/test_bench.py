@@ -1,0 +1,47 @@
+"""``reflexviz bench``'s control rows measure what they name (their figures are timings and
+are not asserted here; the counts behind them are)."""
+
+import gc
+
+import numpy as np
+
+from reflexviz.bench import _control_step, _grasp_trajectory
+from reflexviz.control.controller import ReflexController
+from reflexviz.control.requests import Reach
+
+
+def test_the_control_rows_time_every_phase_the_binding_ticks_and_osqp_on_those_problems():
+    out = _control_step()
+    ticks = out["ticks"]
+    assert out["step_us"]["n"] == 2 * ticks  # two replays of the recorded grasp
+    phases = [f"step_{p}_us" for p in ("reaching", "closing", "adjusting", "lifting", "holding")]
+    assert all(out[p]["n"] > 50 for p in phases) and sum(out[p]["n"] for p in phases) == 2 * ticks
+    bind, of = (int(x) for x in out["pressing_ticks"].split(" bind")[0].split(" of "))
+    assert bind > of / 2  # pressing toward the table: most ticks bind
+    assert out["step_binding_us"]["n"] == out["qp_binding_us"]["n"] == out["osqp_iterations"]["n"] == 2 * bind
+    assert out["osqp_iterations"]["median"] >= 1  # OSQP ran on every one of them
+    # OSQP alone replays each binding problem once: set up on a new set of rows in force, else updated.
+    assert out["osqp_setup_us"]["n"] + out["osqp_update_us"]["n"] == out["osqp_solve_us"]["n"] == bind
+    for pairs in (102, 206):
+        assert out[f"step_{pairs}_pairs_us"]["n"] == ticks
+    assert all(np.isfinite(v["median"]) and v["median"] > 0 for v in out.values() if isinstance(v, dict))
+
+
+def test_a_grasp_of_control_steps_leaves_nothing_for_the_garbage_collector():
+    """The tail: a step that kept one container object alive would set off a collection (~100 µs,
+    inside some step) every 700 steps. Over a whole recorded grasp (reach, close, adjust, lift,
+    hold) the collector's count grows only by what the phase changes keep."""
+    obs, (sim, header) = _grasp_trajectory()
+    controller = ReflexController(sim.robot, sim.collision)
+    controller.step(obs[0], [Reach(np.array(header["object_start"]), then_grasp=True)])
+    gc.disable()
+    try:
+        gc.collect()
+        before = gc.get_count()[0]
+        for o in obs[1:]:
+            controller.step(o)
+        grown = gc.get_count()[0] - before
+    finally:
+        gc.enable()
+    assert controller.state.phase.value == "holding"
+    assert grown < 50, f"{grown} objects left for the collector over {len(obs) - 1} steps"
