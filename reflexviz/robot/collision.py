@@ -118,8 +118,8 @@ class CollisionModel:
                 support[j, model.joints[k].idx_v] = 1.0
         parents = np.array([[self.geom_model.geometryObjects[i].parentJoint for i in p] for p in pairs])
         mask = support[parents]  # (k, 2, n)
-        self._signed = mask * np.array([-1.0, 1.0])[:, None]  # dΓ/dq = row(p₂) − row(p₁), each over its body's joints
-        self._signed.flags.writeable = False
+        self._relative = mask[:, 1] - mask[:, 0]  # +1: moves body 2 only, −1: body 1 only, 0: both or neither
+        self._relative.flags.writeable = False
         self._pattern = mask.max(axis=1) > 0
         self._pattern.flags.writeable = False
 
@@ -159,13 +159,12 @@ class CollisionModel:
             r = results[i]
             read += (r.getNearestPoint1(), r.getNearestPoint2(), r.normal)  # coal's n̂: p₂ − p₁ = Γ n̂, either sign of Γ
         witness = np.array(read).reshape(-1, 3, 3)
-        p, normal = witness[:, :2], witness[:, 2:]  # (k', 2, 3), (k', 1, 3)
+        p, normal = witness[:, :2], witness[:, 2]  # (k', 2, 3), (k', 3)
         # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
-        # supporting joints, where (v_j, ω_j) are the columns of Pinocchio's world-frame data.J:
-        # n̂ᵀ(v_j + ω_j × p) = (n̂, p × n̂)ᵀ (v_j, ω_j), the wrench of each witness point times J.
-        wrench = np.empty((near.size, 2, 6))
-        wrench[..., :3], wrench[..., 3:] = normal, cross(p, normal)
-        rows = wrench @ robot_data.J  # (k', 2, n)
-        rows *= self._signed.take(near, axis=0)
-        jacobian[near] = rows.sum(axis=1)
+        # supporting joints, the columns (v_j, ω_j) of Pinocchio's world-frame data.J, and
+        # n̂ᵀ(v_j + ω_j × p) = (n̂, p × n̂)ᵀ(v_j, ω_j). Both witness points have one moment,
+        # p₂ × n̂ = (p₁ + Γ n̂) × n̂ = p₁ × n̂, so each pair has one wrench (n̂, p₁ × n̂): its row is
+        # that wrench times J over the joints that move one body and not the other.
+        wrench = np.concatenate((normal, cross(p[:, 0], normal)), axis=1)  # (k', 6)
+        jacobian[near] = (wrench @ robot_data.J) * self._relative.take(near, axis=0)
         return Distances(values, jacobian, near, p, within)
