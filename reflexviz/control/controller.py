@@ -73,10 +73,9 @@ class StepInfo:
 @dataclass
 class Sensed:
     """One tactile sample as the controller reads it (Sec. III): contacts c_i, normals n_i (NaN
-    rows for fingers not in contact), forces, and — when every finger touches — φ_j (eq. 10) with
-    the gradients ∇_{c_i} φ_j, θ_i and ∇_ω θ_i (eq. 5; the gradients only in the two modes, None
-    elsewhere). ``directions``: each touching finger's
-    unit contact direction in its tip frame (NaN rows elsewhere)."""
+    rows for fingers not in contact), forces, and — when every finger touches — φ_j (eq. 10),
+    θ_i (eq. 5) and, in the two modes (None elsewhere), the gradients ∇_{c_i} φ_j. ``directions``:
+    each touching finger's unit contact direction in its tip frame (NaN rows elsewhere)."""
 
     touch: np.ndarray
     c: np.ndarray
@@ -85,7 +84,6 @@ class Sensed:
     angles: np.ndarray
     angle_gradients: np.ndarray | None
     theta: np.ndarray
-    theta_gradients: np.ndarray | None
     directions: np.ndarray
 
     @property
@@ -234,19 +232,18 @@ class ReflexController:
         return self._read(kin, touch, c, n, force, local)
 
     def _read(self, kin: Kinematics, touch, c, n, force, local) -> Sensed:
-        """φ_j (eq. 10) from c and n and θ_i (eq. 5) in each tip's frame (θ_i = ∠(a_i, the contact
-        direction), both fixed in the tip); and, in the two modes (the only phases whose fields
-        descend them), the gradients ∇_{c_i} φ_j and ∇_ω θ_i, turned into the world. c and n are
-        finite and n unit by construction (_tactile): the unchecked forms."""
+        """φ_j (eq. 10) from c and n, with their gradients ∇_{c_i} φ_j in the two modes (the only
+        phases whose fields descend them), and θ_i (eq. 5) in each tip's frame (θ_i = ∠(a_i, the
+        contact direction), both fixed in the tip). c and n are finite and n unit by construction
+        (_tactile): the unchecked forms."""
         if not touch.all():
             nan = np.full(self.robot.num_fingers, np.nan)
-            return Sensed(touch, c, n, force, nan, None, nan.copy(), None, local)
+            return Sensed(touch, c, n, force, nan, None, nan.copy(), local)
+        theta = angle(self.robot.reference_directions, local)
         if self.state.phase is not Phase.CLOSING and self.state.phase is not Phase.ADJUSTING:
-            theta = angle(self.robot.reference_directions, local)
-            return Sensed(touch, c, n, force, ANTIPODAL.angles(c, n), None, theta, None, local)
+            return Sensed(touch, c, n, force, ANTIPODAL.angles(c, n), None, theta, local)
         angles, gradients = ANTIPODAL.angles_and_gradients(c, n)
-        theta, theta_tip = angles_and_gradients_from_directions(self.robot.reference_directions, local)
-        return Sensed(touch, c, n, force, angles, gradients, theta, np.matvec(kin.R, theta_tip), local)
+        return Sensed(touch, c, n, force, angles, gradients, theta, local)
 
     def _held(self, kin: Kinematics, sensed: Sensed) -> Sensed:
         """Adjusting through a debounced contact loss: each lost finger at its last contact
@@ -323,9 +320,13 @@ class ReflexController:
         field = cfgd_field if p.method == "cfgd" else pgd_field  # n unit by construction (_tactile)
         linear = with_normal_bias(field(sensed.angle_gradients, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
         delta = math.radians(p.delta_deg)
-        angular = orientation_field(sensed.theta, sensed.theta_gradients, p.rotation_speed, delta)
-        alpha = (sensed.theta > delta).astype(float)
-        return Targets(fingertip_tasks(kin, linear, angular, alpha), linear, angular)
+        past = sensed.theta > delta
+        if not past.any():  # every contact inside the valid sensing area: no rotation task
+            return Targets(fingertip_tasks(kin, linear), linear, self._zero)
+        # ∇_ω θ_i in the tip frame, where θ_i was read, turned into the world.
+        theta, gradients = angles_and_gradients_from_directions(self.robot.reference_directions, sensed.directions)
+        angular = orientation_field(theta, np.matvec(kin.R, gradients), p.rotation_speed, delta)
+        return Targets(fingertip_tasks(kin, linear, angular, past.astype(float)), linear, angular)
 
     def _lift_velocities(self, kin: Kinematics, force: np.ndarray) -> np.ndarray:
         """Up at the lift speed (while lifting), squeezing along the retained normals regulated
