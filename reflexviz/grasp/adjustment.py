@@ -7,6 +7,8 @@ tangential speed is at most V_a / w.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from reflexviz.grasp._checks import contacts_and_normals, finite_scalar
@@ -46,8 +48,16 @@ def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunct
 def cfgd_field(gradients: np.ndarray, n: np.ndarray, speed: float) -> np.ndarray:
     """eq. 11 from the gradients G[..., j, i] = ∇_{c_i} φ_j at hand: finger i descends
     Σ_{j≠i} G[j, i] (unchecked: unit normals and a finite speed; the controller's hot path)."""
-    others = gradients.sum(axis=-3) - np.diagonal(gradients, axis1=-3, axis2=-2).swapaxes(-1, -2)
+    others = (gradients * _others(gradients.shape[-2])).sum(axis=-3)
     return -speed * tangent_projection(others, n)
+
+
+@functools.cache
+def _others(m: int) -> np.ndarray:
+    """(m, m, 1): 1 where j ≠ i, selecting G[j, i] for finger i's sum over the other fingers."""
+    mask = 1.0 - np.eye(m)[..., None]
+    mask.flags.writeable = False
+    return mask
 
 
 def with_normal_bias(v: object, n: object, normal_speed: float) -> np.ndarray:

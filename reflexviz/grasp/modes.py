@@ -92,10 +92,14 @@ class ReflexState:
                 f"{self.retained_normals.shape}, got {touch.shape} and {nrm.shape}"
             )
         every = bool(touch.all())
-        finite = np.isfinite(nrm).all(axis=1)
-        if not finite.all() and (touch & ~finite).any():
-            raise ValueError("a finger in contact has a non-finite normal")
-        retained = nrm.copy() if every else np.where(touch[:, None], nrm, self.retained_normals)
+        if every:  # the common case while adjusting: one check, the normals kept as they are
+            if not np.isfinite(nrm).all():
+                raise ValueError("a finger in contact has a non-finite normal")
+            retained = nrm.copy()
+        else:
+            if (touch & ~np.isfinite(nrm).all(axis=1)).any():
+                raise ValueError("a finger in contact has a non-finite normal")
+            retained = np.where(touch[:, None], nrm, self.retained_normals)
         now = float(now)
         adjusting = self.mode is Phase.ADJUSTING
         lost_at = math.nan
