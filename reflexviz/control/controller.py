@@ -309,7 +309,7 @@ class ReflexController:
         """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
         orientation kept: the palm target moves with the centre's error."""
         s, gain = self.state, self.params.reach_gain
-        turn = pin.log3(s.palm_target.rotation @ kin.palm_pose().rotation.T)
+        turn = pin.log3(s.palm_target.rotation @ kin.palm_rotation().T)
         twist = bounded_twist(gain * (s.reach_target - kin.centre()), gain * turn, REACH_SPEED, 1.0)
         return [VelocityTask(kin.palm_jacobian(), twist), self._fingers_still]
 

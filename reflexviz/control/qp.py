@@ -136,7 +136,7 @@ class JointVelocityQP:
         if info == 0 and (lower <= x).all() and (x <= upper).all():
             if not rows.active.size:
                 return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
-            Ax = rows.A[rows.active] @ x
+            Ax = rows.A.take(rows.active, axis=0) @ x
             if (rows.lower <= Ax).all() and (Ax <= rows.upper).all():
                 return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
         # OSQP's data, in the buffers of the set-up for these rows (±inf bounds as ±BIG).

@@ -31,17 +31,29 @@ class Kinematics:
     centres x (m, 3), tip frames R (m, 3, 3), and J^x, J^R (m, 3, n) with ẋ_i = J_i^x q̇ and
     ω_i = J_i^R q̇, in the world frame. q is held, not copied: it must not change."""
 
-    __slots__ = ("robot", "q", "x", "R", "Jx", "JR", "_data")
+    __slots__ = ("robot", "q", "x", "R", "_J", "_data")
 
     def __init__(self, robot: RobotModel, data: RobotData, q: np.ndarray):
         self.robot, self.q, self._data = robot, q, data
-        d = data.pin
-        tips = robot.tip_frames
         oMf = data.oMf
-        T = np.array([oMf[f].homogeneous for f in tips])
-        J = np.array([pin.getFrameJacobian(robot.model, d, f, WORLD) for f in tips])
+        T = np.array([oMf[f].homogeneous for f in robot.tip_frames])
         # x contiguous: the grasp fields do elementwise arithmetic on it (twice as fast as on a strided view).
-        self.x, self.R, self.Jx, self.JR = T[:, :3, 3].copy(), T[:, :3, :3], J[:, :3], J[:, 3:]
+        self.x, self.R = T[:, :3, 3].copy(), T[:, :3, :3]
+        self._J: np.ndarray | None = None  # the tips' Jacobians, read when first asked (a reach moves the palm)
+
+    @property
+    def Jx(self) -> np.ndarray:
+        return self._tip_jacobians()[:, :3]
+
+    @property
+    def JR(self) -> np.ndarray:
+        return self._tip_jacobians()[:, 3:]
+
+    def _tip_jacobians(self) -> np.ndarray:
+        if self._J is None:
+            d = self.data
+            self._J = np.array([pin.getFrameJacobian(self.robot.model, d, f, WORLD) for f in self.robot.tip_frames])
+        return self._J
 
     @property
     def data(self) -> pin.Data:
@@ -57,6 +69,10 @@ class Kinematics:
     def palm_pose(self) -> pin.SE3:
         """The palm frame in the world (a copy)."""
         return pin.SE3(self.data.oMf[self.robot.palm_frame])
+
+    def palm_rotation(self) -> np.ndarray:
+        """The palm frame's rotation in the world (a copy)."""
+        return self.data.oMf[self.robot.palm_frame].rotation
 
     def palm_jacobian(self) -> np.ndarray:
         """The palm's 6×n Jacobian (v, ω) in the world frame."""
