@@ -83,6 +83,30 @@ def test_infeasible_problem_gives_zero_and_a_status():
     np.testing.assert_array_equal(res.qdot, 0.0)
 
 
+def test_after_a_binding_row_osqp_goes_first_until_its_duals_say_the_row_is_free():
+    """While a row binds, OSQP solves without the closed form being tried first; once OSQP's
+    solution holds no row at its bound the closed form (exact, 0 iterations) is back. The
+    answers are the problem's either way."""
+    from reflexviz.control import VelocityTask
+
+    qp = JointVelocityQP(2, np.ones((1, 2), dtype=bool))
+    box = (-np.full(2, 10.0), np.full(2, 10.0))
+
+    def row(upper: float) -> Rows:  # x₁ + x₂ ≤ upper
+        return Rows(np.array([[1.0, 1.0]]), np.array([0]), np.array([-np.inf]), np.array([upper]))
+
+    task = VelocityTask(np.eye(2), np.array([1.0, 2.0]))
+    damping = np.full(2, 1e-6)
+    bound = qp.solve([task], *box, row(1.0), damping)  # x₁ + x₂ ≤ 1 binds: (0, 1)
+    assert bound.iterations > 0 and np.allclose(bound.qdot, [0.0, 1.0], atol=1e-3)
+    again = qp.solve([task], *box, row(2.0), damping)  # still binds: OSQP first, (0.5, 1.5)
+    assert again.iterations > 0 and np.allclose(again.qdot, [0.5, 1.5], atol=1e-3)
+    free = qp.solve([task], *box, row(5.0), damping)  # free now: OSQP finds it, its duals go to zero
+    assert free.iterations > 0 and np.allclose(free.qdot, [1.0, 2.0], atol=1e-3)
+    exact = qp.solve([task], *box, row(5.0), damping)  # and the closed form is back
+    assert exact.iterations == 0 and np.allclose(exact.qdot, [1.0, 2.0], atol=1e-5)
+
+
 def test_deep_penetration_beyond_speed_limits_is_infeasible(tracking, datas, scene, robot, collision):
     kin = robot.kinematics(scene.home, datas[0])
     d = collision.distances(kin, datas[1])

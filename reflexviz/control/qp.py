@@ -24,6 +24,7 @@ from reflexviz.control.limits import Rows
 from reflexviz.control.tasks import VelocityTask
 
 BIG = 1e20  # beyond OSQP's infinity (1e30 would do too): an open bound
+BINDING = 1e-7  # a dual larger than this: its row is at its bound
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,7 @@ class JointVelocityQP:
         self._P.sort_indices()
         self._p_take = (rows * n + cols)[order]
         self._damping: np.ndarray | None = None
+        self._binding = False  # the last OSQP solution held a row at its bound
         self._no_rows = Rows(np.zeros(self.pattern.shape), np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))
 
     def solve(self, tasks: list[VelocityTask], lower: np.ndarray, upper: np.ndarray,
@@ -131,14 +133,19 @@ class JointVelocityQP:
         if rows.A.shape != self.pattern.shape:
             raise ValueError(f"rows have shape {rows.A.shape}, the QP was set up for {self.pattern.shape}")
         # A convex QP whose unconstrained minimiser is feasible has it as its solution: exact,
-        # and far cheaper than OSQP. NaN anywhere fails these comparisons: checked below.
-        _, x, info = lapack.dposv(H, b)
-        if info == 0 and (lower <= x).all() and (x <= upper).all():
-            if not rows.active.size:
-                return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
-            Ax = rows.A.take(rows.active, axis=0) @ x
-            if (rows.lower <= Ax).all() and (Ax <= rows.upper).all():
-                return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
+        # and far cheaper than OSQP. NaN anywhere fails these comparisons: checked below. While
+        # the last OSQP solution held a row at its bound (a dual not zero), the next tick's row
+        # binds too, nearly always: OSQP goes first, and the closed form is tried again once the
+        # duals have gone to zero (a guess either way costs time, never the answer).
+        info = 0
+        if not self._binding:
+            _, x, info = lapack.dposv(H, b)
+            if info == 0 and (lower <= x).all() and (x <= upper).all():
+                if not rows.active.size:
+                    return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
+                Ax = rows.A.take(rows.active, axis=0) @ x
+                if (rows.lower <= Ax).all() and (Ax <= rows.upper).all():
+                    return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
         # OSQP's data, in the buffers of the set-up for these rows (±inf bounds as ±BIG).
         s = self._setup(rows.active, robust=False)
         np.take(H, self._p_take, out=s.Px)
@@ -167,8 +174,10 @@ class JointVelocityQP:
             s = r
             status, more = self._run(s)
             iterations += more
-        x = s.solver.solution.x
+        solution = s.solver.solution
+        x = solution.x
         solved = status == "solved" and np.isfinite(x).all()
+        self._binding = solved and np.abs(solution.y).max() > BINDING
         if not solved:
             x = np.zeros(n)
         return QPResult(np.minimum(np.maximum(x, lower), upper), status, bool(solved),
