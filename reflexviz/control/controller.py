@@ -210,7 +210,7 @@ class ReflexController:
             if self.state.reflex.holding:
                 sensed = self._held(kin, sensed)
             elif sensed.angle_gradients is None:  # adjusting from a phase read without gradients (a reach arriving in contact)
-                sensed = self._read(kin, sensed.touch, sensed.c, sensed.n, sensed.force, sensed.directions)
+                sensed = self._read(sensed.touch, sensed.c, sensed.n, sensed.force, sensed.directions)
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
@@ -229,9 +229,9 @@ class ReflexController:
         touch, c, n, force, local = self._tactile(obs, kin)
         if self.state.contact_directions is not None:
             np.copyto(self.state.contact_directions, local, where=touch[:, None])
-        return self._read(kin, touch, c, n, force, local)
+        return self._read(touch, c, n, force, local)
 
-    def _read(self, kin: Kinematics, touch, c, n, force, local) -> Sensed:
+    def _read(self, touch, c, n, force, local) -> Sensed:
         """φ_j (eq. 10) from c and n, with their gradients ∇_{c_i} φ_j in the two modes (the only
         phases whose fields descend them), and θ_i (eq. 5) in each tip's frame (θ_i = ∠(a_i, the
         contact direction), both fixed in the tip). c and n are finite and n unit by construction
@@ -251,7 +251,7 @@ class ReflexController:
         lost = ~sensed.touch
         local = np.where(lost[:, None], self.state.contact_directions, sensed.directions)
         n, c = self._on_tips(kin, local)
-        return self._read(kin, np.ones_like(lost), c, n, sensed.force, local)
+        return self._read(np.ones_like(lost), c, n, sensed.force, local)
 
     # Phase transitions ------------------------------------------------------------------------
     def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
