@@ -40,7 +40,7 @@ def _stats(x: list[float]) -> dict[str, float]:
     return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "n": len(x)}
 
 
-def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None) -> dict[str, np.ndarray]:
+def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None, grasp: bool = True) -> dict[str, np.ndarray]:
     """Every control step over ``passes`` replays of ``obs``, a fresh controller sent Reach(start,
     then grasp) on the first tick of each: its µs, phase, OSQP iterations, QP status and time, in
     arrays allocated up front (keeping each StepInfo would itself set off the garbage collector),
@@ -72,7 +72,7 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None)
                 update, build = qp._update, qp._osqp
                 qp._update = lambda s: (on_update(s), update(s))[1]
                 qp._osqp = lambda s: (on_update(s), build(s))[1]
-            requests = [Reach(start, then_grasp=True)]
+            requests = [Reach(start, then_grasp=grasp)]
             for o in obs:
                 stepping[0] = True
                 t0 = time.perf_counter()
@@ -212,6 +212,125 @@ def _control_step() -> dict:
             clutter = _cluttered(extra, tmp)
             pairs = clutter.collision.num_pairs
             out[f"step_{pairs}_pairs_us"] = _stats(_timed_steps(clutter, obs, start, passes=1)["us"])
+    return out
+
+
+class _MinkIK:
+    """mink + DAQP on the QP the controller solves at one tick (eq. 12, in mink's terms): a
+    FrameTask per fingertip centre at x + ẋ_des dt (position only) or, while reaching, the palm's
+    at its twist times dt with a PostureTask holding the finger joints; a DampingTask carrying
+    the controller's damping λ·w; ConfigurationLimit and CollisionAvoidanceLimit with gain dt/H
+    (the horizon rows), VelocityLimit with the scene's limits, over the same collision pairs."""
+
+    def __init__(self, sim, params, dt: float):
+        import mink
+        import mujoco
+
+        self.mink, self.dt = mink, dt
+        robot, spec = sim.robot, sim.robot.spec
+        model = mujoco.MjModel.from_xml_path(str(spec.mjcf))
+        self.configuration = mink.Configuration(model)
+        self.tips = [mink.FrameTask(t.centre_site, "site", position_cost=1.0, orientation_cost=0.0) for t in spec.fingertips]
+        self.palm = mink.FrameTask(spec.palm_site, "site", position_cost=1.0, orientation_cost=1.0)
+        fingers = np.zeros(robot.nv)
+        fingers[robot.finger_joints] = 1.0
+        self.fingers = mink.PostureTask(model, cost=fingers)
+        self.damping = mink.DampingTask(model, cost=np.sqrt(params.damping * spec.damping_weights))
+        gain = dt / params.horizon
+        self.limits = [
+            mink.ConfigurationLimit(model, gain=gain),
+            mink.VelocityLimit(model, dict(zip(robot.joint_names, params.velocity_scale * spec.velocity_limits))),
+            mink.CollisionAvoidanceLimit(model, [([a], [b]) for a, b in sim.collision.pair_names], gain=gain,
+                                         minimum_distance_from_collisions=params.safety_margin,
+                                         collision_detection_distance=params.collision_activation),
+        ]
+
+    def tasks(self, controller, info) -> list | None:
+        """This tick's mink tasks from what the controller asked (None where it held still)."""
+        from reflexviz.grasp import Phase
+
+        mink, kin = self.mink, controller.data.current
+        if info.phase in (Phase.CLOSING, Phase.ADJUSTING, Phase.LIFTING, Phase.HOLDING) and not info.angular.any():
+            for task, x, R, v in zip(self.tips, kin.x, kin.R, info.linear):
+                task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(R), x + v * self.dt))
+            return [*self.tips, self.damping]
+        if info.phase is Phase.REACHING:
+            twist = controller._reach_tasks(kin)[0].target  # world-aligned (v, ω) at the palm
+            palm = kin.palm_pose()
+            R = mink.SO3.exp(twist[3:] * self.dt) @ mink.SO3.from_matrix(palm.rotation)
+            self.palm.set_target(mink.SE3.from_rotation_and_translation(R, palm.translation + twist[:3] * self.dt))
+            return [self.palm, self.fingers, self.damping]
+        return None
+
+    def solve(self, q: np.ndarray, tasks: list) -> np.ndarray:
+        """FK and Jacobians at q, the limits' rows (MuJoCo's distances), and DAQP: mink's IK alone."""
+        self.configuration.update(q)
+        self.fingers.set_target(q)
+        return self.mink.solve_ik(self.configuration, tasks, self.dt, solver="daqp", limits=self.limits)
+
+
+def _mink() -> dict:
+    """Side by side in one run: reflexviz's full control step and mink + DAQP's IK alone on the
+    tasks that step asked for, on the recorded grasp and on the pressing trajectory's binding
+    ticks; timed in alternating blocks (a whole replay each, twice) and, to show what sharing
+    the caches costs, interleaved tick by tick; with how far their joint velocities agree."""
+    try:
+        import daqp  # noqa: F401
+        import mink  # noqa: F401
+    except ImportError:
+        return {"skipped": "mink and daqp are not installed (pip install '.[bench]')"}
+    from reflexviz.control.controller import ReflexController
+    from reflexviz.control.requests import Reach
+
+    obs, (sim, header) = _grasp_trajectory()
+    press, target = _pressing_trajectory(sim)
+    out: dict = {}
+    for name, trajectory, goal, grasp in (("grasp", obs, np.array(header["object_start"]), True),
+                                          ("pressing", press, target, False)):
+        dt = trajectory[1].stamp - trajectory[0].stamp  # the tactile period
+        # One pass: what the controller asked at each tick, mink's answer, both interleaved.
+        controller = ReflexController(sim.robot, sim.collision)
+        ik = _MinkIK(sim, controller.params, dt)
+        requests, asked, inter_ours, inter_mink, gap, binding = [Reach(goal, then_grasp=grasp)], [], [], [], [], []
+        for k, o in enumerate(trajectory):
+            t0 = time.perf_counter()
+            cmd, info = controller.step(o, requests)
+            t1 = time.perf_counter()
+            requests = []
+            tasks = ik.tasks(controller, info)
+            if tasks is None or info.qp_status != "solved":
+                continue
+            targets = [t.transform_target_to_world.copy() if hasattr(t, "transform_target_to_world") else None for t in tasks]
+            t2 = time.perf_counter()
+            v = ik.solve(o.q, tasks)
+            t3 = time.perf_counter()
+            asked.append((k, tasks, targets))
+            inter_ours.append((t1 - t0) * 1e6)
+            inter_mink.append((t3 - t2) * 1e6)
+            binding.append(info.qp_iterations > 0)
+            gap.append(float(np.abs(v - cmd.qdot).max()))
+        pick = np.array(binding) if name == "pressing" else np.ones(len(asked), dtype=bool)
+        ticks = np.array([k for k, _, _ in asked])[pick]
+        # Alternating blocks: the controller's whole replay, then mink's on the same ticks.
+        ours, theirs = [], []
+        for _ in range(2):
+            steps = _timed_steps(sim, trajectory, goal, passes=1, grasp=grasp)
+            ours.append(steps["us"][ticks])
+            for (k, tasks, targets), chosen in zip(asked, pick):
+                for task, target_ in zip(tasks, targets):
+                    if target_ is not None:
+                        task.set_target(target_)
+                t0 = time.perf_counter()
+                ik.solve(trajectory[k].q, tasks)
+                if chosen:
+                    theirs.append((time.perf_counter() - t0) * 1e6)
+        ours, theirs = np.concatenate(ours), np.array(theirs)
+        out[f"{name}_ticks"] = int(ticks.size)
+        out[f"{name}_reflexviz_step_us"] = _stats(ours)
+        out[f"{name}_mink_daqp_ik_us"] = _stats(theirs)
+        out[f"{name}_ratio"] = float(np.median(ours) / np.median(theirs))
+        out[f"{name}_interleaved_us"] = f"{np.median(np.array(inter_ours)[pick]):.1f} / {np.median(np.array(inter_mink)[pick]):.1f}"
+        out[f"{name}_qdot_gap_rad_s"] = _stats(np.array(gap)[pick])
     return out
 
 
@@ -497,6 +616,7 @@ def _hardware(seconds: float) -> dict:
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step per phase, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
+    "mink": ("the full step beside mink + DAQP's IK alone, per tick, one run (µs; ratio; q̇ gap rad/s)", _mink),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),

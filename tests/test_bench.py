@@ -4,6 +4,7 @@ are not asserted here; the counts behind them are)."""
 import gc
 
 import numpy as np
+import pytest
 
 from reflexviz.bench import _control_step, _grasp_trajectory
 from reflexviz.control.controller import ReflexController
@@ -45,3 +46,20 @@ def test_a_grasp_of_control_steps_leaves_nothing_for_the_garbage_collector():
         gc.enable()
     assert controller.state.phase.value == "holding"
     assert grown < 50, f"{grown} objects left for the collector over {len(obs) - 1} steps"
+
+
+def test_mink_and_daqp_solve_the_controllers_qp_to_the_same_joint_velocities():
+    """The side-by-side row compares like with like: on the recorded grasp mink + DAQP, given the
+    tasks, damping and limits the controller used, returns the controller's q̇ (the closed form,
+    exact); on the pressing trajectory's binding ticks both solve with rows in force (OSQP to
+    eps 1e-4 there, and mink's collision rows are MuJoCo's distances, not coal's)."""
+    pytest.importorskip("mink")
+    pytest.importorskip("daqp")
+    from reflexviz.bench import _mink
+
+    out = _mink()
+    assert out["grasp_ticks"] > 1000 and out["pressing_ticks"] > 1000
+    gap = out["grasp_qdot_gap_rad_s"]
+    assert gap["median"] < 1e-8 and gap["p99"] < 1e-3, gap
+    assert out["pressing_qdot_gap_rad_s"]["median"] < 0.02
+    assert out["grasp_reflexviz_step_us"]["n"] == out["grasp_mink_daqp_ik_us"]["n"] == 2 * out["grasp_ticks"]
