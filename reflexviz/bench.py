@@ -274,10 +274,9 @@ def _mink() -> dict:
     tasks that step asked for, on the recorded grasp and on the pressing trajectory's binding
     ticks; timed in alternating blocks (a whole replay each, twice) and, to show what sharing
     the caches costs, interleaved tick by tick; with how far their joint velocities agree."""
-    try:
-        import daqp  # noqa: F401
-        import mink  # noqa: F401
-    except ImportError:
+    import importlib.util
+
+    if importlib.util.find_spec("mink") is None or importlib.util.find_spec("daqp") is None:
         return {"skipped": "mink and daqp are not installed (pip install '.[bench]')"}
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
