@@ -63,3 +63,25 @@ def test_mink_and_daqp_solve_the_controllers_qp_to_the_same_joint_velocities():
     assert gap["median"] < 1e-8 and gap["p99"] < 1e-3, gap
     assert out["pressing_qdot_gap_rad_s"]["median"] < 0.02
     assert out["grasp_reflexviz_step_us"]["n"] == out["grasp_mink_daqp_ik_us"]["n"] == 2 * out["grasp_ticks"]
+
+
+def test_skipping_coal_on_ticks_where_every_pair_is_provably_far_changes_no_command():
+    """The same controller twice on the recorded grasp and the pressing trajectory, one allowed
+    to skip coal (the distance-rate bound), one made to evaluate every tick: the same command at
+    every tick, bit for bit, and most free ticks skipped."""
+    from reflexviz.bench import _pressing_trajectory
+
+    obs, (sim, header) = _grasp_trajectory()
+    press, target = _pressing_trajectory(sim)
+    for trajectory, goal, grasp in ((obs, np.array(header["object_start"]), True), (press, target, False)):
+        skipping, exact = ReflexController(sim.robot, sim.collision), ReflexController(sim.robot, sim.collision)
+        requests, skipped = [Reach(goal, then_grasp=grasp)], 0
+        for o in trajectory:
+            had = skipping.collision_data.evaluated
+            a, _ = skipping.step(o, requests)
+            skipped += had is not None and skipping.collision_data.evaluated is had
+            exact.collision_data.evaluated = None
+            b, _ = exact.step(o, requests)
+            requests = []
+            np.testing.assert_array_equal(a.qdot, b.qdot)
+        assert skipped > 100  # of the 1452 and 1500 ticks (the pressing ones mostly bind)

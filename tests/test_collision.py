@@ -83,3 +83,41 @@ def test_distances_refuse_stale_or_foreign_data(scene, robot, collision):
     other = CollisionModel(robot)
     with pytest.raises(ValueError, match="another model"):
         other.distances(robot.kinematics(scene.home, data), geometry)
+
+
+def test_the_distance_rate_bound_holds_between_random_configurations(robot, collision):
+    """Γ_k(q₁) ≥ Γ_k(q₀) − Σ_j L[k, j] |q₁ − q₀|_j for every pair, near and far steps alike: what
+    lets a tick skip coal when every pair stays beyond the activation distance."""
+    rng = np.random.default_rng(7)
+    lo, hi = np.maximum(robot.q_min, -np.pi), np.minimum(robot.q_max, np.pi)
+    data, geometry = robot.create_data(), collision.create_data()
+    slack = []
+    for _ in range(400):
+        q0 = rng.uniform(lo, hi)
+        q1 = np.clip(q0 + rng.normal(size=q0.size) * rng.choice([0.001, 0.01, 0.1, 0.5]), lo, hi)
+        d0 = collision.distances(robot.kinematics(q0, data), geometry).values
+        d1 = collision.distances(robot.kinematics(q1, data), geometry).values
+        slack.append(d1 - (d0 - collision._lipschitz @ np.abs(q1 - q0)))
+    slack = np.array(slack)
+    assert slack.min() >= -1e-9  # never above the true distance
+    assert np.median(slack) < 0.5  # and not vacuous
+
+
+def test_coal_is_skipped_only_while_every_pair_is_provably_beyond_within(scene, robot, collision):
+    data, geometry = robot.create_data(), collision.create_data()
+    q = scene.home.astype(float)
+    first = collision.distances(robot.kinematics(q, data), geometry, within=0.05, bound_far=True)
+    assert first.exact and first.values.min() > 0.05  # home: nothing near
+    nudged = q + 1e-3
+    bound = collision.distances(robot.kinematics(nudged, data), geometry, within=0.05, bound_far=True)
+    plain = collision.distances(robot.kinematics(nudged, data), geometry, within=0.05)  # without: exact
+    assert plain.exact
+    truth = collision.distances(robot.kinematics(nudged, robot.create_data()), collision.create_data(), within=0.05)
+    assert not bound.exact and bound.near.size == 0 and not bound.jacobian.any()
+    assert np.all(bound.values <= truth.values + 1e-12) and bound.values.min() >= 0.05
+    # Far from the last evaluation the bound cannot clear the activation distance: coal again.
+    moved = q + 0.3
+    again = collision.distances(robot.kinematics(moved, data), geometry, within=0.05, bound_far=True)
+    assert again.exact
+    np.testing.assert_allclose(again.values, collision.distances(robot.kinematics(moved, robot.create_data()),
+                                                                 collision.create_data()).values, atol=1e-9)

@@ -218,7 +218,7 @@ class ReflexController:
         if targets.tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
-        d = self.collision.distances(kin, self.collision_data, within=p.collision_activation)
+        d = self.collision.distances(kin, self.collision_data, within=p.collision_activation, bound_far=True)
         res = self.qp.solve(kin, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
         info.qp_status, info.qp_time_s, info.qp_iterations = res.status, res.solve_time_s, res.iterations

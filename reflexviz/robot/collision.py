@@ -32,6 +32,8 @@ class Distances:
     near: np.ndarray
     points: np.ndarray
     within: float = np.inf
+    exact: bool = True
+    """False: ``values`` are lower bounds, each pair provably farther than ``within`` (coal not asked)."""
 
     @property
     def witness(self) -> np.ndarray:
@@ -42,6 +44,8 @@ class Distances:
 
 
 _MIN_DISTANCE = operator.attrgetter("min_distance")
+_NONE, _NO_POINTS = np.zeros(0, dtype=int), np.zeros((0, 2, 3))
+_NONE.flags.writeable = _NO_POINTS.flags.writeable = False
 
 
 def _coal_shape(geom_type: int, size: np.ndarray) -> coal.ShapeBase:
@@ -63,7 +67,7 @@ class CollisionData:
     """One user's Pinocchio GeometryData (geom placements, coal's distance results) for a
     :class:`CollisionModel`."""
 
-    __slots__ = ("collision", "pin", "results")
+    __slots__ = ("collision", "pin", "results", "evaluated")
 
     def __init__(self, collision: CollisionModel):
         self.collision = collision
@@ -73,6 +77,7 @@ class CollisionData:
             req.gjk_tolerance = 1e-9  # the default 1e-6 leaves distance noise that finite differences see
         # Proxies to the C++ results, which computeDistances overwrites in place.
         self.results = list(self.pin.distanceResults)
+        self.evaluated: tuple[np.ndarray, np.ndarray] | None = None  # (q, Γ) of the last evaluation
 
 
 class CollisionModel:
@@ -120,8 +125,30 @@ class CollisionModel:
         mask = support[parents]  # (k, 2, n)
         self._relative = mask[:, 1] - mask[:, 0]  # +1: moves body 2 only, −1: body 1 only, 0: both or neither
         self._relative.flags.writeable = False
+        self._lipschitz = self._distance_rates(pairs)
         self._pattern = mask.max(axis=1) > 0
         self._pattern.flags.writeable = False
+
+    def _distance_rates(self, pairs: list[tuple[int, int]]) -> np.ndarray:
+        """L (k, n): |∂Γ_k/∂q_j| ≤ L[k, j] at every configuration. A joint that moves both bodies of a
+        pair (or neither) leaves Γ_k as it is; one that moves one body moves each of its points at most
+        as fast as the point's distance from the joint's origin, bounded by the lengths of the links
+        down to the geom plus the geom's bounding sphere (1 for a prismatic joint)."""
+        model, geoms = self.robot.model, self.geom_model.geometryObjects
+        reach = np.zeros((len(geoms), model.nv))  # reach[g, j]: a bound on ‖p − o_j‖ for p on geom g
+        for g, obj in enumerate(geoms):
+            obj.geometry.computeLocalAABB()
+            radius = np.linalg.norm(obj.placement.translation) + np.linalg.norm(obj.geometry.aabb_center) + obj.geometry.aabb_radius
+            j, length = obj.parentJoint, radius
+            while j > 0:  # up the chain: the joints that move geom g, each farther from it by one more link
+                joint = model.joints[j]
+                reach[g, joint.idx_v] = length if joint.shortname().startswith("JointModelR") else 1.0
+                length += np.linalg.norm(model.jointPlacements[j].translation)
+                j = model.parents[j]
+        rates = np.array([np.where(self._relative[k] > 0, reach[b], reach[a]) * np.abs(self._relative[k])
+                          for k, (a, b) in enumerate(pairs)])
+        rates.flags.writeable = False
+        return rates
 
     @property
     def pattern(self) -> np.ndarray:
@@ -136,21 +163,32 @@ class CollisionModel:
         """A new geometry data for one user of this model."""
         return CollisionData(self)
 
-    def distances(self, kin: Kinematics, data: CollisionData, within: float = np.inf) -> Distances:
+    def distances(self, kin: Kinematics, data: CollisionData, within: float = np.inf, bound_far: bool = False) -> Distances:
         """Γ and dΓ/dq at the configuration of ``kin`` (its FK and joint Jacobians), computed in ``data``.
 
         Witness points and Jacobian rows are read only for pairs closer than ``within``
         (the QP's activation distance): reading the C++ results costs more than coal's
-        own distance queries."""
+        own distance queries. ``bound_far``: when the last evaluation in ``data`` and the
+        distance-rate bound keep every pair beyond ``within``, coal is not asked and the values
+        are those lower bounds (``exact`` False): no row can be in force (the controller's use)."""
         if kin.robot is not self.robot or data.collision is not self:
             raise ValueError("kinematics or collision data of another model")
         model, robot_data = self.robot.model, kin.data
+        if bound_far and data.evaluated is not None:
+            # Γ_k(q) ≥ Γ_k(q₀) − Σ_j L[k, j] |q_j − q₀_j| (the bound holds along the straight segment,
+            # whatever path the robot took): when it keeps every pair beyond ``within``, no row can be
+            # in force and coal is not asked.
+            q0, values0 = data.evaluated
+            lower = values0 - self._lipschitz @ np.abs(kin.q - q0)
+            if lower.min() >= within:
+                return Distances(lower, np.zeros((lower.size, model.nv)), _NONE, _NO_POINTS, within, exact=False)
         pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
         pin.computeDistances(self.geom_model, data.pin)
         results = data.results
         k = len(results)
         values = np.fromiter(map(_MIN_DISTANCE, results), float, k)  # no Python loop: 4.7 µs for 50 pairs, not 7.8
         jacobian = np.zeros((k, model.nv))
+        data.evaluated = (kin.q.copy(), values)
         near = (values < within).nonzero()[0]
         if near.size == 0:
             return Distances(values, jacobian, near, np.zeros((0, 2, 3)), within)
