@@ -103,21 +103,29 @@ def test_the_distance_rate_bound_holds_between_random_configurations(robot, coll
     assert np.median(slack) < 0.5  # and not vacuous
 
 
-def test_coal_is_skipped_only_while_every_pair_is_provably_beyond_within(scene, robot, collision):
+def test_coal_is_asked_only_for_the_pairs_the_bound_cannot_keep_beyond_within(scene, robot, collision):
     data, geometry = robot.create_data(), collision.create_data()
+
+    def truth(q):
+        return collision.distances(robot.kinematics(q, robot.create_data()), collision.create_data(), within=0.05)
+
     q = scene.home.astype(float)
     first = collision.distances(robot.kinematics(q, data), geometry, within=0.05, bound_far=True)
-    assert first.exact and first.values.min() > 0.05  # home: nothing near
+    assert first.exact and first.values.min() > 0.05  # home: nothing near, every pair evaluated
     nudged = q + 1e-3
     bound = collision.distances(robot.kinematics(nudged, data), geometry, within=0.05, bound_far=True)
     plain = collision.distances(robot.kinematics(nudged, data), geometry, within=0.05)  # without: exact
-    assert plain.exact
-    truth = collision.distances(robot.kinematics(nudged, robot.create_data()), collision.create_data(), within=0.05)
-    assert not bound.exact and bound.near.size == 0 and not bound.jacobian.any()
-    assert np.all(bound.values <= truth.values + 1e-12) and bound.values.min() >= 0.05
-    # Far from the last evaluation the bound cannot clear the activation distance: coal again.
-    moved = q + 0.3
-    again = collision.distances(robot.kinematics(moved, data), geometry, within=0.05, bound_far=True)
-    assert again.exact
-    np.testing.assert_allclose(again.values, collision.distances(robot.kinematics(moved, robot.create_data()),
-                                                                 collision.create_data()).values, atol=1e-9)
+    assert plain.exact and not bound.exact and bound.near.size == 0 and not bound.jacobian.any()
+    assert np.all(bound.values <= truth(nudged).values + 1e-12) and bound.values.min() >= 0.05
+    # Down to the table (the bench's pressing run, every 5th tick): the pairs the bound no longer
+    # clears are evaluated, and the rows are the exact ones.
+    from reflexviz.bench import _pressing_trajectory
+    from reflexviz.studies.episode import Simulation
+
+    for o in _pressing_trajectory(Simulation.for_scene(None))[0][::5]:
+        got, want = collision.distances(robot.kinematics(o.q, data), geometry, within=0.05, bound_far=True), truth(o.q)
+        assert np.all(got.values <= want.values + 1e-9)
+        np.testing.assert_array_equal(got.near, want.near)
+        np.testing.assert_allclose(got.jacobian, want.jacobian, atol=1e-12)
+        np.testing.assert_allclose(got.values[got.near], want.values[want.near], atol=1e-12)
+    assert want.near.size > 0  # the arm did come within the activation distance

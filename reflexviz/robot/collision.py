@@ -33,7 +33,7 @@ class Distances:
     points: np.ndarray
     within: float = np.inf
     exact: bool = True
-    """False: ``values`` are lower bounds, each pair provably farther than ``within`` (coal not asked)."""
+    """False: the values of the pairs not near are lower bounds (coal was asked only for the others)."""
 
     @property
     def witness(self) -> np.ndarray:
@@ -77,7 +77,7 @@ class CollisionData:
             req.gjk_tolerance = 1e-9  # the default 1e-6 leaves distance noise that finite differences see
         # Proxies to the C++ results, which computeDistances overwrites in place.
         self.results = list(self.pin.distanceResults)
-        self.evaluated: tuple[np.ndarray, np.ndarray] | None = None  # (q, Γ) of the last evaluation
+        self.evaluated: tuple[np.ndarray, np.ndarray] | None = None  # each pair's q (k, n) and Γ (k,) when last evaluated
 
 
 class CollisionModel:
@@ -168,30 +168,35 @@ class CollisionModel:
 
         Witness points and Jacobian rows are read only for pairs closer than ``within``
         (the QP's activation distance): reading the C++ results costs more than coal's
-        own distance queries. ``bound_far``: when the last evaluation in ``data`` and the
-        distance-rate bound keep every pair beyond ``within``, coal is not asked and the values
-        are those lower bounds (``exact`` False): no row can be in force (the controller's use)."""
+        own distance queries. ``bound_far`` (the controller's use): coal is asked only for the
+        pairs that the distance-rate bound, from each pair's last evaluation in ``data``, cannot
+        keep beyond ``within``; the others' values are those lower bounds (``exact`` False), and
+        they can have no row in force."""
         if kin.robot is not self.robot or data.collision is not self:
             raise ValueError("kinematics or collision data of another model")
         model, robot_data = self.robot.model, kin.data
-        if bound_far and data.evaluated is not None:
-            # Γ_k(q) ≥ Γ_k(q₀) − Σ_j L[k, j] |q_j − q₀_j| (the bound holds along the straight segment,
-            # whatever path the robot took): when it keeps every pair beyond ``within``, no row can be
-            # in force and coal is not asked.
-            q0, values0 = data.evaluated
-            lower = values0 - self._lipschitz @ np.abs(kin.q - q0)
-            if lower.min() >= within:
-                return Distances(lower, np.zeros((lower.size, model.nv)), _NONE, _NO_POINTS, within, exact=False)
-        pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
-        pin.computeDistances(self.geom_model, data.pin)
         results = data.results
         k = len(results)
-        values = np.fromiter(map(_MIN_DISTANCE, results), float, k)  # no Python loop: 4.7 µs for 50 pairs, not 7.8
+        pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
+        if bound_far and data.evaluated is not None:
+            # Γ_k(q) ≥ Γ_k(q₀) − Σ_j L[k, j] |q_j − q₀_j|, q₀ where pair k was last evaluated (the
+            # bound holds along the straight segment, whatever path the robot took).
+            q0, values0 = data.evaluated
+            values = values0 - np.vecdot(self._lipschitz, np.abs(kin.q - q0))
+            ask = (values < within).nonzero()[0]
+            for i in ask.tolist():
+                pin.computeDistance(self.geom_model, data.pin, i)
+            asked = np.fromiter(map(_MIN_DISTANCE, map(results.__getitem__, ask.tolist())), float, ask.size)
+            values[ask], values0[ask], q0[ask] = asked, asked, kin.q
+            near, exact = ask[asked < within], False
+        else:
+            pin.computeDistances(self.geom_model, data.pin)
+            values = np.fromiter(map(_MIN_DISTANCE, results), float, k)  # no Python loop: 4.7 µs for 50 pairs, not 7.8
+            data.evaluated = (np.tile(kin.q, (k, 1)), values.copy())
+            near, exact = (values < within).nonzero()[0], True
         jacobian = np.zeros((k, model.nv))
-        data.evaluated = (kin.q.copy(), values)
-        near = (values < within).nonzero()[0]
         if near.size == 0:
-            return Distances(values, jacobian, near, np.zeros((0, 2, 3)), within)
+            return Distances(values, jacobian, _NONE, _NO_POINTS, within, exact)
         read = []
         for i in near.tolist():
             r = results[i]
@@ -205,4 +210,4 @@ class CollisionModel:
         # that wrench times J over the joints that move one body and not the other.
         wrench = np.concatenate((normal, cross(p[:, 0], normal)), axis=1)  # (k', 6)
         jacobian[near] = (wrench @ robot_data.J) * self._relative.take(near, axis=0)
-        return Distances(values, jacobian, near, p, within)
+        return Distances(values, jacobian, near, p, within, exact)
