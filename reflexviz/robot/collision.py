@@ -126,6 +126,8 @@ class CollisionModel:
         self._relative = mask[:, 1] - mask[:, 0]  # +1: moves body 2 only, −1: body 1 only, 0: both or neither
         self._relative.flags.writeable = False
         self._lipschitz = self._distance_rates(pairs)
+        self._no_rows = np.zeros((len(pairs), model.nv))  # dΓ/dq when no pair is near (read-only, shared)
+        self._no_rows.flags.writeable = False
         self._pattern = mask.max(axis=1) > 0
         self._pattern.flags.writeable = False
 
@@ -177,26 +179,29 @@ class CollisionModel:
         model, robot_data = self.robot.model, kin.data
         results = data.results
         k = len(results)
-        pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
         if bound_far and data.evaluated is not None:
             # Γ_k(q) ≥ Γ_k(q₀) − Σ_j L[k, j] |q_j − q₀_j|, q₀ where pair k was last evaluated (the
             # bound holds along the straight segment, whatever path the robot took).
             q0, values0 = data.evaluated
             values = values0 - np.vecdot(self._lipschitz, np.abs(kin.q - q0))
             ask = (values < within).nonzero()[0]
+            if ask.size == 0:  # every pair provably beyond within: no row, and coal is not asked
+                return Distances(values, self._no_rows, _NONE, _NO_POINTS, within, False)
+            pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
             for i in ask.tolist():
                 pin.computeDistance(self.geom_model, data.pin, i)
             asked = np.fromiter(map(_MIN_DISTANCE, map(results.__getitem__, ask.tolist())), float, ask.size)
             values[ask], values0[ask], q0[ask] = asked, asked, kin.q
             near, exact = ask[asked < within], False
         else:
+            pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
             pin.computeDistances(self.geom_model, data.pin)
             values = np.fromiter(map(_MIN_DISTANCE, results), float, k)  # no Python loop: 4.7 µs for 50 pairs, not 7.8
             data.evaluated = (np.tile(kin.q, (k, 1)), values.copy())
             near, exact = (values < within).nonzero()[0], True
-        jacobian = np.zeros((k, model.nv))
         if near.size == 0:
-            return Distances(values, jacobian, _NONE, _NO_POINTS, within, exact)
+            return Distances(values, self._no_rows, _NONE, _NO_POINTS, within, exact)
+        jacobian = np.zeros((k, model.nv))
         read = []
         for i in near.tolist():
             r = results[i]
