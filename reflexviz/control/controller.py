@@ -106,6 +106,8 @@ class ControllerState:
     phase: Phase = Phase.IDLE
     reflex: ReflexState | None = None
     lift_start_z: float = 0.0
+    squeeze: np.ndarray | None = None
+    """The retained normals a lift squeezes along (zero rows for fingers that never touched)."""
     reach_target: np.ndarray | None = None
     palm_target: pin.SE3 | None = None
     grasp_on_arrival: bool = False
@@ -141,10 +143,13 @@ class ReflexController:
         self.state.phase = Phase.CLOSING
 
     def _start_lift(self, kin: Kinematics) -> None:
-        if self.state.reflex is None:
-            self.state.reflex = ReflexState.initial(self.robot.num_fingers)
-        self.state.lift_start_z = float(kin.palm_pose().translation[2])
-        self.state.phase = Phase.LIFTING
+        s = self.state
+        if s.reflex is None:
+            s.reflex = ReflexState.initial(self.robot.num_fingers)
+        retained = s.reflex.retained_normals  # fixed from here on: the modes are over
+        s.squeeze = np.where(np.isfinite(retained), retained, 0.0)
+        s.lift_start_z = float(kin.palm_position()[2])
+        s.phase = Phase.LIFTING
 
     def _apply(self, request: Request, kin: Kinematics) -> None:
         s = self.state
@@ -273,7 +278,7 @@ class ReflexController:
                 self._start_lift(kin)
             else:
                 s.phase = s.reflex.mode
-        if s.phase is Phase.LIFTING and kin.palm_pose().translation[2] - s.lift_start_z >= LIFT_HEIGHT:
+        if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= LIFT_HEIGHT:
             s.phase = Phase.HOLDING
 
     # Task builders, one per phase ---------------------------------------------------------------
@@ -333,11 +338,9 @@ class ReflexController:
         toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
         12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""
         p, s = self.params, self.state
-        retained = s.reflex.retained_normals
-        squeeze = retained if np.isfinite(retained).all() else np.where(np.isfinite(retained), retained, 0.0)
         gain = np.minimum(np.maximum((p.grip_force - force) * (p.closing_speed / p.grip_force), -p.closing_speed),
                           p.closing_speed)
-        v = gain[:, None] * squeeze
+        v = gain[:, None] * s.squeeze
         if s.phase is Phase.LIFTING:
             v[:, 2] += LIFT_SPEED
         return v

@@ -27,7 +27,7 @@ BIG = 1e20  # beyond OSQP's infinity (1e30 would do too): an open bound
 BINDING = 1e-7  # a dual larger than this: its row is at its bound
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: a frozen dataclass's __init__ costs 0.5 µs more, every tick
 class QPResult:
     qdot: np.ndarray
     status: str

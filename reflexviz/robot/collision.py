@@ -21,7 +21,7 @@ from reflexviz.robot.model import Kinematics, RobotModel
 from reflexviz.robot.scene import SceneError
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)  # not frozen: a frozen dataclass's __init__ costs 0.5 µs more, every tick
 class Distances:
     """Γ (k,) signed distances (negative: penetration) and dΓ/dq (k, n); ``near``: the pairs
     closer than ``within`` (ascending indices), ``points`` their witness points (len(near), 2, 3).

@@ -70,6 +70,10 @@ class Kinematics:
         """The palm frame in the world (a copy)."""
         return pin.SE3(self.data.oMf[self.robot.palm_frame])
 
+    def palm_position(self) -> np.ndarray:
+        """The palm frame's origin in the world (a copy)."""
+        return self.data.oMf[self.robot.palm_frame].translation
+
     def palm_rotation(self) -> np.ndarray:
         """The palm frame's rotation in the world (a copy)."""
         return self.data.oMf[self.robot.palm_frame].rotation
