@@ -33,6 +33,6 @@ def closing_field(x: np.ndarray, speed: float, retained_normals: np.ndarray | No
         if known.all():  # every finger has touched: eq. 3 alone
             return speed * retained_normals
     to_centre = x.sum(axis=-2, keepdims=True) / x.shape[-2] - x
-    dist = np.sqrt(np.vecdot(to_centre, to_centre))[..., None]
-    v = np.divide(speed * to_centre, dist, out=np.zeros_like(to_centre), where=dist > 1e-12)
+    # A tip at the centroid has nowhere to go: its to_centre is 0, and so is its velocity.
+    v = to_centre * (speed / np.maximum(np.sqrt(np.vecdot(to_centre, to_centre)), 1e-12))[..., None]
     return v if retained_normals is None else np.where(known, speed * retained_normals, v)
