@@ -296,7 +296,7 @@ class ReflexController:
         if phase is Phase.CLOSING:
             linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
         elif phase in (Phase.LIFTING, Phase.HOLDING):
-            linear = self._lift_velocities(kin, sensed.force)
+            linear = self._lift_velocities(sensed.force)
         elif phase is Phase.RELEASING:
             linear = -closing_field(kin.x, self.params.closing_speed)
         else:
@@ -333,7 +333,7 @@ class ReflexController:
         angular = orientation_field(theta, np.matvec(kin.R, gradients), p.rotation_speed, delta)
         return Targets(fingertip_tasks(kin, linear, angular, past.astype(float)), linear, angular)
 
-    def _lift_velocities(self, kin: Kinematics, force: np.ndarray) -> np.ndarray:
+    def _lift_velocities(self, force: np.ndarray) -> np.ndarray:
         """Up at the lift speed (while lifting), squeezing along the retained normals regulated
         toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
         12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""

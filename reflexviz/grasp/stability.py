@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from reflexviz.grasp._checks import contacts_and_normals
-from reflexviz.grasp.geometry import cross
+from reflexviz.grasp.geometry import angle, cross
 
 COINCIDENT = 1e-9
 """Contacts closer than this (m) give no direction: each angle is then π/2."""
@@ -64,7 +64,7 @@ class AntipodalStability:
 
     def angles(self, c: np.ndarray, n: np.ndarray) -> np.ndarray:
         d = _others_direction(c)
-        phi = np.arctan2(np.sqrt(np.vecdot(x := cross(n, d), x)), np.vecdot(n, d))
+        phi = angle(n, d)
         apart = np.vecdot(d, d) > COINCIDENT**2
         return phi if apart.all() else np.where(apart, phi, np.pi / 2)
 
@@ -95,7 +95,6 @@ class AntipodalStability:
             phi = np.where(dd > COINCIDENT**2, phi, np.pi / 2)
         # d_j = (Σ_{k≠j} c_k)/(m−1) − c_j, so ∂d_j/∂c_i = −I if i = j else I/(m−1).
         return phi, _chain(m)[..., :, :, None] * g[..., :, None, :]
-
 
 
 ANTIPODAL = AntipodalStability()
