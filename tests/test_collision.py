@@ -129,3 +129,28 @@ def test_coal_is_asked_only_for_the_pairs_the_bound_cannot_keep_beyond_within(sc
         np.testing.assert_allclose(got.jacobian, want.jacobian, atol=1e-12)
         np.testing.assert_allclose(got.values[got.near], want.values[want.near], atol=1e-12)
     assert want.near.size > 0  # the arm did come within the activation distance
+
+
+def test_the_collision_rows_are_the_near_pairs_and_never_beyond_the_distance_they_were_read_within(robot, collision):
+    """The rows in force are read from the near pairs' rows of dΓ/dq: a smaller activation distance
+    takes a subset of them, a larger one than the distances were read within is refused (those
+    pairs have no rows, and under the bound no exact values)."""
+    from reflexviz.bench import _pressing_trajectory
+    from reflexviz.control.limits import CollisionLimit
+    from reflexviz.studies.episode import Simulation
+
+    data, geometry = robot.create_data(), collision.create_data()
+    q = _pressing_trajectory(Simulation.for_scene(None))[0][-1].q  # the hand down on the table
+    d = collision.distances(robot.kinematics(q, data), geometry, within=0.05)
+    limit = CollisionLimit(collision.pattern)
+    rows = limit.rows(d, 0.1, 0.005, 0.05)
+    assert rows.active.size > 0
+    np.testing.assert_array_equal(rows.active, np.flatnonzero(d.values < 0.05))
+    np.testing.assert_array_equal(rows.A, d.jacobian[rows.active])
+    np.testing.assert_allclose(rows.lower, (0.005 - d.values[rows.active]) / 0.1)
+    closer = limit.rows(d, 0.1, 0.005, 0.01)
+    assert 0 < closer.active.size < rows.active.size  # the tips on the table, the wrist above it
+    np.testing.assert_array_equal(closer.active, np.flatnonzero(d.values < 0.01))
+    np.testing.assert_array_equal(closer.A, d.jacobian[closer.active])
+    with pytest.raises(ValueError, match="within"):
+        limit.rows(d, 0.1, 0.005, 0.08)

@@ -123,7 +123,7 @@ def test_bad_inputs_are_rejected(tracking, datas, scene, robot, collision):
     with pytest.raises(ValueError, match="do not match"):
         fingertip_tasks(kin, np.zeros((2, 2)))
     d = collision.distances(kin, datas[1])
-    broken = replace(d, values=np.zeros_like(d.values), jacobian=np.full_like(d.jacobian, np.nan))  # every row active
+    broken = replace(d, values=np.zeros_like(d.values), rows=np.full_like(d.rows, np.nan))  # every row active
     with pytest.raises(ValueError, match="NaN"):
         tracking.solve(kin, [], broken, H, MARGIN, 1.0, 1e-4)
 
@@ -211,7 +211,7 @@ def test_a_cached_setup_reused_after_the_rows_change_back(cache_size):
     setups = []
     for k, active in enumerate([[0], [1, 2], [0], [1, 2], [], [0]]):
         v = np.array([1.0, 1.2, 0.9]) + 0.05 * k  # every row in force binds, the box alone too
-        rows = Rows(A, np.array(active, dtype=int), np.full(len(active), -np.inf), np.full(len(active), 0.5))
+        rows = Rows(A[active], np.array(active, dtype=int), np.full(len(active), -np.inf), np.full(len(active), 0.5))
         res = qp.solve([VelocityTask(np.eye(3), v)], -box, box if active else np.full(3, 0.6), rows, np.full(3, 1e-4))
         assert res.solved and res.iterations > 0, res.status
         upper = box if active else np.full(3, 0.6)
@@ -260,7 +260,7 @@ def test_bad_configurations_and_limits_are_rejected(tracking, datas, scene, robo
         tracking.solve(kin, tasks, d, H, MARGIN, -1.0, 1e-4)
     with pytest.raises(ValueError, match="horizon"):
         tracking.solve(kin, tasks, d, 0.0, MARGIN, 1.0, 1e-4)
-    short = replace(d, values=d.values[:-1], jacobian=d.jacobian[:-1])
+    short = replace(d, values=d.values[:-1], near=d.near[:-1], rows=d.rows[:-1])
     with pytest.raises(ValueError, match="shape"):
         tracking.solve(kin, tasks, short, H, MARGIN, 1.0, 1e-4)
     with pytest.raises(ValueError, match="columns"):

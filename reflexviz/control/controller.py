@@ -70,7 +70,7 @@ class StepInfo:
         return float(self.angles.mean())
 
 
-@dataclass
+@dataclass(slots=True)
 class Sensed:
     """One tactile sample as the controller reads it (Sec. III): contacts c_i, normals n_i (NaN
     rows for fingers not in contact), forces, and — when every finger touches — φ_j (eq. 10),
@@ -78,6 +78,8 @@ class Sensed:
     each touching finger's unit contact direction in its tip frame (NaN rows elsewhere)."""
 
     touch: np.ndarray
+    every: bool
+    """Every finger in contact (the angles are defined)."""
     c: np.ndarray
     n: np.ndarray
     force: np.ndarray
@@ -85,11 +87,6 @@ class Sensed:
     angle_gradients: np.ndarray | None
     theta: np.ndarray
     directions: np.ndarray
-
-    @property
-    def every(self) -> bool:
-        """Every finger in contact (the angles are defined)."""
-        return bool(self.touch.all())
 
 
 @dataclass
@@ -123,10 +120,12 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         fingers = robot.finger_selection
         self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
-        # Read-only (m, 3) arrays for what a step reports as none (no contact) or zero (no fingertip
-        # twist): shared by every StepInfo rather than allocated per step.
+        # Read-only arrays for what a step reports as none (no contact, no angle) or zero (no
+        # fingertip twist): shared by every StepInfo rather than allocated per step.
         self._none, self._zero = np.full((robot.num_fingers, 3), np.nan), np.zeros((robot.num_fingers, 3))
-        self._none.flags.writeable = self._zero.flags.writeable = False
+        self._no_angles, self._untouched = np.full(robot.num_fingers, np.nan), np.zeros(robot.num_fingers, dtype=bool)
+        for a in (self._none, self._zero, self._no_angles, self._untouched):
+            a.flags.writeable = False
         self.params = validated(params)
         self.state = ControllerState()
 
@@ -174,28 +173,31 @@ class ReflexController:
             case _:
                 raise TypeError(f"not a controller request: {request!r}")
 
-    def _tactile(self, obs: Observation, kin) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(in contact, contact points c, normals n, normal forces, tip-frame unit directions) of each fingertip."""
+    def _tactile(self, obs: Observation, kin: Kinematics) -> Sensed:
+        """The contacts of one observation, without the angles: which fingertips touch, their
+        contact points c and normals n, normal forces and tip-frame unit directions. The
+        per-finger scalars are read as Python numbers: over m fingers, Python's ``all``/``any``
+        cost a tenth of numpy's reductions."""
         m = self.robot.num_fingers
         readings = obs.tactile
         if len(readings) != m:
             raise ValueError(f"observation has {len(readings)} tactile readings, the robot has {m} fingertips")
+        threshold = self.params.contact_probability
+        contacts = [r.probability > threshold for r in readings]  # NaN compares False
+        force = np.array([r.force if math.isfinite(r.force) else 0.0 for r in readings])
+        if not any(contacts):  # no contact (reaching, closing in free space): nothing to place on the tips
+            return Sensed(self._untouched, False, self._none, self._none, force, self._no_angles, None,
+                          self._no_angles, self._none)
         p = np.array([r.point_tip for r in readings], dtype=float).reshape(m, 3)
-        prob = np.array([r.probability for r in readings], dtype=float)
-        force = np.array([r.force for r in readings], dtype=float)
-        if not np.isfinite(force).all():
-            force = np.where(np.isfinite(force), force, 0.0)
-        touch = prob > self.params.contact_probability  # NaN compares False
-        if not touch.any():  # no contact (reaching, closing in free space): nothing to place on the tips
-            return touch, self._none, self._none, force, self._none
         norm = np.sqrt(np.vecdot(p, p))
-        touch &= norm > 1e-9
-        if touch.all():
+        touch = np.array(contacts) & (norm > 1e-9)  # NaN compares False
+        every = all(touch.tolist())
+        if every:
             local = p / norm[:, None]
         else:
             local = np.divide(p, norm[:, None], out=np.full((m, 3), np.nan), where=touch[:, None])
         n, c = self._on_tips(kin, local)
-        return touch, c, n, force, local
+        return Sensed(touch, every, c, n, force, self._no_angles, None, self._no_angles, local)
 
     def _on_tips(self, kin: Kinematics, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Normals n (the sphere's outward normal, world frame) and contact points c from unit
@@ -215,7 +217,7 @@ class ReflexController:
             if self.state.reflex.holding:
                 sensed = self._held(kin, sensed)
             elif sensed.angle_gradients is None:  # adjusting from a phase read without gradients (a reach arriving in contact)
-                sensed = self._read(sensed.touch, sensed.c, sensed.n, sensed.force, sensed.directions)
+                sensed = self._read(sensed)
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
@@ -231,24 +233,25 @@ class ReflexController:
 
     def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
         """What the controller reads from one observation at the configuration of ``kin``."""
-        touch, c, n, force, local = self._tactile(obs, kin)
+        contacts = self._tactile(obs, kin)
         if self.state.contact_directions is not None:
-            np.copyto(self.state.contact_directions, local, where=touch[:, None])
-        return self._read(touch, c, n, force, local)
+            np.copyto(self.state.contact_directions, contacts.directions, where=contacts.touch[:, None])
+        return self._read(contacts)
 
-    def _read(self, touch, c, n, force, local) -> Sensed:
-        """φ_j (eq. 10) from c and n, with their gradients ∇_{c_i} φ_j in the two modes (the only
-        phases whose fields descend them), and θ_i (eq. 5) in each tip's frame (θ_i = ∠(a_i, the
-        contact direction), both fixed in the tip). c and n are finite and n unit by construction
-        (_tactile): the unchecked forms."""
-        if not touch.all():
-            nan = np.full(self.robot.num_fingers, np.nan)
-            return Sensed(touch, c, n, force, nan, None, nan.copy(), local)
-        theta = angle(self.robot.reference_directions, local)
+    def _read(self, contacts: Sensed) -> Sensed:
+        """``contacts`` with φ_j (eq. 10) from c and n, their gradients ∇_{c_i} φ_j in the two modes
+        (the only phases whose fields descend them), and θ_i (eq. 5) in each tip's frame
+        (θ_i = ∠(a_i, the contact direction), both fixed in the tip). c and n are finite and n unit
+        by construction (_tactile): the unchecked forms."""
+        if not contacts.every:
+            return contacts
+        c, n = contacts.c, contacts.n
+        contacts.theta = angle(self.robot.reference_directions, contacts.directions)
         if self.state.phase is not Phase.CLOSING and self.state.phase is not Phase.ADJUSTING:
-            return Sensed(touch, c, n, force, ANTIPODAL.angles(c, n), None, theta, local)
-        angles, gradients = ANTIPODAL.angles_and_gradients(c, n)
-        return Sensed(touch, c, n, force, angles, gradients, theta, local)
+            contacts.angles = ANTIPODAL.angles(c, n)
+        else:
+            contacts.angles, contacts.angle_gradients = ANTIPODAL.angles_and_gradients(c, n)
+        return contacts
 
     def _held(self, kin: Kinematics, sensed: Sensed) -> Sensed:
         """Adjusting through a debounced contact loss: each lost finger at its last contact
@@ -256,7 +259,8 @@ class ReflexController:
         lost = ~sensed.touch
         local = np.where(lost[:, None], self.state.contact_directions, sensed.directions)
         n, c = self._on_tips(kin, local)
-        return self._read(np.ones_like(lost), c, n, sensed.force, local)
+        return self._read(Sensed(np.ones_like(lost), True, c, n, sensed.force, self._no_angles, None,
+                                 self._no_angles, local))
 
     # Phase transitions ------------------------------------------------------------------------
     def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
@@ -271,7 +275,7 @@ class ReflexController:
                 s.phase, s.palm_target = Phase.IDLE, kin.palm_pose()
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
             threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
-            f = float(sensed.angles.sum()) if sensed.every else math.nan
+            f = math.fsum(sensed.angles.tolist()) if sensed.every else math.nan
             dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
             s.reflex = s.reflex.update(sensed.touch, sensed.n, f, threshold, now, p.contact_debounce_ms / 1000.0, dwell)
             if s.reflex.mode is Phase.STABLE:

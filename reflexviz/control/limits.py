@@ -12,8 +12,8 @@ from reflexviz.robot.collision import Distances
 
 @dataclass(slots=True)
 class Rows:
-    """lower ≤ A[active] q̇ ≤ upper: the rows in force (ascending indices) out of the k rows of
-    A (k, n); the others are open and left out of the problem."""
+    """lower ≤ A q̇ ≤ upper: the rows in force, ``active`` (ascending indices) out of the k rows
+    that may come into force, A (len(active), n) theirs; the others are open and left out."""
 
     A: np.ndarray
     active: np.ndarray
@@ -59,9 +59,16 @@ class CollisionLimit:
 
     def rows(self, d: Distances, horizon: float, margin: float, activation: float | None = None) -> Rows:
         activation = self.activation if activation is None else activation
-        # The pairs the distances were read within are these rows, when it is the same distance.
-        active = d.near if activation == d.within else (d.values < activation).nonzero()[0]
+        if d.values.shape != (self.pattern.shape[0],):
+            raise ValueError(f"distances of shape {d.values.shape}, the QP was set up for {self.pattern.shape[0]} pairs")
+        if activation == d.within:  # the pairs the distances were read within are these rows
+            active, A = d.near, d.rows
+        elif activation < d.within:
+            active = (d.values < activation).nonzero()[0]
+            A = d.rows[np.searchsorted(d.near, active)]
+        else:  # the pairs between the two have no rows (and, bounded, no exact values)
+            raise ValueError(f"rows within {activation} m asked of distances read within {d.within} m")
         if not active.size:
-            return Rows(d.jacobian, active, self._upper[:0], self._upper[:0])
+            return Rows(A, active, self._upper[:0], self._upper[:0])
         lower = (margin - d.values[active]) / horizon
-        return Rows(d.jacobian, active, lower, self._upper[: active.size])
+        return Rows(A, active, lower, self._upper[: active.size])

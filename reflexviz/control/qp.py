@@ -2,7 +2,7 @@
 
 minimise ½ q̇ᵀHq̇ − bᵀq̇, H = Σ_t w_t J_tᵀJ_t + diag(λ), b = Σ_t w_t J_tᵀv_t
 (Σ_t w_t ‖v_t − J_t q̇‖² + λ‖q̇‖² up to a constant), subject to one box per joint,
-lo ≤ q̇ ≤ hi, and the rows in force, lower ≤ A[active] q̇ ≤ upper.
+lo ≤ q̇ ≤ hi, and the rows in force, lower ≤ A q̇ ≤ upper.
 
 When the unconstrained minimiser H⁻¹b is feasible it is the solution (a Cholesky solve);
 otherwise OSQP solves. OSQP fixes its sparsity at set-up, so there is one set-up per set
@@ -42,7 +42,7 @@ class QPResult:
 
 @dataclass
 class _Setup:
-    """OSQP set up for one set of rows in force: A = [I; A[active]] with A's pattern."""
+    """OSQP set up for one set of rows in force: A = [I; the rows in force], with their pattern."""
 
     active: np.ndarray
     robust: bool
@@ -66,6 +66,12 @@ class _Setup:
     u: np.ndarray
     gap: np.ndarray
     """Scratch for l − u."""
+
+
+def _inside(lower: np.ndarray, x: np.ndarray, upper: np.ndarray) -> bool:
+    """lower ≤ x ≤ upper everywhere (False where any of them is NaN); Python's ``all`` on the
+    comparisons' lists costs a third of two numpy reductions on these few numbers."""
+    return all((lower <= x).tolist()) and all((x <= upper).tolist())
 
 
 def _osqp_settings(settings: dict):
@@ -114,7 +120,7 @@ class JointVelocityQP:
         self._p_take = (rows * n + cols)[order]
         self._damping: np.ndarray | None = None
         self._binding = False  # the last OSQP solution held a row at its bound
-        self._no_rows = Rows(np.zeros(self.pattern.shape), np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))
+        self._no_rows = Rows(np.zeros((0, n)), np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))
 
     def solve(self, tasks: list[VelocityTask], lower: np.ndarray, upper: np.ndarray,
               rows: Rows | None, damping: np.ndarray) -> QPResult:
@@ -130,8 +136,8 @@ class JointVelocityQP:
         np.dot(S.T, s, out=b)
         self._diag += self._damping
         rows = self._no_rows if rows is None else rows
-        if rows.A.shape != self.pattern.shape:
-            raise ValueError(f"rows have shape {rows.A.shape}, the QP was set up for {self.pattern.shape}")
+        if rows.A.shape != (rows.active.size, n):
+            raise ValueError(f"{rows.active.size} rows in force of shape {rows.A.shape}, the QP has {n} joints")
         # A convex QP whose unconstrained minimiser is feasible has it as its solution: exact,
         # and far cheaper than OSQP. NaN anywhere fails these comparisons: checked below. While
         # the last OSQP solution held a row at its bound (a dual not zero), the next tick's row
@@ -140,11 +146,10 @@ class JointVelocityQP:
         info = 0
         if not self._binding:
             _, x, info = lapack.dposv(H, b)
-            if info == 0 and (lower <= x).all() and (x <= upper).all():
+            if info == 0 and _inside(lower, x, upper):
                 if not rows.active.size:
                     return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
-                Ax = rows.A.take(rows.active, axis=0) @ x
-                if (rows.lower <= Ax).all() and (Ax <= rows.upper).all():
+                if _inside(rows.lower, rows.A @ x, rows.upper):
                     return QPResult(x, "solved", True, time.perf_counter() - t0, 0, x)
         # OSQP's data, in the buffers of the set-up for these rows (±inf bounds as ±BIG).
         s = self._setup(rows.active, robust=False)
@@ -249,12 +254,12 @@ class JointVelocityQP:
             self._cache.move_to_end(key)
             return s
         n, active = self.n, active.copy()
-        # A's non-box entries: rows n + r of A in column c, read from the rows' A[active[r], c].
+        # A's non-box entries: rows n + r of A in column c, read from the rows in force' A[r, c].
         A = sp.vstack([sp.eye(n), sp.csc_matrix(self.pattern[active].astype(float))], format="csc")
         A.sort_indices()
         col = np.repeat(np.arange(n), np.diff(A.indptr))
         where = np.flatnonzero(A.indices >= n)
-        take = active[A.indices[where] - n] * n + col[where]
+        take = (A.indices[where] - n) * n + col[where]
         m = n + active.size
         data = np.empty(self._p_take.size + n + where.size)
         Px, q, Ax = np.split(data, np.cumsum([self._p_take.size, n]))

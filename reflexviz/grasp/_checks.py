@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 UNIT_TOLERANCE = 1e-6
@@ -43,6 +45,6 @@ def contacts_and_normals(c: object, n: object, m: int | None = None) -> tuple[np
 
 def finite_scalar(name: str, x: object) -> float:
     v = float(x)  # type: ignore[arg-type]
-    if not np.isfinite(v):
+    if not math.isfinite(v):  # np.isfinite on a float costs 1.2 µs, math's 0.15
         raise ValueError(f"{name} must be finite, got {v}")
     return v

@@ -91,15 +91,18 @@ class ReflexState:
                 f"expected in_contact of shape ({self.retained_normals.shape[0]},) and normals of shape "
                 f"{self.retained_normals.shape}, got {touch.shape} and {nrm.shape}"
             )
-        every = bool(touch.all())
+        contacts = touch.tolist()  # over m fingers, Python's all/any cost a tenth of numpy's reductions
+        every = all(contacts)
         if every:  # the common case while adjusting: one check, the normals kept as they are
             if not np.isfinite(nrm).all():
                 raise ValueError("a finger in contact has a non-finite normal")
             retained = nrm.copy()
-        else:
-            if (touch & ~np.isfinite(nrm).all(axis=1)).any():
+        elif any(contacts):
+            if not np.isfinite(nrm[touch]).all():
                 raise ValueError("a finger in contact has a non-finite normal")
             retained = np.where(touch[:, None], nrm, self.retained_normals)
+        else:  # no contact (closing in free space): the retained normals as they are
+            retained = self.retained_normals
         now = float(now)
         adjusting = self.mode is Phase.ADJUSTING
         lost_at = math.nan

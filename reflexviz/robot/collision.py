@@ -23,17 +23,24 @@ from reflexviz.robot.scene import SceneError
 
 @dataclass(slots=True)  # not frozen: a frozen dataclass's __init__ costs 0.5 µs more, every tick
 class Distances:
-    """Γ (k,) signed distances (negative: penetration) and dΓ/dq (k, n); ``near``: the pairs
-    closer than ``within`` (ascending indices), ``points`` their witness points (len(near), 2, 3).
-    The other pairs have zero Jacobian rows (open in the QP)."""
+    """Γ (k,) signed distances (negative: penetration) over the k pairs; ``near``: the pairs
+    closer than ``within`` (ascending indices), with their rows of dΓ/dq (len(near), n) and their
+    witness points (len(near), 2, 3). The other pairs' rows are zero (open in the QP)."""
 
     values: np.ndarray
-    jacobian: np.ndarray
     near: np.ndarray
+    rows: np.ndarray
     points: np.ndarray
     within: float = np.inf
     exact: bool = True
     """False: the values of the pairs not near are lower bounds (coal was asked only for the others)."""
+
+    @property
+    def jacobian(self) -> np.ndarray:
+        """dΓ/dq (k, n), zero rows for the pairs not near."""
+        jacobian = np.zeros((self.values.size, self.rows.shape[1]))
+        jacobian[self.near] = self.rows
+        return jacobian
 
     @property
     def witness(self) -> np.ndarray:
@@ -126,7 +133,7 @@ class CollisionModel:
         self._relative = mask[:, 1] - mask[:, 0]  # +1: moves body 2 only, −1: body 1 only, 0: both or neither
         self._relative.flags.writeable = False
         self._lipschitz = self._distance_rates(pairs)
-        self._no_rows = np.zeros((len(pairs), model.nv))  # dΓ/dq when no pair is near (read-only, shared)
+        self._no_rows = np.zeros((0, model.nv))  # the rows of dΓ/dq when no pair is near (read-only, shared)
         self._no_rows.flags.writeable = False
         self._pattern = mask.max(axis=1) > 0
         self._pattern.flags.writeable = False
@@ -186,7 +193,7 @@ class CollisionModel:
             values = values0 - np.vecdot(self._lipschitz, np.abs(kin.q - q0))
             ask = (values < within).nonzero()[0]
             if ask.size == 0:  # every pair provably beyond within: no row, and coal is not asked
-                return Distances(values, self._no_rows, _NONE, _NO_POINTS, within, False)
+                return Distances(values, _NONE, self._no_rows, _NO_POINTS, within, False)
             pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
             for i in ask.tolist():
                 pin.computeDistance(self.geom_model, data.pin, i)
@@ -200,8 +207,7 @@ class CollisionModel:
             data.evaluated = (np.tile(kin.q, (k, 1)), values.copy())
             near, exact = (values < within).nonzero()[0], True
         if near.size == 0:
-            return Distances(values, self._no_rows, _NONE, _NO_POINTS, within, exact)
-        jacobian = np.zeros((k, model.nv))
+            return Distances(values, _NONE, self._no_rows, _NO_POINTS, within, exact)
         read = []
         for i in near.tolist():
             r = results[i]
@@ -214,5 +220,5 @@ class CollisionModel:
         # p₂ × n̂ = (p₁ + Γ n̂) × n̂ = p₁ × n̂, so each pair has one wrench (n̂, p₁ × n̂): its row is
         # that wrench times J over the joints that move one body and not the other.
         wrench = np.concatenate((normal, cross(p[:, 0], normal)), axis=1)  # (k', 6)
-        jacobian[near] = (wrench @ robot_data.J) * self._relative.take(near, axis=0)
-        return Distances(values, jacobian, near, p, within, exact)
+        rows = (wrench @ robot_data.J) * self._relative.take(near, axis=0)
+        return Distances(values, near, rows, p, within, exact)
