@@ -89,6 +89,42 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None,
     return out
 
 
+def _fixed_tick(sim, obs: list, start: np.ndarray, n: int) -> np.ndarray:
+    """µs of ``n`` control steps on the recorded grasp's last observation (holding), each the
+    same work: what the machine alone makes of one unchanging tick."""
+    from reflexviz.control.controller import ReflexController
+    from reflexviz.control.requests import Reach
+
+    controller, requests = ReflexController(sim.robot, sim.collision), [Reach(start, then_grasp=True)]
+    for o in obs:
+        controller.step(o, requests)
+        requests = []
+    us, last = np.empty(n), obs[-1]
+    for k in range(n):
+        t0 = time.perf_counter()
+        controller.step(last)
+        us[k] = (time.perf_counter() - t0) * 1e6
+    return us
+
+
+def _pauses(seconds: float, at_least_us: float = 30.0) -> str:
+    """How often, and for how long, this process is stopped (the clock jumps by ``at_least_us``
+    or more between two reads in a tight loop): the hypervisor's and the kernel's interruptions."""
+    clock, gaps = time.perf_counter_ns, []
+    last = clock()
+    end = last + int(seconds * 1e9)
+    while last < end:
+        now = clock()
+        if now - last >= at_least_us * 1000:
+            gaps.append(now - last)
+        last = now
+    gaps_us = np.array(gaps) / 1000
+    if not gaps_us.size:
+        return f"none of {at_least_us:.0f} µs or more in {seconds:.0f} s"
+    return (f"{gaps_us.size / seconds:.0f}/s of {at_least_us:.0f} µs or more, {np.median(gaps_us):.0f} / "
+            f"{np.percentile(gaps_us, 99):.0f} µs median / p99, {gaps_us.sum() / (seconds * 1e4):.1f} % of the time")
+
+
 def _pressing_trajectory(sim, dt: float = 0.005, ticks: int = 1500) -> tuple[list, np.ndarray]:
     """Observations of the fingertips reaching for a point 3 cm under the table top, the joints
     integrated kinematically (q += q̇ dt, no contact): the table's collision rows bind once the
@@ -149,8 +185,20 @@ def _control_step() -> dict:
     obs, (sim, header) = _grasp_trajectory()
     start = np.array(header["object_start"])
     out: dict = {"ticks": len(obs)}
-    steps = _timed_steps(sim, obs, start, passes=2)
+    passes = 4
+    steps = _timed_steps(sim, obs, start, passes=passes)
     out["step_us"] = _stats(steps["us"])
+    # The tail, three ways: each replay's; each tick at its fastest over the replays (the step's
+    # own spread, without the pauses the machine adds); one unchanging tick, stepped as often
+    # (the spread the machine alone adds to this code), and the machine's pauses themselves.
+    replays = steps["us"].reshape(passes, -1)
+    out["step_p99_over_median"] = " ".join(f"{np.percentile(r, 99) / np.median(r):.2f}" for r in replays)
+    fastest = replays.min(axis=0)
+    out["step_fastest_p99_over_median"] = round(float(np.percentile(fastest, 99) / np.median(fastest)), 2)
+    fixed = _fixed_tick(sim, obs, start, steps["us"].size)
+    out["fixed_tick_us"] = _stats(fixed)
+    out["fixed_tick_p99_over_median"] = round(float(np.percentile(fixed, 99) / np.median(fixed)), 2)
+    out["machine_pauses"] = _pauses(1.0)
     for name in ("reaching", "closing", "adjusting", "lifting", "holding"):
         if (steps["phase"] == name).any():
             out[f"step_{name}_us"] = _stats(steps["us"][steps["phase"] == name])
@@ -328,6 +376,8 @@ def _mink() -> dict:
         out[f"{name}_reflexviz_step_us"] = _stats(ours)
         out[f"{name}_mink_daqp_ik_us"] = _stats(theirs)
         out[f"{name}_ratio"] = float(np.median(ours) / np.median(theirs))
+        out[f"{name}_p99_over_median"] = (f"{np.percentile(ours, 99) / np.median(ours):.2f} / "
+                                          f"{np.percentile(theirs, 99) / np.median(theirs):.2f}")
         out[f"{name}_interleaved_us"] = f"{np.median(np.array(inter_ours)[pick]):.1f} / {np.median(np.array(inter_mink)[pick]):.1f}"
         out[f"{name}_qdot_gap_rad_s"] = _stats(np.array(gap)[pick])
     return out
@@ -614,7 +664,7 @@ def _hardware(seconds: float) -> dict:
 
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
-    "control": ("control step per phase, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
+    "control": ("control step per phase, its tail beside the machine's, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
     "mink": ("the full step beside mink + DAQP's IK alone, per tick, one run (µs; ratio; q̇ gap rad/s)", _mink),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),

@@ -14,9 +14,15 @@ from reflexviz.control.requests import Reach
 def test_the_control_rows_time_every_phase_the_binding_ticks_and_osqp_on_those_problems():
     out = _control_step()
     ticks = out["ticks"]
-    assert out["step_us"]["n"] == 2 * ticks  # two replays of the recorded grasp
+    assert out["step_us"]["n"] == 4 * ticks  # four replays of the recorded grasp
     phases = [f"step_{p}_us" for p in ("reaching", "closing", "adjusting", "lifting", "holding")]
-    assert all(out[p]["n"] > 50 for p in phases) and sum(out[p]["n"] for p in phases) == 2 * ticks
+    assert all(out[p]["n"] > 50 for p in phases) and sum(out[p]["n"] for p in phases) == 4 * ticks
+    # The tail beside the machine's: one ratio per replay, the fastest of each tick's four, and one
+    # unchanging tick stepped as often as the replays' ticks.
+    assert len(out["step_p99_over_median"].split()) == 4
+    assert 1.0 <= out["step_fastest_p99_over_median"] and 1.0 <= out["fixed_tick_p99_over_median"]
+    assert out["fixed_tick_us"]["n"] == 4 * ticks
+    assert "/s of 30 µs or more" in out["machine_pauses"] or out["machine_pauses"].startswith("none")
     bind, of = (int(x) for x in out["pressing_ticks"].split(" bind")[0].split(" of "))
     assert bind > of / 2  # pressing toward the table: most ticks bind
     assert out["step_binding_us"]["n"] == out["qp_binding_us"]["n"] == out["osqp_iterations"]["n"] == 2 * bind
@@ -85,3 +91,28 @@ def test_skipping_coal_on_ticks_where_every_pair_is_provably_far_changes_no_comm
             requests = []
             np.testing.assert_array_equal(a.qdot, b.qdot)
         assert skipped > 100  # of the 1452 and 1500 ticks (the pressing ones mostly bind)
+
+
+def test_the_pause_counter_sees_the_pauses_another_thread_forces_on_it():
+    """Another busy Python thread takes the GIL for the interpreter's switch interval (5 ms) at a
+    time: the spinning clock reader is stopped that long, at least tens of times a second."""
+    import sys
+    import threading
+
+    from reflexviz.bench import _pauses
+
+    stop = threading.Event()
+
+    def busy() -> None:
+        while not stop.is_set():
+            pass
+
+    thread = threading.Thread(target=busy)
+    thread.start()
+    try:
+        seen = _pauses(0.5, at_least_us=1000.0)
+    finally:
+        stop.set()
+        thread.join()
+    rate, median = float(seen.split("/s")[0]), float(seen.split(", ")[1].split(" /")[0])
+    assert rate >= 20 and median >= 0.5 * sys.getswitchinterval() * 1e6, seen

@@ -233,9 +233,11 @@ class ReflexController:
 
     def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
         """What the controller reads from one observation at the configuration of ``kin``."""
-        contacts = self._tactile(obs, kin)
-        if self.state.contact_directions is not None:
-            np.copyto(self.state.contact_directions, contacts.directions, where=contacts.touch[:, None])
+        contacts, s = self._tactile(obs, kin), self.state
+        if s.contact_directions is not None and contacts.directions is not self._none:  # a grasp, a contact
+            # Each finger's last contact direction, in a new array (none is written to in place).
+            s.contact_directions = (contacts.directions if contacts.every else
+                                    np.where(contacts.touch[:, None], contacts.directions, s.contact_directions))
         return self._read(contacts)
 
     def _read(self, contacts: Sensed) -> Sensed:

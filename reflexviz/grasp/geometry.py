@@ -2,7 +2,7 @@
 
 Written for the controller's hot path as much as for batches: on the (m, 3) arrays of one
 tactile sample each numpy call costs about a microsecond whatever it computes, so these
-functions make few calls (``np.vecdot`` for dot products, one matmul for a cross product).
+functions make few calls (``np.vecdot`` for dot products, a matmul and a matvec for a cross product).
 """
 
 from __future__ import annotations
@@ -12,15 +12,15 @@ import numpy as np
 _LEVI_CIVITA = np.zeros((3, 3, 3))
 _LEVI_CIVITA[0, 1, 2] = _LEVI_CIVITA[1, 2, 0] = _LEVI_CIVITA[2, 0, 1] = 1.0
 _LEVI_CIVITA[0, 2, 1] = _LEVI_CIVITA[2, 1, 0] = _LEVI_CIVITA[1, 0, 2] = -1.0
-_CROSS = np.ascontiguousarray(_LEVI_CIVITA.transpose(1, 2, 0).reshape(9, 3))
-"""(a × b)_i = Σ_jk ε_ijk a_j b_k: the outer products a_j b_k (…, 9) times this (9, 3) matrix."""
+_SKEW = np.ascontiguousarray(_LEVI_CIVITA.transpose(1, 0, 2).reshape(3, 9))
+"""[a]ₓ = a @ this (3, 9) matrix, flattened: ([a]ₓ)_ik = Σ_j ε_ijk a_j."""
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis, as one outer product and one matmul (exact: every term is
-    a_j b_k times ±1 or 0); np.cross costs several times more on the small arrays used here."""
-    outer = a[..., :, None] * b[..., None, :]
-    return outer.reshape(outer.shape[:-2] + (9,)) @ _CROSS
+    """a × b = [a]ₓ b over the last axis: one matmul builds [a]ₓ (its entries are ±a_j or 0, so
+    each (a × b)_i is a_j b_k − a_k b_j, to np.cross's rounding), one matvec applies it; np.cross
+    costs several times more on the small arrays used here."""
+    return np.matvec((a @ _SKEW).reshape(a.shape[:-1] + (3, 3)), b)
 
 
 def norm(v: np.ndarray) -> np.ndarray:
