@@ -368,3 +368,30 @@ def test_a_recording_ends_with_its_episode(tmp_path):
         assert s.recording is None and read_log(s.logs[1])[2][-1]["closed"] == "reset"
     finally:
         s.close()
+
+
+def test_the_finger_labels_and_the_readout_tell_the_same_tick(app, session):
+    """The labels at the tips and the readout under the view refresh together: with a noisy
+    sensor, φ moves by degrees from tick to tick, and a label from one tick beside a readout from
+    another would disagree. Each label's φ_i (to 0.1°) averages to the readout's ½(φ₁+φ₂)."""
+    import re
+
+    session.reach()
+    for _ in range(3000):
+        session.tick()
+        if session.frame.info is not None and session.frame.info.in_contact.all():
+            break
+    assert session.frame.info.in_contact.all(), session.frame.phase  # both tips on the object
+    compared, seen = 0, set()
+    for _ in range(600):
+        session.tick()
+        app.render()
+        labels = [label.text for label in app.overlays.labels]
+        sensed = re.search(r"= ([-\d.]+)° sensed", app.readout.content)
+        if sensed is None or not all(label.visible and "φ" in text for label, text in zip(app.overlays.labels, labels)):
+            continue
+        phis = [float(re.search(r"φ\d ([-\d.]+)°", text).group(1)) for text in labels]
+        assert abs(np.mean(phis) - float(sensed.group(1))) <= 0.1 + 1e-9, (labels, app.readout.content)
+        compared += 1
+        seen.add(float(sensed.group(1)))
+    assert compared > 100 and len(seen) > 10  # many ticks, and the angle did move meanwhile

@@ -472,15 +472,16 @@ class App:
             frame = replayed or self.session.frame
         if not replaying:
             self.timeline.follow_live(frame)
+        refresh = self._rendered % PLOT_EVERY == 0  # the readouts, the plots and the labels' text
         with self.server.atomic():
-            self._show_scene(frame, replaying)
+            self._show_scene(frame, replaying, refresh)
             self.truth_overlay.update(frame.truth)
             reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
             html = safety_banner_html(frame) or banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
                 self.banner.content = html
             self._show_gizmos(frame, replaying)
-            if self._rendered % PLOT_EVERY == 0:
+            if refresh:
                 if self.safety_panel is not None and not replaying:
                     self.safety_panel.update(frame)
                 self._update_readouts(frame, replaying)
@@ -492,7 +493,7 @@ class App:
         if frame.message and not replaying and not self.message.content:
             self.message.content = f"**{frame.message}**"
 
-    def _show_scene(self, frame: Frame, replaying: bool) -> None:
+    def _show_scene(self, frame: Frame, replaying: bool, refresh: bool) -> None:
         if frame.model is not self._model:
             if self.view is not None:
                 self.view.remove()
@@ -509,7 +510,7 @@ class App:
         params = self.timeline.overlay_params() if replaying else None
         p = self.session.params
         threshold, delta = params if params is not None else (p.stable_threshold_deg, p.delta_deg)
-        self.overlays.update(frame, threshold, delta)
+        self.overlays.update(frame, threshold, delta, text=refresh)
         pulling = self._dragging_object and frame.phase not in (Phase.IDLE, Phase.REACHING) and not replaying
         self.overlays.show_spring(frame.object_position if pulling else None, self._pull)
 

@@ -157,9 +157,10 @@ class Overlays:
         self.spring.colors = segment_colours(pts, SPRING)
         self.spring.visible = True
 
-    def update(self, frame: Frame, threshold_deg: float, delta_deg: float) -> None:
+    def update(self, frame: Frame, threshold_deg: float, delta_deg: float, text: bool = True) -> None:
         """Draw ``frame``'s step; arcs are coloured against ``threshold_deg`` and caps against
-        ``delta_deg`` (the parameters the step ran with: the live ones, or a log's)."""
+        ``delta_deg`` (the parameters the step ran with: the live ones, or a log's). ``text``: the
+        finger labels' text too (the app refreshes it with its readouts, so that both tell one tick)."""
         info = frame.info
         on = self.enabled
         if info is None:
@@ -204,7 +205,8 @@ class Overlays:
                 out = frame.tip_x[i] - centre
                 out = out / max(float(np.linalg.norm(out)), 1e-9)
                 label.position = frame.tip_x[i] + (self.tip_radius[i] + LABEL_OFFSET) * out + np.array([0, 0, 0.012])
-                label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
+                if text or not label.text:
+                    label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
         start = np.where(touch[:, None], c, frame.tip_x)
         self._arrows(self.velocities, np.stack([start, start + VELOCITY_SCALE * info.linear], axis=1)
                      if on["desired velocities"] and np.any(np.abs(info.linear) > 0) else None, VELOCITY)
