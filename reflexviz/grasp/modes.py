@@ -93,8 +93,8 @@ class ReflexState:
             )
         contacts = touch.tolist()  # over m fingers, Python's all/any cost a tenth of numpy's reductions
         every = all(contacts)
-        if every:  # the common case while adjusting: one check, the normals kept as they are
-            if not np.isfinite(nrm).all():
+        if every:  # the common case while adjusting: one check (a sum is finite when every entry is)
+            if not math.isfinite(nrm.sum()):
                 raise ValueError("a finger in contact has a non-finite normal")
             retained = nrm.copy()
         elif any(contacts):

@@ -195,9 +195,7 @@ class CollisionModel:
             if ask.size == 0:  # every pair provably beyond within: no row, and coal is not asked
                 return Distances(values, _NONE, self._no_rows, _NO_POINTS, within, False)
             pin.updateGeometryPlacements(model, robot_data, self.geom_model, data.pin)
-            for i in ask.tolist():
-                pin.computeDistance(self.geom_model, data.pin, i)
-            asked = np.fromiter(map(_MIN_DISTANCE, map(results.__getitem__, ask.tolist())), float, ask.size)
+            asked = np.array([pin.computeDistance(self.geom_model, data.pin, i).min_distance for i in ask.tolist()])
             values[ask], values0[ask], q0[ask] = asked, asked, kin.q
             near, exact = ask[asked < within], False
         else:
