@@ -229,6 +229,19 @@ def test_the_sender_time_stamp_check_is_optional(robot):
         hw.close()
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts the process's threads in /proc")
+def test_closing_a_backend_ends_its_threads_even_frozen_out_of_the_collector(robot):
+    """LCM's socket thread wakes for every message on the group (any channel): one left behind by a
+    closed backend, frozen out of the collector at real-time priority, takes the CPU from the next."""
+    threads = lambda: len(os.listdir("/proc/self/task"))
+    before = threads()
+    for priority in (0, 20):  # 20: prioritise freezes the backend out of the collector
+        hw = HardwareBackend(robot.spec, robot, replace(settings(), priority=priority))
+        assert threads() >= before + 2  # the receive thread and LCM's socket thread
+        hw.close()
+        assert wait(lambda: threads() == before), (priority, threads(), before)
+
+
 def test_hold_age_must_be_below_the_fault_age(robot):
     with pytest.raises(ValueError, match="hold age"):
         HardwareBackend(robot.spec, robot, replace(settings(), hold_age_periods=20.0, fault_age_ms=50.0))

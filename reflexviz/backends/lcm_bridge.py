@@ -120,11 +120,12 @@ class LcmLink:
 
     def _loop(self, priority: int, ready: threading.Event) -> None:
         self.scheduling = prioritise(priority)
+        lc = self.lc
         for channel, handler in self._handlers:
-            self._subs.append(self.lc.subscribe(channel, lambda _channel, data, handler=handler: handler(data)))
+            self._subs.append(lc.subscribe(channel, lambda _channel, data, handler=handler: handler(data)))
         ready.set()
         while self._running.is_set():
-            self.lc.handle_timeout(20)
+            lc.handle_timeout(20)
 
     def close(self) -> None:
         self._running.clear()
@@ -133,6 +134,11 @@ class LcmLink:
         for s in self._subs:
             self.lc.unsubscribe(s)
         self._subs.clear()
+        self._handlers.clear()
+        # LCM's socket thread, which wakes for every message on the group, ends with its instance:
+        # let it go now. The handlers refer back to their owner, which refers to this link, a cycle
+        # that only the collector would break, and never once the objects are frozen out of it.
+        self.lc = None
 
 
 @dataclass
