@@ -23,6 +23,13 @@ SWITCH_INTERVAL_S = 0.0005
 NICE = -10
 
 
+def above(priority: int, steps: int) -> int:
+    """The SCHED_FIFO priority ``steps`` above ``priority`` (at most 99; 0, normal scheduling, stays 0).
+    A thread that feeds another runs above it: under FIFO, a thread at the same priority waits
+    until the running one sleeps, so a control thread running late would starve its own input."""
+    return min(priority + steps, 99) if priority > 0 else 0
+
+
 def _raise_other_threads() -> bool:
     """Nice −10 for every thread of the process (and so for the threads they start)."""
     try:

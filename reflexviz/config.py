@@ -111,7 +111,8 @@ class BridgeSettings:
     check_latency: bool = False
     """Also judge age by the sender's utime (wall clock, µs); needs clocks synchronised (same host, PTP, chrony)."""
     priority: int = _p(20, 0, 99, "", "Real-time priority",
-                       "SCHED_FIFO priority of the control and receive threads, 0 for normal scheduling "
+                       "SCHED_FIFO priority of the control thread (the receive thread runs one above it, "
+                       "the sim-server two above), 0 for normal scheduling "
                        "(needs root or CAP_SYS_NICE; without it, a raised nice value if allowed)")
     kp: float = _p(0.0, 0.0, 1000.0, "N·m/rad", "K_p", "advisory position gain sent with each command")
     kd: float = _p(0.0, 0.0, 100.0, "N·m·s/rad", "K_d", "advisory velocity gain sent with each command")

@@ -23,7 +23,7 @@ import lcm
 import mujoco
 import numpy as np
 
-from reflexviz._realtime import prioritise
+from reflexviz._realtime import above, prioritise
 from reflexviz.backends.base import Display, SafetyState, SafetyStatus
 from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, sim_reset_t, tactile_t
 from reflexviz.config import BridgeSettings
@@ -192,7 +192,7 @@ class HardwareBackend:
         self.link = LcmLink(settings.url)
         self.link.subscribe(settings.channel(STATE), self._on_state)
         self.link.subscribe(settings.channel(TACTILE), self._on_tactile)
-        self.link.start(settings.priority)
+        self.link.start(above(settings.priority, 1))  # above the control thread it feeds
 
     @property
     def safety(self) -> "HardwareBackend":

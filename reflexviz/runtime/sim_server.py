@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from reflexviz._realtime import prioritise
+from reflexviz._realtime import above, prioritise
 from reflexviz.backends.lcm_bridge import COMMAND, SIM_RESET, STATE, TACTILE, LcmLink, wall_utime
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
 from reflexviz.backends.objects import parse_object
@@ -142,10 +142,13 @@ class SimServer:
         self._send(self.settings.channel(TACTILE), tac.encode())
 
     def run(self, duration_s: float | None = None) -> None:
-        """Real time at the sensor rate until ``stop()``, SIGTERM, Ctrl-C or ``duration_s`` (at
-        the bridge's real-time priority when allowed: it stands in for a robot's own controller)."""
-        self.scheduling = prioritise(self.settings.priority)
-        self.link.start(self.settings.priority)
+        """Real time at the sensor rate until ``stop()``, SIGTERM, Ctrl-C or ``duration_s``, at
+        real-time priority when allowed: it stands in for a robot's own controller on a computer of
+        its own, so on a shared host it runs above reflexviz's threads (two steps above the control
+        thread, one above its receive thread) and never waits for the side it serves."""
+        priority = above(self.settings.priority, 2)
+        self.scheduling = prioritise(priority)
+        self.link.start(priority)
         period = self.sim.control_period
         start = deadline = time.monotonic()
         try:
