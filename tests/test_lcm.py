@@ -201,6 +201,42 @@ def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision)
     assert hw.status().state is SafetyState.ARMED
 
 
+def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, robot):
+    """On a busy machine the receive thread can be kept from running (the CPU, the GIL) while the
+    robot goes on publishing: the input is then stale and the ticks hold, but the link is not lost
+    and nothing faults; once the thread runs again the input is fresh. A robot that stops is lost."""
+    hw, lc, s, _, side = bridge
+    side.live.set()
+    assert wait(lambda: hw.status().link_ok)
+    hw.arm()
+    gate = threading.Event()
+    real = hw.robot
+
+    class HeldUp:  # the robot model, as the receive thread reads it while decoding, held up until the gate opens
+        def __getattr__(self, name):
+            if threading.current_thread().name == "reflexviz-lcm":
+                gate.wait()
+            return getattr(real, name)
+
+    hw.robot = HeldUp()
+    try:
+        time.sleep(2 * hw.fault_age_s)
+        assert hw.link.behind()  # the robot's messages wait in LCM's queue
+        holds = hw.holds
+        assert hw.observe() is None and hw.check_watchdog() is None  # stale: held (counted), not a fault
+        status = hw.status()
+        assert hw.holds == holds + 1 and status.tactile_age_s > hw.fault_age_s
+        assert status.state is SafetyState.ARMED and status.link_ok
+    finally:
+        gate.set()
+    hw.robot = real
+    assert wait(lambda: hw.observe() is not None)  # taken: fresh again
+    assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
+    side.live.clear()
+    assert wait(lambda: hw.check_watchdog() is not None, timeout=2.0)  # a robot that stopped is lost
+    assert not hw.link.behind() and hw.status().state is SafetyState.FAULT
+
+
 def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robot):
     hw, lc, s, _, _ = bridge
     lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())

@@ -114,10 +114,11 @@ class SafetyStatus:
     """Since the newest joint state arrived (receiving side, monotonic clock); inf if never."""
     tactile_age_s: float
     link_ok: bool
-    """Both streams younger than the fault age; False turns the link indicator red."""
+    """Both streams younger than the fault age, or messages waiting for the receive thread (the
+    link delivers, this side is late); False turns the link indicator red."""
     fault_age_s: float
     holds: int
-    """Ticks held still because the input was older than the hold age (but not the fault age)."""
+    """Ticks held still because the input was older than the hold age while the link was not lost."""
     superseded: int
     """Messages older than the newest already received (reordered by the network): not used."""
     malformed: int

@@ -8,12 +8,15 @@ apart), every command is clamped into the joint and velocity limits before it le
 nothing moves until the user arms. The watchdog tells jitter from loss, as robot drivers do,
 by the age of the newest input on the receiving side's monotonic clock: older than the hold
 age, the tick holds the robot still (counted); older than the fault age, the link is lost and
-the controller faults (zero velocity) until the user re-arms.
+the controller faults (zero velocity) until the user re-arms — unless messages are waiting in
+LCM's queue for the receive thread: then the link is delivering and this side is late taking
+them (its threads starved of the CPU or the GIL), and the tick holds until they are taken.
 """
 
 from __future__ import annotations
 
 import math
+import select
 import threading
 import time
 from collections import Counter
@@ -126,6 +129,14 @@ class LcmLink:
         ready.set()
         while self._running.is_set():
             lc.handle_timeout(20)
+
+    def behind(self) -> bool:
+        """Messages wait in LCM's queue for a running receive thread (its wake-up pipe is readable
+        exactly while the queue holds a message of a subscribed channel): input is arriving, and
+        this side is late taking it."""
+        if self._thread is None or not self._thread.is_alive():
+            return False
+        return bool(select.select([self.lc.fileno()], [], [], 0)[0])
 
     def close(self) -> None:
         self._running.clear()
@@ -249,16 +260,19 @@ class HardwareBackend:
         return state, self._age_s(state, now), self._age_s(tactile, now)
 
     def _lost(self, state_age: float, tactile_age: float) -> str | None:
+        """Why the link is lost (state or tactile older than the fault age, or never heard), or
+        None; not while messages wait for the receive thread (they may be the fresh input)."""
         for name, age in (("joint state", state_age), ("tactile", tactile_age)):
             if age > self.fault_age_s:
+                if self.link.behind():
+                    return None
                 what = "never received" if math.isinf(age) else \
                     f"{1e3 * age:.0f} ms old (limit {1e3 * self.fault_age_s:.0f} ms)"
                 return f"{name} {what}"
         return None
 
     def check_watchdog(self) -> str | None:
-        """Once per tick: armed with the link lost (state or tactile older than the fault age, or
-        never heard), fault; the reason when that happened now, else None."""
+        """Once per tick: armed with the link lost, fault; the reason when that happened now, else None."""
         if not self.armed or self.fault_reason is not None:
             return None
         _, state_age, tactile_age = self._ages(time.monotonic())
@@ -286,14 +300,15 @@ class HardwareBackend:
     # Backend interface ----------------------------------------------------------------------
     def observe(self) -> Observation | None:
         """The newest valid state and tactile readings; None before the robot has spoken or when
-        either is older than the hold age (the tick then holds still; counted until the fault age)."""
+        either is older than the hold age (the tick then holds still; counted while the link is
+        not lost)."""
         now = time.monotonic()
         with self._lock:
             state, tactile = self._state, self._tactile
         age = max(self._age_s(state, now), self._age_s(tactile, now))
         self.input_age_s = age
         if age > self.hold_age_s:
-            if age <= self.fault_age_s:
+            if age <= self.fault_age_s or self.link.behind():
                 self.holds += 1
             return None
         self.input_sender_age_s = (wall_utime() - min(state.msg.utime, tactile.msg.utime)) * 1e-6
