@@ -23,8 +23,8 @@ from reflexviz.app.safety_panel import link_html
 from reflexviz.backends.base import SafetyState
 from reflexviz.runtime.loop import Loop
 from reflexviz.runtime.session import Session
-from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, HardwareBackend, LcmLink, wall_utime
-from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
+from reflexviz.backends.lcm_bridge import COMMAND, STATE, STATUS, TACTILE, HardwareBackend, LcmLink, wall_utime
+from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.controller import Phase, ReflexController
 from reflexviz.control.signals import Command
@@ -509,6 +509,34 @@ def test_an_lcm_log_of_the_robots_channels_opens_as_an_episode(tmp_path, robot):
         Recording.load(two)
 
 
+def test_a_status_in_an_lcm_log_is_paired_with_the_state_and_tactile_its_step_read(tmp_path, robot):
+    """The messages a period's step read came before its status, but newer ones may have come in
+    between: the tick takes the ones the status names; a held period's status names none."""
+    from reflexviz.recording import Recording
+
+    s = settings()
+    path = tmp_path / "paired.lcmlog"
+    log = lcm.EventLog(str(path), "w")
+    t0 = wall_utime()
+    touching = tactile_msg(utime=t0)
+    touching.probability = [1.0, 1.0]
+    touching.point = [[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0]]
+    status = controller_status_t()
+    status.mode, status.state_utime, status.tactile_utime = "adjusting", t0, t0  # read the first sample
+    held = controller_status_t()
+    held.mode = "adjusting"  # read nothing (0, 0)
+    for k, (channel, msg) in enumerate([(STATE, state_msg(robot.spec.home, utime=t0)), (TACTILE, touching),
+                                        (STATE, state_msg(robot.spec.home + 0.01, utime=t0 + 5000)),
+                                        (TACTILE, tactile_msg(utime=t0 + 5000)), (STATUS, status), (STATUS, held)]):
+        log.write_event(t0 + 100 * k, s.channel(channel), msg.encode())
+    log.close()
+    rec = Recording.load(path)
+    np.testing.assert_array_equal(rec.q[0], robot.spec.home)
+    assert np.all(rec.probability[0] == 1.0)
+    np.testing.assert_array_equal(rec.q[1], robot.spec.home + 0.01)  # the newest
+    assert np.all(rec.probability[1] == 0.0)
+
+
 @pytest.mark.slow
 def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     from reflexviz.app.replay import ReplayScene
@@ -540,8 +568,19 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     phases = list(dict.fromkeys(rec.phase))
     assert phases[:2] == ["idle", "reaching"] and phases[-2:] == ["lifting", "holding"], phases
     assert np.all(np.diff(rec.t) > 0) and np.all(np.isfinite(rec.q))
+    # The controller lifts on one sample of its own (the defaults: ½f below the stable threshold, no
+    # dwell), and the noisy sensor moves the angle by degrees from one sample to the next. The status
+    # of each period names the joint state and tactile message its step read, so the log's tick at
+    # the lift is made of the sample decided on, read again as the controller reads it — not of
+    # whichever sample arrived next before the status (16.7° once, against a 10° threshold).
     lift = rec.phase.index("lifting")
-    assert rec.mean_angle_deg()[lift] < 12.0  # the grasp the controller judged stable, read again from the log
+    statuses = (controller_status_t.decode(e.data) for e in lcm.EventLog(str(path), "r")
+                if e.channel == s.channel(STATUS))
+    decided = next(m for m in statuses if m.mode == "lifting")
+    params = rec.header["params"]
+    assert params["stable_dwell_ms"] == 0.0
+    assert rec.mean_angle_deg()[lift] < params["stable_threshold_deg"]
+    assert rec.mean_angle_deg()[lift] == pytest.approx(math.degrees(decided.mean_angle), abs=1e-9)
     assert np.all(rec.probability[-1] > 0.5) and np.all(np.isfinite(rec.qdot_cmd[lift]))
     frame = ReplayScene(rec).frame(len(rec.t) - 1)
     np.testing.assert_array_equal(frame.q, rec.q[-1])

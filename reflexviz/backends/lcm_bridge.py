@@ -192,6 +192,7 @@ class HardwareBackend:
         self.holds = 0
         self.input_age_s = math.inf  # of the input the last tick saw (the older of state and tactile)
         self.input_sender_age_s = math.inf  # the same by the sender's stamps (true on one host's clock)
+        self.read_utimes = (0, 0)  # the sender stamps of the state and tactile message the last tick read (0: held)
         self.published = 0
         self.clamped = 0
         self.seq = 0
@@ -310,8 +311,10 @@ class HardwareBackend:
         if age > self.hold_age_s:
             if age <= self.fault_age_s or self.link.behind():
                 self.holds += 1
+            self.read_utimes = (0, 0)
             return None
         self.input_sender_age_s = (wall_utime() - min(state.msg.utime, tactile.msg.utime)) * 1e-6
+        self.read_utimes = (state.msg.utime, tactile.msg.utime)
         return observation(state.msg, tactile.msg, now - self._t0, self.robot.num_fingers)
 
     def _state_q(self) -> np.ndarray | None:
@@ -368,10 +371,13 @@ class HardwareBackend:
         self.link.publish(self.settings.channel(SIM_RESET), msg.encode())
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None:
+        """This period's status, naming the joint state and tactile message its step read (by their
+        utime), so that a recording of the channels pairs the status with the sample decided on."""
         msg = controller_status_t()
         msg.utime, msg.seq, msg.mode, msg.reason = wall_utime(), self.seq, mode, reason
         msg.armed = self.armed
         msg.mean_angle = float(mean_angle)
+        msg.state_utime, msg.tactile_utime = self.read_utimes
         msg.dropped_messages, msg.clamped_commands = self.malformed_total, self.clamped
         self.link.publish(self.settings.channel(STATUS), msg.encode())
 

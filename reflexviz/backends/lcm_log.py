@@ -3,8 +3,10 @@ and ``reflexviz export`` open it like an episode log.
 
 An LCM log holds every message on the channels it recorded, stamped when the logger received
 it. One tick is made per ``<prefix>STATUS`` message (reflexviz publishes one per control period,
-after its command), or per joint state when only the robot's channels were recorded; each tick
-takes the newest joint state, tactile message and command received before it. The controller's
+after its command), or per joint state when only the robot's channels were recorded. A status
+names the joint state and tactile message its period's step read (by their utime): the tick
+takes those, and the command received before it; a tick without them (a held period, a robot-only
+log, a message the logger missed) takes the newest received before it. The controller's
 contacts, normals, φᵢ (eq. 10) and θᵢ are read again from the tactile readings at the measured
 pose, as the controller reads them. What is not on the wire stays unknown: the controller's
 parameters (the header carries the defaults), its desired fingertip velocities and the object.
@@ -12,6 +14,7 @@ parameters (the header carries the defaults), its desired fingertip velocities a
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 
 import lcm
@@ -27,6 +30,7 @@ from reflexviz.log import LogError, header, tactile_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 
 SYNC = b"\xed\xa1\xda\x01"  # the first bytes of every event in an LCM log
+RECENT = 400  # joint states and tactile messages kept by utime for the statuses that name them (2 s at 200 Hz)
 
 
 def is_lcm_log(path: Path) -> bool:
@@ -62,15 +66,18 @@ def read_lcm_log(path: Path, scene: Path | str | None = None) -> tuple[dict, lis
     data = robot.create_data()
     clock = prefix + (STATUS if any(c == prefix + STATUS for _, c, _ in events) else STATE)
     state = tactile = command = status = None
+    states: OrderedDict[int, object] = OrderedDict()  # the recent ones, by utime
+    tactiles: OrderedDict[int, object] = OrderedDict()
     malformed: list[str] = []
     ticks: list[dict] = []
     for utime, channel, raw in events:
         name = channel[len(prefix):] if channel.startswith(prefix) else None
         try:
             if name == STATE:
-                state = decode_state(raw, robot.nv, robot.q_min, robot.q_max, BridgeSettings().joint_margin)
+                state = _recent(states, decode_state(raw, robot.nv, robot.q_min, robot.q_max,
+                                                     BridgeSettings().joint_margin))
             elif name == TACTILE:
-                tactile = decode_tactile(raw, robot.num_fingers)
+                tactile = _recent(tactiles, decode_tactile(raw, robot.num_fingers))
             elif name == COMMAND:
                 command = joint_command_t.decode(raw)
             elif name == STATUS:
@@ -79,7 +86,10 @@ def read_lcm_log(path: Path, scene: Path | str | None = None) -> tuple[dict, lis
             malformed.append(str(e))
             continue
         if channel == clock and state is not None:
-            ticks.append(_tick(utime * 1e-6, state, tactile, command, status, robot, controller, data))
+            read_state, read_tactile = state, tactile
+            if name == STATUS and status.state_utime in states and status.tactile_utime in tactiles:
+                read_state, read_tactile = states[status.state_utime], tactiles[status.tactile_utime]
+            ticks.append(_tick(utime * 1e-6, read_state, read_tactile, command, status, robot, controller, data))
     if not ticks:
         why = f" (the first malformed message: {malformed[0]})" if malformed else ""
         raise LogError(f"{path}: no {prefix}{STATE} message to make a tick of{why}: nothing to replay")
@@ -88,6 +98,14 @@ def read_lcm_log(path: Path, scene: Path | str | None = None) -> tuple[dict, lis
                   method=params.method, seed=0, yaw_deg=0.0, offset=None, params=params, sensor=SensorParams(),
                   object_start=np.full(3, np.nan), q_start=np.array(ticks[0]["q"]), request=None)
     return head, ticks, []
+
+
+def _recent(recent: OrderedDict, msg):
+    """Keep ``msg`` by its utime among the last RECENT; return it."""
+    recent[msg.utime] = msg
+    if len(recent) > RECENT:
+        recent.popitem(last=False)
+    return msg
 
 
 def _tick(t: float, state, tactile, command, status, robot: RobotModel, controller: ReflexController, data) -> dict:

@@ -10,11 +10,11 @@ import struct
 
 class controller_status_t(object):
 
-    __slots__ = ["utime", "seq", "mode", "reason", "armed", "mean_angle", "dropped_messages", "clamped_commands"]
+    __slots__ = ["utime", "seq", "mode", "reason", "armed", "mean_angle", "state_utime", "tactile_utime", "dropped_messages", "clamped_commands"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "string", "boolean", "double", "int32_t", "int32_t"]
+    __typenames__ = ["int64_t", "int64_t", "string", "string", "boolean", "double", "int64_t", "int64_t", "int32_t", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -41,9 +41,21 @@ class controller_status_t(object):
 
         self.mean_angle = 0.0
         """ LCM Type: double """
+        self.state_utime = 0
+        """
+        ½(φ₁+φ₂) in rad that the step read, NaN without two contacts
+        LCM Type: int64_t
+        """
+
+        self.tactile_utime = 0
+        """
+        the utime of the joint state the step read (0: a held period, no step)
+        LCM Type: int64_t
+        """
+
         self.dropped_messages = 0
         """
-        ½(φ₁+φ₂) in rad, NaN without two contacts
+        the utime of the tactile message the step read (0: a held period)
         LCM Type: int32_t
         """
 
@@ -70,7 +82,7 @@ class controller_status_t(object):
         buf.write(struct.pack('>I', len(__reason_encoded)+1))
         buf.write(__reason_encoded)
         buf.write(b"\0")
-        buf.write(struct.pack(">bdii", self.armed, self.mean_angle, self.dropped_messages, self.clamped_commands))
+        buf.write(struct.pack(">bdqqii", self.armed, self.mean_angle, self.state_utime, self.tactile_utime, self.dropped_messages, self.clamped_commands))
 
     @staticmethod
     def decode(data: bytes):
@@ -91,13 +103,13 @@ class controller_status_t(object):
         __reason_len = struct.unpack('>I', buf.read(4))[0]
         self.reason = buf.read(__reason_len)[:-1].decode('utf-8', 'replace')
         self.armed = bool(struct.unpack('b', buf.read(1))[0])
-        self.mean_angle, self.dropped_messages, self.clamped_commands = struct.unpack(">dii", buf.read(16))
+        self.mean_angle, self.state_utime, self.tactile_utime, self.dropped_messages, self.clamped_commands = struct.unpack(">dqqii", buf.read(32))
         return self
 
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_status_t in parents: return 0
-        tmphash = (0x9c3be6b97659c1bb) & 0xffffffffffffffff
+        tmphash = (0x79c331330255bf0d) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
