@@ -539,6 +539,11 @@ def test_a_status_in_an_lcm_log_is_paired_with_the_state_and_tactile_its_step_re
 
 @pytest.mark.slow
 def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
+    """The controller lifts on one sample of its own (the defaults: ½f below the stable threshold,
+    no dwell), and the noisy sensor moves the angle by degrees from one sample to the next. Each
+    period's status names the joint state and tactile message its step read, so the log's tick at
+    the lift is made of the sample decided on, read again as the controller reads it — not of
+    whichever sample arrived next before the status (that one was 16.7° once, against 10°)."""
     from reflexviz.app.replay import ReplayScene
     from reflexviz.cli import main
     from reflexviz.recording import Recording
@@ -568,11 +573,6 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     phases = list(dict.fromkeys(rec.phase))
     assert phases[:2] == ["idle", "reaching"] and phases[-2:] == ["lifting", "holding"], phases
     assert np.all(np.diff(rec.t) > 0) and np.all(np.isfinite(rec.q))
-    # The controller lifts on one sample of its own (the defaults: ½f below the stable threshold, no
-    # dwell), and the noisy sensor moves the angle by degrees from one sample to the next. The status
-    # of each period names the joint state and tactile message its step read, so the log's tick at
-    # the lift is made of the sample decided on, read again as the controller reads it — not of
-    # whichever sample arrived next before the status (16.7° once, against a 10° threshold).
     lift = rec.phase.index("lifting")
     statuses = (controller_status_t.decode(e.data) for e in lcm.EventLog(str(path), "r")
                 if e.channel == s.channel(STATUS))
