@@ -187,8 +187,12 @@ def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision)
     assert wait(lambda: (lc.handle_timeout(10) or True) and any(c.seq == held for c in commands))
     assert np.all(np.asarray(commands[-1].qdot_des) == 0)  # the held tick commanded zero velocity
     time.sleep(hw.fault_age_s)
-    reason = hw.check_watchdog()
-    assert reason is not None and "ms old (limit 100 ms)" in reason
+    assert hw.check_watchdog() is None  # a tick that came late: this side was not running, not watching
+    start = time.monotonic()
+    assert wait(lambda: hw.check_watchdog() is not None, every=hw.control_period)  # ticks on time, watching
+    assert time.monotonic() - start <= hw.fault_age_s
+    reason = hw.fault_reason
+    assert "ms old (limit 100 ms)" in reason
     status = hw.status()
     assert status.state is SafetyState.FAULT and not status.link_ok and status.reason == reason
     assert "re-arm" in status.refusal()
@@ -220,7 +224,10 @@ def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, 
 
     hw.robot = HeldUp()
     try:
-        time.sleep(2 * hw.fault_age_s)
+        end = time.monotonic() + 2 * hw.fault_age_s
+        while time.monotonic() < end:  # ticks on time, watching
+            assert hw.check_watchdog() is None
+            time.sleep(hw.control_period)
         assert hw.link.behind()  # the robot's messages wait in LCM's queue
         holds = hw.holds
         assert hw.observe() is None and hw.check_watchdog() is None  # stale: held (counted), not a fault

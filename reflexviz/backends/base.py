@@ -114,8 +114,8 @@ class SafetyStatus:
     """Since the newest joint state arrived (receiving side, monotonic clock); inf if never."""
     tactile_age_s: float
     link_ok: bool
-    """Both streams younger than the fault age, or messages waiting for the receive thread (the
-    link delivers, this side is late); False turns the link indicator red."""
+    """Not lost: both streams younger than the fault age by the silence this side watched, or
+    messages waiting for its receive thread; False turns the link indicator red."""
     fault_age_s: float
     holds: int
     """Ticks held still because the input was older than the hold age while the link was not lost."""
@@ -147,8 +147,8 @@ class Safety(Protocol):
         ...
 
     def check_watchdog(self) -> str | None:
-        """Once per tick: armed with the link lost (state or tactile older than the fault age),
-        fault; the reason when that happened now, else None."""
+        """Once per tick: armed with the link lost (state or tactile older than the fault age, the
+        silence watched by a side that was running), fault; the reason when that happened now, else None."""
         ...
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None: ...

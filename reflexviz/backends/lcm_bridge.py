@@ -8,9 +8,11 @@ apart), every command is clamped into the joint and velocity limits before it le
 nothing moves until the user arms. The watchdog tells jitter from loss, as robot drivers do,
 by the age of the newest input on the receiving side's monotonic clock: older than the hold
 age, the tick holds the robot still (counted); older than the fault age, the link is lost and
-the controller faults (zero velocity) until the user re-arms — unless messages are waiting in
-LCM's queue for the receive thread: then the link is delivering and this side is late taking
-them (its threads starved of the CPU or the GIL), and the tick holds until they are taken.
+the controller faults (zero velocity) until the user re-arms. A loss is a silence this side
+watched: the time it was not running (ticks that came late: a stalled CPU holds the receive
+thread too, and what arrived meanwhile waits in the socket) does not count, and nothing is lost
+while messages wait in LCM's queue for the receive thread (the link is delivering, this side is
+late taking them: its threads kept from the CPU or the GIL). Such ticks hold still.
 """
 
 from __future__ import annotations
@@ -156,6 +158,7 @@ class LcmLink:
 class _Received:
     msg: object
     arrival: float  # time.monotonic()
+    absent: float  # how long the receiving side had not been running, in total, at the arrival
 
 
 class HardwareBackend:
@@ -201,6 +204,8 @@ class HardwareBackend:
         self.fault_reason: str | None = None
         self.last_command: joint_command_t | None = None
         self._t0 = time.monotonic()
+        self._looked = math.nan  # when the watchdog last looked
+        self._absent_s = 0.0  # the time this side was not running (late ticks, beyond one period), in total
         self.link = LcmLink(settings.url)
         self.link.subscribe(settings.channel(STATE), self._on_state)
         self.link.subscribe(settings.channel(TACTILE), self._on_tactile)
@@ -234,7 +239,7 @@ class HardwareBackend:
             if last is not None and msg.utime <= last.msg.utime and arrival - last.arrival <= self.fault_age_s:
                 self.superseded += 1
                 return
-            setattr(self, slot, _Received(msg, arrival))
+            setattr(self, slot, _Received(msg, arrival, self._absent_s))
             self.received += 1
 
     @property
@@ -254,37 +259,47 @@ class HardwareBackend:
             age = max(age, (wall_utime() - received.msg.utime) * 1e-6)
         return age
 
-    def _ages(self, now: float) -> tuple[_Received | None, float, float]:
-        """(newest state, its age, the newest tactile message's age)."""
+    def _ages(self, now: float) -> tuple[float, float]:
+        """The newest joint state's and tactile message's ages."""
         with self._lock:
             state, tactile = self._state, self._tactile
-        return state, self._age_s(state, now), self._age_s(tactile, now)
+        return self._age_s(state, now), self._age_s(tactile, now)
 
-    def _lost(self, state_age: float, tactile_age: float) -> str | None:
-        """Why the link is lost (state or tactile older than the fault age, or never heard), or
-        None; not while messages wait for the receive thread (they may be the fresh input)."""
-        for name, age in (("joint state", state_age), ("tactile", tactile_age)):
-            if age > self.fault_age_s:
+    def _lost(self, now: float) -> str | None:
+        """Why the link is lost — the joint state or tactile older than the fault age, or never
+        heard, by the silence this side watched — or None; never while messages wait for the
+        receive thread (they may be the fresh input)."""
+        with self._lock:
+            received = (("joint state", self._state), ("tactile", self._tactile))
+        for name, r in received:
+            age = self._age_s(r, now)
+            if (age if r is None else age - (self._absent_s - r.absent)) > self.fault_age_s:
                 if self.link.behind():
                     return None
-                what = "never received" if math.isinf(age) else \
+                what = "never received" if r is None else \
                     f"{1e3 * age:.0f} ms old (limit {1e3 * self.fault_age_s:.0f} ms)"
                 return f"{name} {what}"
         return None
 
     def check_watchdog(self) -> str | None:
-        """Once per tick: armed with the link lost, fault; the reason when that happened now, else None."""
+        """Once per tick: armed with the link lost, fault; the reason when that happened now, else
+        None. A tick more than the hold age after the one before came late: the time beyond one
+        period is time this side was not running (a stalled CPU held the receive and control
+        threads alike, 100 ms in one traced run, while the robot's messages waited in the socket)."""
+        now = time.monotonic()
+        since, self._looked = now - self._looked, now
+        if since > self.hold_age_s:
+            self._absent_s += since - self.control_period
         if not self.armed or self.fault_reason is not None:
             return None
-        _, state_age, tactile_age = self._ages(time.monotonic())
-        reason = self._lost(state_age, tactile_age)
+        reason = self._lost(now)
         if reason is not None:
             self.fault(reason)
         return reason
 
     def status(self) -> SafetyStatus:
-        _, state_age, tactile_age = self._ages(time.monotonic())
-        lost = self._lost(state_age, tactile_age)
+        now = time.monotonic()
+        (state_age, tactile_age), lost = self._ages(now), self._lost(now)
         if self.estopped:
             state, reason = SafetyState.ESTOPPED, ""
         elif self.fault_reason is not None:
@@ -309,7 +324,7 @@ class HardwareBackend:
         age = max(self._age_s(state, now), self._age_s(tactile, now))
         self.input_age_s = age
         if age > self.hold_age_s:
-            if age <= self.fault_age_s or self.link.behind():
+            if self._lost(now) is None:
                 self.holds += 1
             self.read_utimes = (0, 0)
             return None
@@ -383,8 +398,7 @@ class HardwareBackend:
 
     # Safety ----------------------------------------------------------------------------------
     def arm(self) -> None:
-        _, state_age, tactile_age = self._ages(time.monotonic())
-        reason = self._lost(state_age, tactile_age)
+        reason = self._lost(time.monotonic())
         if reason is not None:
             raise ValueError(f"cannot arm: {reason}")
         self.fault_reason = None
