@@ -333,16 +333,17 @@ def test_cfgd_grasp_across_processes(hardware_session):
 def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recovers_by_itself(hardware_session):
     session, server = hardware_session
     hw = session.safety
-    faults: list[float] = []
-    session.on_frame(lambda f: f.phase is Phase.FAULT and faults.append(f.time))  # on the control thread
+    faults: list[tuple[float, float]] = []  # (time, how long the app had not been running by then)
+    session.on_frame(lambda f: f.phase is Phase.FAULT and faults.append((f.time, hw.absent_s)))  # control thread
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase in (Phase.CLOSING, Phase.ADJUSTING), timeout=30)
     server.send_signal(signal.SIGKILL)
-    killed = hw.time
+    killed, absent = hw.time, hw.absent_s
     server.wait(timeout=5)
     assert wait(lambda: session.frame.phase is Phase.FAULT, timeout=2.0), session.frame.phase
-    assert faults[0] - killed <= hw.fault_age_s + 4 * hw.control_period  # the last message came before the kill
+    (faulted, absent_then), watched = faults[0], hw.fault_age_s + 4 * hw.control_period
+    assert faulted - killed <= watched + (absent_then - absent)  # the last message came before the kill
     assert session.controller.state.reason.startswith("watchdog: ") and "ms old" in session.frame.safety.reason
     last = hw.last_command
     assert last is not None and np.all(np.asarray(last.qdot_des) == 0)

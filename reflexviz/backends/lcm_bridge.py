@@ -205,7 +205,7 @@ class HardwareBackend:
         self.last_command: joint_command_t | None = None
         self._t0 = time.monotonic()
         self._looked = math.nan  # when the watchdog last looked
-        self._absent_s = 0.0  # the time this side was not running (late ticks, beyond one period), in total
+        self.absent_s = 0.0  # how long this side was not running (late ticks, beyond one period), in total
         self.link = LcmLink(settings.url)
         self.link.subscribe(settings.channel(STATE), self._on_state)
         self.link.subscribe(settings.channel(TACTILE), self._on_tactile)
@@ -239,7 +239,7 @@ class HardwareBackend:
             if last is not None and msg.utime <= last.msg.utime and arrival - last.arrival <= self.fault_age_s:
                 self.superseded += 1
                 return
-            setattr(self, slot, _Received(msg, arrival, self._absent_s))
+            setattr(self, slot, _Received(msg, arrival, self.absent_s))
             self.received += 1
 
     @property
@@ -273,7 +273,7 @@ class HardwareBackend:
             received = (("joint state", self._state), ("tactile", self._tactile))
         for name, r in received:
             age = self._age_s(r, now)
-            if (age if r is None else age - (self._absent_s - r.absent)) > self.fault_age_s:
+            if (age if r is None else age - (self.absent_s - r.absent)) > self.fault_age_s:
                 if self.link.behind():
                     return None
                 what = "never received" if r is None else \
@@ -289,7 +289,7 @@ class HardwareBackend:
         now = time.monotonic()
         since, self._looked = now - self._looked, now
         if since > self.hold_age_s:
-            self._absent_s += since - self.control_period
+            self.absent_s += since - self.control_period
         if not self.armed or self.fault_reason is not None:
             return None
         reason = self._lost(now)
