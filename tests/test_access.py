@@ -2,14 +2,17 @@
 hijacking) and, served to the network, anyone without the per-run token; the page writes only
 inside the output folder and reads only there, in the scenes and at paths given on the command line."""
 
+import logging
 import urllib.error
 import urllib.request
 
 import pytest
 import viser
 import websockets.exceptions
+from websockets.server import ServerProtocol
 from websockets.sync.client import connect
 
+from reflexviz.app._empty_connections import EmptyConnections
 from reflexviz.app.access import Access
 from reflexviz.app.app import App
 from reflexviz.runtime.session import Session
@@ -47,6 +50,25 @@ def test_a_foreign_origin_is_refused_and_the_pages_own_is_accepted(local_app):
     with pytest.raises(websockets.exceptions.InvalidStatus):  # DNS rebinding: right port, foreign name
         handshake(url, f"http://evil.example:{port}", additional_headers={"Host": f"evil.example:{port}"})
     assert b"<html" in urllib.request.urlopen(f"http://127.0.0.1:{port}/").read(2000).lower()  # the page itself
+
+
+def _failed_handshake(data: bytes) -> logging.LogRecord:
+    """websockets' log record for a connection that sent ``data`` and closed."""
+    protocol = ServerProtocol()
+    protocol.receive_data(data)
+    protocol.receive_eof()
+    exc = protocol.handshake_exc
+    return logging.LogRecord("websockets.server", logging.ERROR, __file__, 0, "opening handshake failed", (),
+                             (type(exc), exc, exc.__traceback__))
+
+
+def test_a_connection_closed_before_sending_a_byte_is_not_logged_as_a_failed_handshake(local_app):
+    """As Chromium's unused preconnected sockets and port probes are (viser silences every failed
+    handshake itself, but only from the first page it serves); a request cut short or garbled still is."""
+    assert any(isinstance(f, EmptyConnections) for f in logging.getLogger("websockets.server").filters)
+    empty = EmptyConnections()
+    assert not empty.filter(_failed_handshake(b""))
+    assert empty.filter(_failed_handshake(b"GET /")) and empty.filter(_failed_handshake(b"hello\r\n\r\n"))
 
 
 def test_served_to_the_network_the_token_is_required():

@@ -26,6 +26,8 @@ import viser
 import viser.infra._infra as viser_infra
 import websockets.asyncio.server
 
+from reflexviz.app._empty_connections import ignore_empty_connections
+
 LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
@@ -152,8 +154,10 @@ def _install() -> None:
 
 
 def viser_server(host: str, port: int, token: str | None, **kwargs) -> viser.ViserServer:
-    """A viser server that refuses other sites' websockets and, given a token, any request without it."""
+    """A viser server that refuses other sites' websockets and, given a token, any request without
+    it (and does not log a connection closed before it sent a byte as a failed handshake)."""
     _install()
+    ignore_empty_connections()
     with _build_lock:  # viser's thread calls serve before the constructor returns
         _building.append(token)
         try:
