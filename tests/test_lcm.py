@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import closing, contextmanager
 from pathlib import Path
 
 import lcm
@@ -290,6 +291,18 @@ def test_hold_age_must_be_below_the_fault_age(robot):
         HardwareBackend(robot.spec, robot, replace(settings(), hold_age_periods=20.0, fault_age_ms=50.0))
 
 
+@contextmanager
+def stopped_at_exit(process: subprocess.Popen, sig: int = signal.SIGTERM):
+    """``process``, signalled and waited for when the block ends, however it ends (a CPU hog or a
+    sim-server left running by a test that failed early would load every test after it)."""
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.send_signal(sig)
+            process.wait(timeout=10)
+
+
 def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.url", s.url, "--bridge.channel-prefix",
            s.channel_prefix, *extra]
@@ -299,15 +312,11 @@ def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
 @pytest.fixture()
 def hardware_session(tmp_path):
     s = settings()
-    server = _sim_server(s, "--yaw", "20")
-    session = Session.on_robot(record_dir=tmp_path, bridge=s)
-    session.start()
-    assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
-    yield session, server
-    session.close()
-    if server.poll() is None:
-        server.terminate()
-        server.wait(timeout=10)
+    with stopped_at_exit(_sim_server(s, "--yaw", "20")) as server, \
+            closing(Session.on_robot(record_dir=tmp_path, bridge=s)) as session:
+        session.start()
+        assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
+        yield session, server
 
 
 @pytest.mark.slow
@@ -373,21 +382,15 @@ def test_sixty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tm
     from reflexviz.bench import repeated_grasps
 
     s = settings()
-    server = _sim_server(s, "--jitter-ms", "10", "--yaw", "20")
-    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-    session = Session.on_robot(record_dir=None, bridge=s)
     states = []
-    session.on_frame(lambda f: states.append(f.safety.state))
-    session.start()
-    try:
+    with stopped_at_exit(_sim_server(s, "--jitter-ms", "10", "--yaw", "20")), \
+            stopped_at_exit(subprocess.Popen([sys.executable, "-c", "while True: pass"]), signal.SIGKILL), \
+            closing(Session.on_robot(record_dir=None, bridge=s)) as session:
+        session.on_frame(lambda f: states.append(f.safety.state))
+        session.start()
         assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
         grasps = repeated_grasps(session, 60.0)
         status = session.frame.safety
-    finally:
-        hog.kill()
-        session.close()
-        server.terminate()
-        server.wait(timeout=10)
     assert SafetyState.FAULT not in states, status
     assert len(grasps) >= 6 and all(grasps), grasps
     assert status.superseded > 100  # the jitter reordered messages: superseded, not malformed
@@ -562,21 +565,15 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     path = tmp_path / "grasp.lcmlog"
     logger = subprocess.Popen([logger_exe, "-l", s.url, "-c", f"{s.channel_prefix}.*", str(path)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    server = _sim_server(s, "--yaw", "20")
-    session = Session.on_robot(record_dir=None, bridge=s)
-    session.start()
-    try:
-        assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
-        session.arm()
-        session.reach(target=np.array([0.5, 0.0, 0.05]))
-        assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
-        time.sleep(0.3)
-    finally:
-        session.close()
-        server.terminate()
-        server.wait(timeout=10)
-        logger.send_signal(signal.SIGINT)
-        logger.wait(timeout=10)
+    with stopped_at_exit(logger, signal.SIGINT):
+        with stopped_at_exit(_sim_server(s, "--yaw", "20")), \
+                closing(Session.on_robot(record_dir=None, bridge=s)) as session:
+            session.start()
+            assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
+            session.arm()
+            session.reach(target=np.array([0.5, 0.0, 0.05]))
+            assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
+            time.sleep(0.3)
     rec = Recording.load(path)
     phases = list(dict.fromkeys(rec.phase))
     assert phases[:2] == ["idle", "reaching"] and phases[-2:] == ["lifting", "holding"], phases
