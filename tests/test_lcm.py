@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+from contextlib import closing, contextmanager
 from pathlib import Path
 
 import lcm
@@ -23,8 +24,8 @@ from reflexviz.app.safety_panel import link_html
 from reflexviz.backends.base import SafetyState
 from reflexviz.runtime.loop import Loop
 from reflexviz.runtime.session import Session
-from reflexviz.backends.lcm_bridge import COMMAND, STATE, TACTILE, HardwareBackend, LcmLink, wall_utime
-from reflexviz.backends.reflexviz_lcm import joint_command_t, joint_state_t, tactile_t
+from reflexviz.backends.lcm_bridge import COMMAND, STATE, STATUS, TACTILE, HardwareBackend, LcmLink, wall_utime
+from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.controller import Phase, ReflexController
 from reflexviz.control.signals import Command
@@ -187,8 +188,12 @@ def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision)
     assert wait(lambda: (lc.handle_timeout(10) or True) and any(c.seq == held for c in commands))
     assert np.all(np.asarray(commands[-1].qdot_des) == 0)  # the held tick commanded zero velocity
     time.sleep(hw.fault_age_s)
-    reason = hw.check_watchdog()
-    assert reason is not None and "ms old (limit 100 ms)" in reason
+    assert hw.check_watchdog() is None  # a tick that came late: this side was not running, not watching
+    start = time.monotonic()
+    assert wait(lambda: hw.check_watchdog() is not None, every=hw.control_period)  # ticks on time, watching
+    assert time.monotonic() - start <= hw.fault_age_s
+    reason = hw.fault_reason
+    assert "ms old (limit 100 ms)" in reason
     status = hw.status()
     assert status.state is SafetyState.FAULT and not status.link_ok and status.reason == reason
     assert "re-arm" in status.refusal()
@@ -199,6 +204,45 @@ def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision)
     assert hw.status().state is SafetyState.FAULT
     hw.arm()
     assert hw.status().state is SafetyState.ARMED
+
+
+def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, robot):
+    """On a busy machine the receive thread can be kept from running (the CPU, the GIL) while the
+    robot goes on publishing: the input is then stale and the ticks hold, but the link is not lost
+    and nothing faults; once the thread runs again the input is fresh. A robot that stops is lost."""
+    hw, lc, s, _, side = bridge
+    side.live.set()
+    assert wait(lambda: hw.status().link_ok)
+    hw.arm()
+    gate = threading.Event()
+    real = hw.robot
+
+    class HeldUp:  # the robot model, as the receive thread reads it while decoding, held up until the gate opens
+        def __getattr__(self, name):
+            if threading.current_thread().name == "reflexviz-lcm":
+                gate.wait()
+            return getattr(real, name)
+
+    hw.robot = HeldUp()
+    try:
+        end = time.monotonic() + 2 * hw.fault_age_s
+        while time.monotonic() < end:  # ticks on time, watching
+            assert hw.check_watchdog() is None
+            time.sleep(hw.control_period)
+        assert hw.link.behind()  # the robot's messages wait in LCM's queue
+        holds = hw.holds
+        assert hw.observe() is None and hw.check_watchdog() is None  # stale: held (counted), not a fault
+        status = hw.status()
+        assert hw.holds == holds + 1 and status.tactile_age_s > hw.fault_age_s
+        assert status.state is SafetyState.ARMED and status.link_ok
+    finally:
+        gate.set()
+    hw.robot = real
+    assert wait(lambda: hw.observe() is not None)  # taken: fresh again
+    assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
+    side.live.clear()
+    assert wait(lambda: hw.check_watchdog() is not None, timeout=2.0)  # a robot that stopped is lost
+    assert not hw.link.behind() and hw.status().state is SafetyState.FAULT
 
 
 def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robot):
@@ -229,9 +273,34 @@ def test_the_sender_time_stamp_check_is_optional(robot):
         hw.close()
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts the process's threads in /proc")
+def test_closing_a_backend_ends_its_threads_even_frozen_out_of_the_collector(robot):
+    """LCM's socket thread wakes for every message on the group (any channel): one left behind by a
+    closed backend, frozen out of the collector at real-time priority, takes the CPU from the next."""
+    threads = lambda: len(os.listdir("/proc/self/task"))
+    before = threads()
+    for priority in (0, 20):  # 20: prioritise freezes the backend out of the collector
+        hw = HardwareBackend(robot.spec, robot, replace(settings(), priority=priority))
+        assert threads() >= before + 2  # the receive thread and LCM's socket thread
+        hw.close()
+        assert wait(lambda: threads() == before), (priority, threads(), before)
+
+
 def test_hold_age_must_be_below_the_fault_age(robot):
     with pytest.raises(ValueError, match="hold age"):
         HardwareBackend(robot.spec, robot, replace(settings(), hold_age_periods=20.0, fault_age_ms=50.0))
+
+
+@contextmanager
+def stopped_at_exit(process: subprocess.Popen, sig: int = signal.SIGTERM):
+    """``process``, signalled and waited for when the block ends, however it ends (a CPU hog or a
+    sim-server left running by a test that failed early would load every test after it)."""
+    try:
+        yield process
+    finally:
+        if process.poll() is None:
+            process.send_signal(sig)
+            process.wait(timeout=10)
 
 
 def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
@@ -243,15 +312,11 @@ def _sim_server(s: BridgeSettings, *extra: str) -> subprocess.Popen:
 @pytest.fixture()
 def hardware_session(tmp_path):
     s = settings()
-    server = _sim_server(s, "--yaw", "20")
-    session = Session.on_robot(record_dir=tmp_path, bridge=s)
-    session.start()
-    assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
-    yield session, server
-    session.close()
-    if server.poll() is None:
-        server.terminate()
-        server.wait(timeout=10)
+    with stopped_at_exit(_sim_server(s, "--yaw", "20")) as server, \
+            closing(Session.on_robot(record_dir=tmp_path, bridge=s)) as session:
+        session.start()
+        assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
+        yield session, server
 
 
 @pytest.mark.slow
@@ -277,16 +342,17 @@ def test_cfgd_grasp_across_processes(hardware_session):
 def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recovers_by_itself(hardware_session):
     session, server = hardware_session
     hw = session.safety
-    faults: list[float] = []
-    session.on_frame(lambda f: f.phase is Phase.FAULT and faults.append(f.time))  # on the control thread
+    faults: list[tuple[float, float]] = []  # (time, how long the app had not been running by then)
+    session.on_frame(lambda f: f.phase is Phase.FAULT and faults.append((f.time, hw.absent_s)))  # control thread
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase in (Phase.CLOSING, Phase.ADJUSTING), timeout=30)
     server.send_signal(signal.SIGKILL)
-    killed = hw.time
+    killed, absent = hw.time, hw.absent_s
     server.wait(timeout=5)
     assert wait(lambda: session.frame.phase is Phase.FAULT, timeout=2.0), session.frame.phase
-    assert faults[0] - killed <= hw.fault_age_s + 4 * hw.control_period  # the last message came before the kill
+    (faulted, absent_then), watched = faults[0], hw.fault_age_s + 4 * hw.control_period
+    assert faulted - killed <= watched + (absent_then - absent)  # the last message came before the kill
     assert session.controller.state.reason.startswith("watchdog: ") and "ms old" in session.frame.safety.reason
     last = hw.last_command
     assert last is not None and np.all(np.asarray(last.qdot_des) == 0)
@@ -316,21 +382,15 @@ def test_sixty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tm
     from reflexviz.bench import repeated_grasps
 
     s = settings()
-    server = _sim_server(s, "--jitter-ms", "10", "--yaw", "20")
-    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
-    session = Session.on_robot(record_dir=None, bridge=s)
     states = []
-    session.on_frame(lambda f: states.append(f.safety.state))
-    session.start()
-    try:
+    with stopped_at_exit(_sim_server(s, "--jitter-ms", "10", "--yaw", "20")), \
+            stopped_at_exit(subprocess.Popen([sys.executable, "-c", "while True: pass"]), signal.SIGKILL), \
+            closing(Session.on_robot(record_dir=None, bridge=s)) as session:
+        session.on_frame(lambda f: states.append(f.safety.state))
+        session.start()
         assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
         grasps = repeated_grasps(session, 60.0)
         status = session.frame.safety
-    finally:
-        hog.kill()
-        session.close()
-        server.terminate()
-        server.wait(timeout=10)
     assert SafetyState.FAULT not in states, status
     assert len(grasps) >= 6 and all(grasps), grasps
     assert status.superseded > 100  # the jitter reordered messages: superseded, not malformed
@@ -460,8 +520,41 @@ def test_an_lcm_log_of_the_robots_channels_opens_as_an_episode(tmp_path, robot):
         Recording.load(two)
 
 
+def test_a_status_in_an_lcm_log_is_paired_with_the_state_and_tactile_its_step_read(tmp_path, robot):
+    """The messages a period's step read came before its status, but newer ones may have come in
+    between: the tick takes the ones the status names; a held period's status names none."""
+    from reflexviz.recording import Recording
+
+    s = settings()
+    path = tmp_path / "paired.lcmlog"
+    log = lcm.EventLog(str(path), "w")
+    t0 = wall_utime()
+    touching = tactile_msg(utime=t0)
+    touching.probability = [1.0, 1.0]
+    touching.point = [[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0]]
+    status = controller_status_t()
+    status.mode, status.state_utime, status.tactile_utime = "adjusting", t0, t0  # read the first sample
+    held = controller_status_t()
+    held.mode = "adjusting"  # read nothing (0, 0)
+    for k, (channel, msg) in enumerate([(STATE, state_msg(robot.spec.home, utime=t0)), (TACTILE, touching),
+                                        (STATE, state_msg(robot.spec.home + 0.01, utime=t0 + 5000)),
+                                        (TACTILE, tactile_msg(utime=t0 + 5000)), (STATUS, status), (STATUS, held)]):
+        log.write_event(t0 + 100 * k, s.channel(channel), msg.encode())
+    log.close()
+    rec = Recording.load(path)
+    np.testing.assert_array_equal(rec.q[0], robot.spec.home)
+    assert np.all(rec.probability[0] == 1.0)
+    np.testing.assert_array_equal(rec.q[1], robot.spec.home + 0.01)  # the newest
+    assert np.all(rec.probability[1] == 0.0)
+
+
 @pytest.mark.slow
 def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
+    """The controller lifts on one sample of its own (the defaults: ½f below the stable threshold,
+    no dwell), and the noisy sensor moves the angle by degrees from one sample to the next. Each
+    period's status names the joint state and tactile message its step read, so the log's tick at
+    the lift is made of the sample decided on, read again as the controller reads it — not of
+    whichever sample arrived next before the status (that one was 16.7° once, against 10°)."""
     from reflexviz.app.replay import ReplayScene
     from reflexviz.cli import main
     from reflexviz.recording import Recording
@@ -472,27 +565,27 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     path = tmp_path / "grasp.lcmlog"
     logger = subprocess.Popen([logger_exe, "-l", s.url, "-c", f"{s.channel_prefix}.*", str(path)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    server = _sim_server(s, "--yaw", "20")
-    session = Session.on_robot(record_dir=None, bridge=s)
-    session.start()
-    try:
-        assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
-        session.arm()
-        session.reach(target=np.array([0.5, 0.0, 0.05]))
-        assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
-        time.sleep(0.3)
-    finally:
-        session.close()
-        server.terminate()
-        server.wait(timeout=10)
-        logger.send_signal(signal.SIGINT)
-        logger.wait(timeout=10)
+    with stopped_at_exit(logger, signal.SIGINT):
+        with stopped_at_exit(_sim_server(s, "--yaw", "20")), \
+                closing(Session.on_robot(record_dir=None, bridge=s)) as session:
+            session.start()
+            assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
+            session.arm()
+            session.reach(target=np.array([0.5, 0.0, 0.05]))
+            assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
+            time.sleep(0.3)
     rec = Recording.load(path)
     phases = list(dict.fromkeys(rec.phase))
     assert phases[:2] == ["idle", "reaching"] and phases[-2:] == ["lifting", "holding"], phases
     assert np.all(np.diff(rec.t) > 0) and np.all(np.isfinite(rec.q))
     lift = rec.phase.index("lifting")
-    assert rec.mean_angle_deg()[lift] < 12.0  # the grasp the controller judged stable, read again from the log
+    statuses = (controller_status_t.decode(e.data) for e in lcm.EventLog(str(path), "r")
+                if e.channel == s.channel(STATUS))
+    decided = next(m for m in statuses if m.mode == "lifting")
+    params = rec.header["params"]
+    assert params["stable_dwell_ms"] == 0.0
+    assert rec.mean_angle_deg()[lift] < params["stable_threshold_deg"]
+    assert rec.mean_angle_deg()[lift] == pytest.approx(math.degrees(decided.mean_angle), abs=1e-9)
     assert np.all(rec.probability[-1] > 0.5) and np.all(np.isfinite(rec.qdot_cmd[lift]))
     frame = ReplayScene(rec).frame(len(rec.t) - 1)
     np.testing.assert_array_equal(frame.q, rec.q[-1])

@@ -114,10 +114,11 @@ class SafetyStatus:
     """Since the newest joint state arrived (receiving side, monotonic clock); inf if never."""
     tactile_age_s: float
     link_ok: bool
-    """Both streams younger than the fault age; False turns the link indicator red."""
+    """Not lost: both streams younger than the fault age by the silence this side watched, or
+    messages waiting for its receive thread; False turns the link indicator red."""
     fault_age_s: float
     holds: int
-    """Ticks held still because the input was older than the hold age (but not the fault age)."""
+    """Ticks held still because the input was older than the hold age while the link was not lost."""
     superseded: int
     """Messages older than the newest already received (reordered by the network): not used."""
     malformed: int
@@ -146,8 +147,8 @@ class Safety(Protocol):
         ...
 
     def check_watchdog(self) -> str | None:
-        """Once per tick: armed with the link lost (state or tactile older than the fault age),
-        fault; the reason when that happened now, else None."""
+        """Once per tick: armed with the link lost (state or tactile older than the fault age, the
+        silence watched by a side that was running), fault; the reason when that happened now, else None."""
         ...
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None: ...

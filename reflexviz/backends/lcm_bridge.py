@@ -8,12 +8,17 @@ apart), every command is clamped into the joint and velocity limits before it le
 nothing moves until the user arms. The watchdog tells jitter from loss, as robot drivers do,
 by the age of the newest input on the receiving side's monotonic clock: older than the hold
 age, the tick holds the robot still (counted); older than the fault age, the link is lost and
-the controller faults (zero velocity) until the user re-arms.
+the controller faults (zero velocity) until the user re-arms. A loss is a silence this side
+watched: the time it was not running (ticks that came late: a stalled CPU holds the receive
+thread too, and what arrived meanwhile waits in the socket) does not count, and nothing is lost
+while messages wait in LCM's queue for the receive thread (the link is delivering, this side is
+late taking them: its threads kept from the CPU or the GIL). Such ticks hold still.
 """
 
 from __future__ import annotations
 
 import math
+import select
 import threading
 import time
 from collections import Counter
@@ -23,7 +28,7 @@ import lcm
 import mujoco
 import numpy as np
 
-from reflexviz._realtime import prioritise
+from reflexviz._realtime import above, prioritise
 from reflexviz.backends.base import Display, SafetyState, SafetyStatus
 from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, sim_reset_t, tactile_t
 from reflexviz.config import BridgeSettings
@@ -120,11 +125,20 @@ class LcmLink:
 
     def _loop(self, priority: int, ready: threading.Event) -> None:
         self.scheduling = prioritise(priority)
+        lc = self.lc
         for channel, handler in self._handlers:
-            self._subs.append(self.lc.subscribe(channel, lambda _channel, data, handler=handler: handler(data)))
+            self._subs.append(lc.subscribe(channel, lambda _channel, data, handler=handler: handler(data)))
         ready.set()
         while self._running.is_set():
-            self.lc.handle_timeout(20)
+            lc.handle_timeout(20)
+
+    def behind(self) -> bool:
+        """Messages wait in LCM's queue for a running receive thread (its wake-up pipe is readable
+        exactly while the queue holds a message of a subscribed channel): input is arriving, and
+        this side is late taking it."""
+        if self._thread is None or not self._thread.is_alive():
+            return False
+        return bool(select.select([self.lc.fileno()], [], [], 0)[0])
 
     def close(self) -> None:
         self._running.clear()
@@ -133,12 +147,18 @@ class LcmLink:
         for s in self._subs:
             self.lc.unsubscribe(s)
         self._subs.clear()
+        self._handlers.clear()
+        # LCM's socket thread, which wakes for every message on the group, ends with its instance:
+        # let it go now. The handlers refer back to their owner, which refers to this link, a cycle
+        # that only the collector would break, and never once the objects are frozen out of it.
+        self.lc = None
 
 
 @dataclass
 class _Received:
     msg: object
     arrival: float  # time.monotonic()
+    absent: float  # how long the receiving side had not been running, in total, at the arrival
 
 
 class HardwareBackend:
@@ -175,6 +195,7 @@ class HardwareBackend:
         self.holds = 0
         self.input_age_s = math.inf  # of the input the last tick saw (the older of state and tactile)
         self.input_sender_age_s = math.inf  # the same by the sender's stamps (true on one host's clock)
+        self.read_utimes = (0, 0)  # the sender stamps of the state and tactile message the last tick read (0: held)
         self.published = 0
         self.clamped = 0
         self.seq = 0
@@ -183,10 +204,12 @@ class HardwareBackend:
         self.fault_reason: str | None = None
         self.last_command: joint_command_t | None = None
         self._t0 = time.monotonic()
+        self._looked = math.nan  # when the watchdog last looked
+        self.absent_s = 0.0  # how long this side was not running (late ticks, beyond one period), in total
         self.link = LcmLink(settings.url)
         self.link.subscribe(settings.channel(STATE), self._on_state)
         self.link.subscribe(settings.channel(TACTILE), self._on_tactile)
-        self.link.start(settings.priority)
+        self.link.start(above(settings.priority, 1))  # above the control thread it feeds
 
     @property
     def safety(self) -> "HardwareBackend":
@@ -216,7 +239,7 @@ class HardwareBackend:
             if last is not None and msg.utime <= last.msg.utime and arrival - last.arrival <= self.fault_age_s:
                 self.superseded += 1
                 return
-            setattr(self, slot, _Received(msg, arrival))
+            setattr(self, slot, _Received(msg, arrival, self.absent_s))
             self.received += 1
 
     @property
@@ -236,34 +259,47 @@ class HardwareBackend:
             age = max(age, (wall_utime() - received.msg.utime) * 1e-6)
         return age
 
-    def _ages(self, now: float) -> tuple[_Received | None, float, float]:
-        """(newest state, its age, the newest tactile message's age)."""
+    def _ages(self, now: float) -> tuple[float, float]:
+        """The newest joint state's and tactile message's ages."""
         with self._lock:
             state, tactile = self._state, self._tactile
-        return state, self._age_s(state, now), self._age_s(tactile, now)
+        return self._age_s(state, now), self._age_s(tactile, now)
 
-    def _lost(self, state_age: float, tactile_age: float) -> str | None:
-        for name, age in (("joint state", state_age), ("tactile", tactile_age)):
-            if age > self.fault_age_s:
-                what = "never received" if math.isinf(age) else \
+    def _lost(self, now: float) -> str | None:
+        """Why the link is lost — the joint state or tactile older than the fault age, or never
+        heard, by the silence this side watched — or None; never while messages wait for the
+        receive thread (they may be the fresh input)."""
+        with self._lock:
+            received = (("joint state", self._state), ("tactile", self._tactile))
+        for name, r in received:
+            age = self._age_s(r, now)
+            if (age if r is None else age - (self.absent_s - r.absent)) > self.fault_age_s:
+                if self.link.behind():
+                    return None
+                what = "never received" if r is None else \
                     f"{1e3 * age:.0f} ms old (limit {1e3 * self.fault_age_s:.0f} ms)"
                 return f"{name} {what}"
         return None
 
     def check_watchdog(self) -> str | None:
-        """Once per tick: armed with the link lost (state or tactile older than the fault age, or
-        never heard), fault; the reason when that happened now, else None."""
+        """Once per tick: armed with the link lost, fault; the reason when that happened now, else
+        None. A tick more than the hold age after the one before came late: the time beyond one
+        period is time this side was not running (a stalled CPU held the receive and control
+        threads alike, 100 ms in one traced run, while the robot's messages waited in the socket)."""
+        now = time.monotonic()
+        since, self._looked = now - self._looked, now
+        if since > self.hold_age_s:
+            self.absent_s += since - self.control_period
         if not self.armed or self.fault_reason is not None:
             return None
-        _, state_age, tactile_age = self._ages(time.monotonic())
-        reason = self._lost(state_age, tactile_age)
+        reason = self._lost(now)
         if reason is not None:
             self.fault(reason)
         return reason
 
     def status(self) -> SafetyStatus:
-        _, state_age, tactile_age = self._ages(time.monotonic())
-        lost = self._lost(state_age, tactile_age)
+        now = time.monotonic()
+        (state_age, tactile_age), lost = self._ages(now), self._lost(now)
         if self.estopped:
             state, reason = SafetyState.ESTOPPED, ""
         elif self.fault_reason is not None:
@@ -280,17 +316,20 @@ class HardwareBackend:
     # Backend interface ----------------------------------------------------------------------
     def observe(self) -> Observation | None:
         """The newest valid state and tactile readings; None before the robot has spoken or when
-        either is older than the hold age (the tick then holds still; counted until the fault age)."""
+        either is older than the hold age (the tick then holds still; counted while the link is
+        not lost)."""
         now = time.monotonic()
         with self._lock:
             state, tactile = self._state, self._tactile
         age = max(self._age_s(state, now), self._age_s(tactile, now))
         self.input_age_s = age
         if age > self.hold_age_s:
-            if age <= self.fault_age_s:
+            if self._lost(now) is None:
                 self.holds += 1
+            self.read_utimes = (0, 0)
             return None
         self.input_sender_age_s = (wall_utime() - min(state.msg.utime, tactile.msg.utime)) * 1e-6
+        self.read_utimes = (state.msg.utime, tactile.msg.utime)
         return observation(state.msg, tactile.msg, now - self._t0, self.robot.num_fingers)
 
     def _state_q(self) -> np.ndarray | None:
@@ -347,17 +386,19 @@ class HardwareBackend:
         self.link.publish(self.settings.channel(SIM_RESET), msg.encode())
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None:
+        """This period's status, naming the joint state and tactile message its step read (by their
+        utime), so that a recording of the channels pairs the status with the sample decided on."""
         msg = controller_status_t()
         msg.utime, msg.seq, msg.mode, msg.reason = wall_utime(), self.seq, mode, reason
         msg.armed = self.armed
         msg.mean_angle = float(mean_angle)
+        msg.state_utime, msg.tactile_utime = self.read_utimes
         msg.dropped_messages, msg.clamped_commands = self.malformed_total, self.clamped
         self.link.publish(self.settings.channel(STATUS), msg.encode())
 
     # Safety ----------------------------------------------------------------------------------
     def arm(self) -> None:
-        _, state_age, tactile_age = self._ages(time.monotonic())
-        reason = self._lost(state_age, tactile_age)
+        reason = self._lost(time.monotonic())
         if reason is not None:
             raise ValueError(f"cannot arm: {reason}")
         self.fault_reason = None
