@@ -370,10 +370,12 @@ def test_a_recording_ends_with_its_episode(tmp_path):
         s.close()
 
 
-def test_the_finger_labels_and_the_readout_tell_the_same_tick(app, session):
-    """The labels at the tips and the readout under the view refresh together: with a noisy
-    sensor, φ moves by degrees from tick to tick, and a label from one tick beside a readout from
-    another would disagree. Each label's φ_i (to 0.1°) averages to the readout's ½(φ₁+φ₂)."""
+def test_the_finger_labels_and_the_readout_are_sent_from_the_same_tick(app, session):
+    """The labels at the tips and the readout under the view are refreshed in the same render
+    call: with a noisy sensor, φ moves by degrees from tick to tick, and a label from one tick
+    beside a readout from another would disagree. Each label's φ_i (to 0.1°) averages to the
+    readout's ½(φ₁+φ₂). This is what the server sends; the browser may still draw the two a
+    frame apart (the 3D labels and the panel are rendered separately)."""
     import re
 
     session.reach()
