@@ -10,6 +10,8 @@ class Deadline:
 
     def __init__(self, max_lag: float):
         self.max_lag = max_lag
+        self.dropped = 0
+        """Periods dropped with a backlog, in total (their iterations never ran)."""
         self.reset()
 
     def reset(self) -> None:
@@ -21,4 +23,5 @@ class Deadline:
         if delay > 0:
             time.sleep(delay)
         elif delay < -self.max_lag:
+            self.dropped += int(-delay // period)
             self.reset()

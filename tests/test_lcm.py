@@ -434,9 +434,10 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     stamps = np.array([t["t"] for t in ticks])
     assert np.all(np.diff(stamps) > 0)
     held = session.frame.safety.holds  # a held tick has no observation to log
+    dropped = session.deadline.dropped  # periods a stall of 100 ms or more left behind never ran
     period = session.backend.control_period
     span = int(round((stamps[-1] - stamps[0]) / period)) + 1
-    assert span - held - 2 <= len(ticks) <= ticks_seen - first_tick  # every tick of the episode is in the log
+    assert span - held - dropped - 2 <= len(ticks) <= ticks_seen - first_tick  # every tick of the episode is in the log
     assert events[-1].get("closed") == "held"  # the recording ends with its episode, into the hold
     assert sum("params" in e for e in events) >= 1  # tuning is recorded with its time
     for t in ticks:

@@ -133,6 +133,8 @@ class Session:
         self._params_lock = threading.RLock()  # one read-modify-write of params at a time
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
+        self.deadline = Deadline(max_lag=0.1)
+        """The control thread's pacing: ``deadline.dropped`` counts the periods it dropped with a backlog."""
         self._paused = False
         self._single_steps = 0
         self.recorder = Recorder(record_dir)
@@ -529,7 +531,7 @@ class Session:
     def _run(self) -> None:
         if self.backend.realtime:  # a robot's period is real: keep it on a busy machine
             self.scheduling = prioritise(self.priority)
-        deadline = Deadline(max_lag=0.1)  # too far behind: drop the backlog rather than run fast
+        deadline = self.deadline  # too far behind: drop the backlog rather than run fast
         while self._running.is_set():
             if self._paused and self._single_steps == 0:
                 # Requests wait for the next tick (Step one tick, or resume).
