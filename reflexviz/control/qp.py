@@ -254,7 +254,7 @@ class JointVelocityQP:
             self._cache.move_to_end(key)
             return s
         n, active = self.n, active.copy()
-        # A's non-box entries: rows n + r of A in column c, read from the rows in force' A[r, c].
+        # A's non-box entries: rows n + r of A in column c, read from A[r, c] of the rows in force.
         A = sp.vstack([sp.eye(n), sp.csc_matrix(self.pattern[active].astype(float))], format="csc")
         A.sort_indices()
         col = np.repeat(np.arange(n), np.diff(A.indptr))
