@@ -600,7 +600,8 @@ def _hardware(seconds: float) -> dict:
     Chromium on the page (its own process, as a user's browser is) — doing repeated grasps for
     ``seconds``: the control thread's period, the input age at each tick (sensed: since arrival,
     on the receiving side's clock; true: since the sim-server stamped it, on the same host's
-    clock), the ticks held and the faults."""
+    clock), the share of ticks that read a sample no tick had read, the samples no tick read, the
+    ticks held and the faults."""
     import os
     import shutil
     import subprocess
@@ -621,7 +622,8 @@ def _hardware(seconds: float) -> dict:
     ticks: list[tuple[float, float, float]] = []
     states: list[SafetyState] = []  # each tick's safety state: a fault is an entry into FAULT
     session.on_frame(lambda f: ticks.append((time.perf_counter(), hw.input_age_s,  # a held tick has no sender age
-                                             hw.input_sender_age_s if f.info is not None else math.nan)))
+                                             hw.input_sender_age_s if f.info is not None else math.nan,
+                                             hw.read_utimes[1])))
     session.on_frame(lambda f: states.append(f.safety.state))
     session.start()
     app.start()
@@ -636,11 +638,11 @@ def _hardware(seconds: float) -> dict:
                 if not _until(lambda: session.frame.safety.link_ok, 30):
                     raise RuntimeError("the sim-server never answered")
                 time.sleep(3.0)  # the page has the scene
-                holds0 = session.frame.safety.holds
+                holds0, skipped0 = session.frame.safety.holds, hw.skipped
                 ticks.clear()
                 states.clear()
                 grasps = repeated_grasps(session, seconds)
-                holds = session.frame.safety.holds - holds0
+                holds, skipped = session.frame.safety.holds - holds0, hw.skipped - skipped0
             finally:
                 browser.terminate()
                 browser.wait(timeout=10)
@@ -649,8 +651,9 @@ def _hardware(seconds: float) -> dict:
         session.close()
         server.terminate()
         server.wait(timeout=10)
-    t, age, sender = (np.array(x) for x in zip(*ticks))
+    t, age, sender, sample = (np.array(x) for x in zip(*ticks))
     period = np.diff(t) * 1e3
+    new_sample = (sample[1:] > sample[:-1]) & (sample[:-1] > 0)  # a tick on a sample no tick had read
     faults = sum(b is SafetyState.FAULT and a is not SafetyState.FAULT for a, b in zip(states, states[1:]))
 
     def stats(x: np.ndarray) -> dict[str, float]:
@@ -658,7 +661,8 @@ def _hardware(seconds: float) -> dict:
         return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
 
     return {"control_period_ms": stats(period), "input_age_ms_sensed": stats(age * 1e3),
-            "input_age_ms_true": stats(sender * 1e3), "hold_ticks": holds, "faults": faults,
+            "input_age_ms_true": stats(sender * 1e3), "ticks_on_a_new_sample_pct": float(100 * new_sample.mean()),
+            "samples_skipped": skipped, "hold_ticks": holds, "faults": faults,
             "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds}
 
 
@@ -669,7 +673,7 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
     "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
-    "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; holds, faults)",
+    "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; new-sample ticks, skipped; holds, faults)",
            lambda: _hardware(60.0)),
     "hw_5min": ("the same for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),

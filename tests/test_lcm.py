@@ -257,6 +257,28 @@ def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robo
     assert wait(lambda: hw.received == 2)
 
 
+def test_each_tick_waits_for_a_new_tactile_sample_and_samples_never_read_are_counted(bridge, robot):
+    hw, lc, s, _, _ = bridge
+    assert not hw.wait_for_sample(0.02)  # the robot has not spoken
+    t = wall_utime()
+    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t).encode())
+    lc.publish(s.channel(TACTILE), tactile_msg(utime=t).encode())
+    assert hw.wait_for_sample(2.0)
+    assert hw.observe() is not None and hw.read_utimes == (t, t)
+    assert not hw.wait_for_sample(0.02)  # read: the next tick waits for the next sample
+    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t + 1).encode())
+    for k in range(1, 4):  # three samples arrive before the next tick
+        lc.publish(s.channel(TACTILE), tactile_msg(utime=t + k).encode())
+    assert wait(lambda: hw.received == 6)
+    assert hw.wait_for_sample(0.0)
+    assert hw.observe() is not None and hw.read_utimes == (t + 1, t + 3)  # the newest; two never read
+    assert hw.skipped == 2 and hw.status().skipped == 2
+    assert not hw.wait_for_sample(0.02)
+    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t + 5).encode())
+    assert wait(lambda: hw.received == 7)
+    assert not hw.wait_for_sample(0.02)  # a joint state alone is no new sample: touch paces the reflex
+
+
 def test_the_sender_time_stamp_check_is_optional(robot):
     s = replace(settings(), check_latency=True)
     hw = HardwareBackend(robot.spec, robot, s)
@@ -405,10 +427,12 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     listener = LcmLink(URL)  # its own receive thread, at real-time priority as the robot's would be
     listener.subscribe(s.channel(COMMAND), lambda data: commands.append(joint_command_t.decode(data)))
     listener.start(priority=s.priority)
+    stepped, read = [], []  # every observation the controller stepped on; each tick's tactile sample
+    session.loop.observers.append(lambda tick: tick.observation is not None and stepped.append(tick.observation.stamp))
+    session.on_frame(lambda _frame: read.append(session.backend.read_utimes[1]))
     session.arm()
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: len(session.logs) == 1)
-    first_tick = session.frame.tick
     start = time.monotonic()
     tuned = False
     while time.monotonic() - start < 60.0:
@@ -416,7 +440,6 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
         if not tuned and time.monotonic() - start > 1.0:  # during the episode's recording
             session.set_param("adjust_speed", 0.0018)
             tuned = True
-    ticks_seen = session.frame.tick
     session.close()
     time.sleep(0.2)
     listener.close()
@@ -431,13 +454,12 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     assert seqs[-1] - seqs[0] + 1 - len(seqs) <= 0.001 * len(seqs)  # (multicast on loopback may lose a rare one)
     header, ticks, events = read_log(session.logs[-1])
     assert header["backend"] == "lcm"
-    stamps = np.array([t["t"] for t in ticks])
+    stamps = [t["t"] for t in ticks]
     assert np.all(np.diff(stamps) > 0)
-    held = session.frame.safety.holds  # a held tick has no observation to log
-    dropped = session.deadline.dropped  # periods a stall of 100 ms or more left behind never ran
-    period = session.backend.control_period
-    span = int(round((stamps[-1] - stamps[0]) / period)) + 1
-    assert span - held - dropped - 2 <= len(ticks) <= ticks_seen - first_tick  # every tick of the episode is in the log
+    episode = [t for t in stepped if stamps[0] <= t <= stamps[-1]]
+    assert stamps == episode  # every step of the episode is in the log, in order (a held tick steps nothing)
+    fresh = sum(b > a for a, b in zip(read, read[1:]) if a > 0 and b > 0)  # ticks on a sample no tick had read
+    assert fresh >= 0.9 * len(read)  # the robot's sensor paces the loop: a tick per sample
     assert events[-1].get("closed") == "held"  # the recording ends with its episode, into the hold
     assert sum("params" in e for e in events) >= 1  # tuning is recorded with its time
     for t in ticks:

@@ -119,6 +119,8 @@ class SafetyStatus:
     fault_age_s: float
     holds: int
     """Ticks held still because the input was older than the hold age while the link was not lost."""
+    skipped: int
+    """Tactile samples a newer one replaced before any tick read them (this side fell behind)."""
     superseded: int
     """Messages older than the newest already received (reordered by the network): not used."""
     malformed: int
@@ -133,6 +135,9 @@ class SafetyStatus:
 class Safety(Protocol):
     """What only a link to a real robot has: nothing moves until armed; stale input holds, lost
     input faults until a re-arm."""
+
+    hold_age_s: float
+    """Input older than this holds the robot still for the tick."""
 
     def status(self) -> SafetyStatus: ...
 
@@ -152,6 +157,11 @@ class Safety(Protocol):
         ...
 
     def publish_status(self, mode: str, reason: str, mean_angle: float) -> None: ...
+
+    def wait_for_sample(self, timeout_s: float) -> bool:
+        """Block until a tactile sample newer than the one the last tick read has arrived (True),
+        or ``timeout_s`` has passed (False): the robot's sensor paces the control loop."""
+        ...
 
 
 class Backend(Protocol):

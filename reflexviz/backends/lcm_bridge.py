@@ -2,17 +2,19 @@
 
 The robot side (a lab's adapter, or ``reflexviz sim-server``) publishes joint state and
 fingertip tactile messages and executes joint commands; the protocol is in
-``static/lcm-protocol.md``. Everything received is validated before use (a malformed message
-is dropped and counted; one older than the newest already received is superseded, counted
-apart), every command is clamped into the joint and velocity limits before it leaves, and
-nothing moves until the user arms. The watchdog tells jitter from loss, as robot drivers do,
-by the age of the newest input on the receiving side's monotonic clock: older than the hold
-age, the tick holds the robot still (counted); older than the fault age, the link is lost and
-the controller faults (zero velocity) until the user re-arms. A loss is a silence this side
-watched: the time it was not running (ticks that came late: a stalled CPU holds the receive
-thread too, and what arrived meanwhile waits in the socket) does not count, and nothing is lost
-while messages wait in LCM's queue for the receive thread (the link is delivering, this side is
-late taking them: its threads kept from the CPU or the GIL). Such ticks hold still.
+``static/lcm-protocol.md``. Everything received is validated before use (a malformed message is
+dropped and counted; one older than the newest already received is superseded, counted apart),
+every command is clamped into the joint and velocity limits before it leaves, and nothing moves
+until the user arms. Each tactile message starts a control tick
+(:meth:`HardwareBackend.wait_for_sample`): the robot's sensor paces the loop. The watchdog tells
+jitter from loss, as robot drivers do, by the age of the newest input on the receiving side's
+monotonic clock: older than the hold age, the tick holds the robot still (counted); older than
+the fault age, the link is lost and the controller faults (zero velocity) until the user
+re-arms. A loss is a silence this side watched: the time it was not running (ticks that came
+late: a stalled CPU holds the receive thread too, and what arrived meanwhile waits in the
+socket) does not count, and nothing is lost while messages wait in LCM's queue for the receive
+thread (the link is delivering, this side is late taking them: its threads kept from the CPU or
+the GIL). Such ticks hold still.
 """
 
 from __future__ import annotations
@@ -187,8 +189,12 @@ class HardwareBackend:
         self.data.qpos[self.qpos_adr] = scene.home
         mujoco.mj_kinematics(self.model, self.data)
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # notified with each valid tactile message
         self._state: _Received | None = None
         self._tactile: _Received | None = None
+        self._tactile_taken = 0  # valid tactile messages kept so far
+        self._tactile_read = 0  # ... of them, when the last tick read one
+        self.skipped = 0  # tactile samples a newer one replaced before any tick read them
         self.malformed: Counter[str] = Counter()
         self.superseded = 0
         self.received = 0
@@ -241,6 +247,16 @@ class HardwareBackend:
                 return
             setattr(self, slot, _Received(msg, arrival, self.absent_s))
             self.received += 1
+            if slot == "_tactile":
+                self._tactile_taken += 1
+                self._arrived.notify_all()
+
+    def wait_for_sample(self, timeout_s: float) -> bool:
+        """Block until a tactile sample newer than the one the last tick read has arrived (True),
+        or ``timeout_s`` has passed (False). The reflex acts on touch (Sec. III): a tick runs on
+        each tactile sample, with the newest joint state beside it."""
+        with self._arrived:
+            return self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s)
 
     @property
     def malformed_total(self) -> int:
@@ -311,7 +327,7 @@ class HardwareBackend:
         with self._lock:
             malformed, superseded = self.malformed_total, self.superseded
         return SafetyStatus(state, reason, state_age, tactile_age, lost is None, self.fault_age_s, self.holds,
-                            superseded, malformed, self.clamped)
+                            self.skipped, superseded, malformed, self.clamped)
 
     # Backend interface ----------------------------------------------------------------------
     def observe(self) -> Observation | None:
@@ -321,6 +337,8 @@ class HardwareBackend:
         now = time.monotonic()
         with self._lock:
             state, tactile = self._state, self._tactile
+            self.skipped += max(0, self._tactile_taken - self._tactile_read - 1)
+            self._tactile_read = self._tactile_taken
         age = max(self._age_s(state, now), self._age_s(tactile, now))
         self.input_age_s = age
         if age > self.hold_age_s:

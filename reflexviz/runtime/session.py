@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from reflexviz._pacing import Deadline
+from reflexviz._pacing import Deadline, OnSample
 from reflexviz._realtime import prioritise
 from reflexviz.backends.base import Backend, ObjectPose, Safety, SafetyStatus
 from reflexviz.backends.lcm_bridge import HardwareBackend
@@ -133,8 +133,13 @@ class Session:
         self._params_lock = threading.RLock()  # one read-modify-write of params at a time
         self._thread: threading.Thread | None = None
         self._running = threading.Event()
-        self.deadline = Deadline(max_lag=0.1)
-        """The control thread's pacing: ``deadline.dropped`` counts the periods it dropped with a backlog."""
+        safety = backend.safety
+        # A robot's sensor paces the loop (each tick on a fresh sample, no later than the hold age);
+        # a simulation runs at real time, dropping a backlog rather than running fast.
+        self.pace = Deadline(max_lag=0.1) if safety is None else \
+            OnSample(safety.wait_for_sample, min(1.5, safety.hold_age_s / backend.control_period))
+        """The control thread's pacing (``Deadline.dropped``: periods dropped with a backlog;
+        ``OnSample.late``: ticks that ran without a new sample)."""
         self._paused = False
         self._single_steps = 0
         self.recorder = Recorder(record_dir)
@@ -531,7 +536,7 @@ class Session:
     def _run(self) -> None:
         if self.backend.realtime:  # a robot's period is real: keep it on a busy machine
             self.scheduling = prioritise(self.priority)
-        deadline = self.deadline  # too far behind: drop the backlog rather than run fast
+        pace = self.pace
         while self._running.is_set():
             if self._paused and self._single_steps == 0:
                 # Requests wait for the next tick (Step one tick, or resume).
@@ -539,7 +544,7 @@ class Session:
                 if not self.frame.paused:  # a tick that ended as the pause came must not say "running"
                     self.frame = replace(self.frame, paused=True, control_rate_hz=0.0, realtime_factor=0.0)
                 time.sleep(0.01)
-                deadline.reset()
+                pace.reset()
                 continue
             if self._single_steps:
                 self._single_steps -= 1
@@ -549,7 +554,7 @@ class Session:
                 self.controller.fault(f"internal error: {e!r}")
                 self._message = f"internal error: {e!r}"
                 self._paused = True
-            deadline.wait(self.backend.control_period)
+            pace.wait(self.backend.control_period)
 
     def start(self) -> None:
         if self._thread is not None:
