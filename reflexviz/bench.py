@@ -195,6 +195,11 @@ def _control_step() -> dict:
     out["step_p99_over_median"] = " ".join(f"{np.percentile(r, 99) / np.median(r):.2f}" for r in replays)
     fastest = replays.min(axis=0)
     out["step_fastest_p99_over_median"] = round(float(np.percentile(fastest, 99) / np.median(fastest)), 2)
+    # The slowest 1 % of each replay against the same ticks at their fastest: what the tail adds.
+    top = [np.argsort(r)[-max(1, r.size // 100):] for r in replays]
+    excess = np.concatenate([r[t] - fastest[t] for r, t in zip(replays, top)])
+    out["step_slowest_1pct_excess_us"] = {"median": round(float(np.median(excess)), 1),
+                                          "at_least_30us_pct": round(float(100 * (excess >= 30).mean()), 1)}
     fixed = _fixed_tick(sim, obs, start, steps["us"].size)
     out["fixed_tick_us"] = _stats(fixed)
     out["fixed_tick_p99_over_median"] = round(float(np.percentile(fixed, 99) / np.median(fixed)), 2)

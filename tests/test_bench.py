@@ -17,11 +17,12 @@ def test_the_control_rows_time_every_phase_the_binding_ticks_and_osqp_on_those_p
     assert out["step_us"]["n"] == 4 * ticks  # four replays of the recorded grasp
     phases = [f"step_{p}_us" for p in ("reaching", "closing", "adjusting", "lifting", "holding")]
     assert all(out[p]["n"] > 50 for p in phases) and sum(out[p]["n"] for p in phases) == 4 * ticks
-    # The tail beside the machine's: one ratio per replay, the fastest of each tick's four, and one
-    # unchanging tick stepped as often as the replays' ticks.
+    # The tail beside the machine's: one ratio per replay, the fastest of each tick's four, the
+    # slowest 1 % against those, and one unchanging tick stepped as often as the replays' ticks.
     assert len(out["step_p99_over_median"].split()) == 4
     assert 1.0 <= out["step_fastest_p99_over_median"] and 1.0 <= out["fixed_tick_p99_over_median"]
     assert out["fixed_tick_us"]["n"] == 4 * ticks
+    assert 0.0 <= out["step_slowest_1pct_excess_us"]["at_least_30us_pct"] <= 100.0  # the tail's ticks against their fastest
     assert "/s of 30 µs or more" in out["machine_pauses"] or out["machine_pauses"].startswith("none")
     bind, of = (int(x) for x in out["pressing_ticks"].split(" bind")[0].split(" of "))
     assert bind > of / 2  # pressing toward the table: most ticks bind
