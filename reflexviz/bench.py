@@ -458,7 +458,7 @@ def _app() -> dict[str, float]:
     app.start()
     delays = []
     try:
-        with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
+        with sync_playwright() as p, tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=flags, headless=True)
             page = ctx.new_page()
             page.goto(app.url)
@@ -633,7 +633,9 @@ def _hardware(seconds: float) -> dict:
     session.start()
     app.start()
     try:
-        with tempfile.TemporaryDirectory() as profile:
+        # Chromium's helper processes may still write to the profile as it ends: a profile left
+        # behind in the temporary folder must not throw away the run's figures.
+        with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
             browser = subprocess.Popen([shutil.which("chromium") or "/usr/bin/chromium", *CHROMIUM_FLAGS,
                                         f"--user-data-dir={profile}", "--remote-debugging-port=0", app.url],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
