@@ -370,12 +370,12 @@ def test_a_recording_ends_with_its_episode(tmp_path):
         s.close()
 
 
-def test_the_finger_labels_and_the_readout_are_sent_from_the_same_tick(app, session):
-    """The labels at the tips and the readout under the view are refreshed in the same render
-    call: with a noisy sensor, φ moves by degrees from tick to tick, and a label from one tick
-    beside a readout from another would disagree. Each label's φ_i (to 0.1°) averages to the
-    readout's ½(φ₁+φ₂). This is what the server sends; the browser may still draw the two a
-    frame apart (the 3D labels and the panel are rendered separately)."""
+def test_the_finger_labels_and_the_mean_angle_are_sent_from_the_same_tick(app, session):
+    """The labels at the tips and the label of ½(φ₁+φ₂) under them are refreshed in the same
+    render call: with a noisy sensor, φ moves by degrees from tick to tick, and a label from one
+    tick beside a mean from another would disagree. Each label's φ_i (to 0.1°) averages to the
+    shown ½(φ₁+φ₂). The readout (HTML, which the page shows a frame before its canvas labels)
+    no longer carries it: test_browser.py checks what the page draws."""
     import re
 
     session.reach()
@@ -389,11 +389,14 @@ def test_the_finger_labels_and_the_readout_are_sent_from_the_same_tick(app, sess
         session.tick()
         app.render()
         labels = [label.text for label in app.overlays.labels]
-        sensed = re.search(r"= ([-\d.]+)° sensed", app.readout.content)
-        if sensed is None or not all(label.visible and "φ" in text for label, text in zip(app.overlays.labels, labels)):
+        mean = app.overlays.mean_label
+        sensed = re.search(r"= ([-\d.]+)° sensed", mean.text)
+        if sensed is None or not mean.visible or not all(
+                label.visible and "φ" in text for label, text in zip(app.overlays.labels, labels)):
             continue
         phis = [float(re.search(r"φ\d ([-\d.]+)°", text).group(1)) for text in labels]
-        assert abs(np.mean(phis) - float(sensed.group(1))) <= 0.1 + 1e-9, (labels, app.readout.content)
+        assert abs(np.mean(phis) - float(sensed.group(1))) <= 0.1 + 1e-9, (labels, mean.text)
+        assert "sensed" not in app.readout.content  # shown once, beside the labels
         compared += 1
         seen.add(float(sensed.group(1)))
     assert compared > 100 and len(seen) > 10  # many ticks, and the angle did move meanwhile

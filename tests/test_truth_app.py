@@ -38,7 +38,8 @@ def test_the_live_app_draws_the_true_contacts_and_both_angles(grasped):
     overlay = app.truth_overlay
     assert overlay.toggle.visible and all(m.visible for m in overlay.markers) and overlay.normals.visible
     np.testing.assert_allclose(overlay.markers[0].position, frame.truth.contacts[0], atol=1e-6)
-    assert " sensed · " in app.readout.content and app.readout.content.count("°") >= 2
+    mean = app.overlays.mean_label
+    assert mean.visible and " sensed · " in mean.text and mean.text.count("°") == 2
     true = np.asarray(app.plots.angle.data[2], dtype=float)  # (t, sensed, true, …)
     assert np.isfinite(true).sum() > 100 and np.nanmax(true) > 10.0  # the true mean angle's curve
     overlay.toggle.value = False
@@ -60,11 +61,13 @@ def test_replay_and_export_show_the_truth_and_a_log_without_it_shows_none(graspe
     app.timeline.time.value = float(rec.t[lift + 5] - rec.t[0])
     app.render()
     assert app.truth_overlay.toggle.visible and all(m.visible for m in app.truth_overlay.markers)
+    assert app.overlays.mean_label.visible and " true" in app.overlays.mean_label.text
     assert "true" in summary(rec)
     old = Recording.load(DATA / "episode-v1.jsonl")  # written before the truth was logged
     assert not old.has_truth and ReplayScene(old).frame(0).truth is None and "true" not in summary(old)
     app.timeline.open(old.path)
     app.render()
     assert not app.truth_overlay.toggle.visible and not any(m.visible for m in app.truth_overlay.markers)
-    assert " true" not in app.readout.content
+    mean = app.overlays.mean_label
+    assert not mean.visible or " true" not in mean.text  # no true angle shown
     app.timeline.back_to_live()

@@ -36,7 +36,7 @@ from reflexviz.app.reach_target import ReachTarget
 from reflexviz.app.safety_panel import SafetyPanel, control_readout, safety_banner_html
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.timeline import Timeline
-from reflexviz.app.truth_overlay import TruthOverlay, angle_text
+from reflexviz.app.truth_overlay import TruthOverlay
 from reflexviz.config import ControllerParams, Preset, SensorParams, metadata
 from reflexviz.control.controller import Phase
 from reflexviz.runtime.session import Frame, Session
@@ -540,7 +540,7 @@ class App:
         self.readout.content = (
             f"{first}  \n"
             f"{qp}render {self.render_rate_hz():.0f} Hz  \n"
-            f"{angle_text(frame)} · {tips}{gizmo}")
+            f"{tips}{gizmo}")  # ½(φ₁+φ₂) is a label in the view, beside the fingers' (overlays.py)
 
     def _update_plots(self) -> None:
         replayed = self.timeline.plot_series()

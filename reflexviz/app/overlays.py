@@ -1,10 +1,18 @@
 """What the controller sees, drawn in the scene from the step's own :class:`StepInfo`: contact
 points, normals n_i, the contact line, the angle arcs φ_i (eq. 10), the sensing caps and θ_i
-(eq. 5), the sensed forces and the desired velocities; one label per finger.
+(eq. 5), the sensed forces and the desired velocities; one label per finger and one for
+½(φ₁+φ₂), sensed and true, under the fingertips.
 
 Everything here lies at or inside the object (the normals point into it, toward the other
 contact), so the app draws the object translucent during a grasp. Labels are screen-space
 text placed outside the fingertips, clear of one another.
+
+The mean angle is a label beside the fingers' labels, not a line of the app's readout: viser
+draws labels into the WebGL canvas and takes a new text into them one frame after it applied
+the message (the text reaches its label renderer in a React effect that runs once that frame
+is drawn), while HTML shows it at once; so a readout beside the labels told a later tick than
+they did whenever the page drew slower than the server sent. Labels set in one message batch
+are redrawn together, in one frame.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ import math
 import numpy as np
 import viser
 
+from reflexviz.app.truth_overlay import angle_known, angle_text
 from reflexviz.grasp.geometry import angle
 from reflexviz.runtime.session import Frame
 
@@ -24,6 +33,7 @@ ARC_RADIUS = 0.03
 ARC_POINTS = 16
 DASHES = 12
 LABEL_OFFSET = 0.03  # m beyond the fingertip, away from the object
+MEAN_BELOW = 0.04  # m: the mean angle's label, under the fingertips' centre
 HIDDEN = np.zeros((1, 2, 3))  # the points of a handle not shown yet
 
 CONTACT = (0, 220, 255)  # not the fingertips' yellow
@@ -139,6 +149,8 @@ class Overlays:
         self.caps = [_segments(server, f"/overlays/cap{i}", CAP, 2.0) for i in range(num_tips)]
         self.labels = [sc.add_label(f"/overlays/label{i}", "", visible=False, font_screen_scale=1.3,
                                     anchor="center-center") for i in range(num_tips)]
+        self.mean_label = sc.add_label("/overlays/mean_angle", "", visible=False, font_screen_scale=1.3,
+                                       anchor="center-center")  # as the fingers': drawn in one group with them
         self.velocities = _arrows(server, "/overlays/velocities", VELOCITY, 0.001, 0.0025, 0.005)
         self.spring = _segments(server, "/overlays/spring", SPRING, 3.0)
 
@@ -160,12 +172,13 @@ class Overlays:
     def update(self, frame: Frame, threshold_deg: float, delta_deg: float, text: bool = True) -> None:
         """Draw ``frame``'s step; arcs are coloured against ``threshold_deg`` and caps against
         ``delta_deg`` (the parameters the step ran with: the live ones, or a log's). ``text``: the
-        finger labels' text too (the app refreshes it with its readouts, so that both tell one tick)."""
+        labels' text too (the app refreshes it with its readouts; the first step's at once); the
+        fingers' and the mean angle's are set together, so that the page draws them from one tick."""
         info = frame.info
         on = self.enabled
         if info is None:
             for h in (*self.contact_points, self.normals, self.forces, self.line, *self.arcs, *self.labels,
-                      self.velocities):
+                      self.mean_label, self.velocities):
                 h.visible = False
             self._caps(frame, None, math.radians(delta_deg))
             return
@@ -205,8 +218,13 @@ class Overlays:
                 out = frame.tip_x[i] - centre
                 out = out / max(float(np.linalg.norm(out)), 1e-9)
                 label.position = frame.tip_x[i] + (self.tip_radius[i] + LABEL_OFFSET) * out + np.array([0, 0, 0.012])
-                if text or not label.text:
-                    label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
+        self.mean_label.visible = bool(on["angle arcs"] and angle_known(frame))
+        if self.mean_label.visible:
+            self.mean_label.position = centre - np.array([0.0, 0.0, MEAN_BELOW])
+        if text or not self.mean_label.text:  # every label, shown or not: one shown later tells the others' tick
+            for i, label in enumerate(self.labels):
+                label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
+            self.mean_label.text = angle_text(frame)
         start = np.where(touch[:, None], c, frame.tip_x)
         self._arrows(self.velocities, np.stack([start, start + VELOCITY_SCALE * info.linear], axis=1)
                      if on["desired velocities"] and np.any(np.abs(info.linear) > 0) else None, VELOCITY)

@@ -19,8 +19,15 @@ NORMAL_LENGTH = 0.03  # m, as the sensed normals' arrows
 HIDDEN = np.zeros((1, 2, 3))
 
 
+def angle_known(frame: Frame) -> bool:
+    """Whether ½(φ₁+φ₂) is known, sensed or true (every tip touches, as sensed or truly)."""
+    info, truth = frame.info, frame.truth
+    return bool(info is not None and np.isfinite(info.angles).all()
+                or truth is not None and np.isfinite(truth.angles).all())
+
+
 def angle_text(frame: Frame) -> str:
-    """½(φ₁+φ₂) sensed and true side by side, for the readout ("–" where not every tip touches)."""
+    """½(φ₁+φ₂) sensed and true side by side, for its label ("–" where not every tip touches)."""
     info, truth = frame.info, frame.truth
     sensed = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.isfinite(info.angles).all() else "–"
     if truth is None:
