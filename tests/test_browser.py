@@ -1,11 +1,12 @@
 """The real page in Debian's Chromium, driven by Playwright: what a person sees and does — the
 robot renders, the controls reach the session, a grasp draws its plots and overlays from the
 default camera with no error in the console, the plots fit a 1280×720 screen, a refusal shows
-in the viewport, compared ghosts come and go."""
+in the viewport, compared ghosts come and go, the finger labels and ½(φ₁+φ₂) tell one tick."""
 
 import io
 import math
 import os
+import re
 import shutil
 import time
 
@@ -32,6 +33,43 @@ if not os.path.exists(CHROMIUM):
 
 playwright = pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.slow  # a browser per module, seconds per page
+
+# viser draws its labels into the WebGL canvas, one textured quad per glyph. Before the page's
+# scripts run, this keeps its three.js scenes (three's devtools hook) and each glyph's cell in
+# the label atlas (viser's GlyphAtlas files them in a Map), so that LABELS_SHOWN can read back
+# the text of the quads the canvas last drew.
+LABEL_PROBE = """(() => {
+  const probe = { scenes: [], glyphs: new Map() };
+  window.__labels = probe;
+  const hook = new EventTarget();
+  hook.addEventListener("observe", (e) => { if (e.detail && e.detail.isScene) probe.scenes.push(e.detail); });
+  window.__THREE_DEVTOOLS__ = hook;
+  const set = Map.prototype.set;
+  Map.prototype.set = function (key, cell) {
+    if (typeof key === "string" && cell && typeof cell === "object" && "penToLeft" in cell && "u0" in cell)
+      probe.glyphs.set(cell.u0 + "," + cell.v0, key);
+    return set.call(this, key, cell);
+  };
+})();"""
+# The shown labels' text (glyphs left to right, without spaces) and the page's text, at one instant.
+LABELS_SHOWN = """() => {
+  const probe = window.__labels, labels = [];
+  for (const scene of probe.scenes) scene.traverse((o) => {
+    const u = o.material && o.material.uniforms, a = o.geometry && o.geometry.attributes;
+    if (!u || !u.uAtlas || !u.uLabelData || !a.aLabelIndex) return;
+    const shown = u.uLabelData.value.image.data, glyphs = {};
+    for (let i = 0; i < o.geometry.instanceCount; i++) {
+      const label = a.aLabelIndex.array[i];
+      if (shown[4 * label + 3] < 0.5) continue;  // a hidden label's quads collapse
+      const uv = a.aUvRect.array[4 * i] + "," + a.aUvRect.array[4 * i + 1];
+      (glyphs[label] ??= []).push([a.aRect.array[4 * i], probe.glyphs.get(uv) ?? "?"]);
+    }
+    for (const g of Object.values(glyphs)) labels.push(g.sort((p, q) => p[0] - q[0]).map((p) => p[1]).join(""));
+  });
+  return { labels, page: document.body.innerText };
+}"""
+PHI = re.compile(r"φ(\d)(-?\d+\.\d)°")  # a finger's label: φ1 6.2° (spaces taken out)
+MEAN = re.compile(r"½\(φ₁\+φ₂\)=(-?\d+\.\d)°sensed")
 
 
 def _image(png: bytes) -> np.ndarray:
@@ -101,6 +139,7 @@ def live(pw, tmp_path_factory):
     page = ctx.new_page()
     errors: list[str] = []
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.add_init_script(LABEL_PROBE)
     page.goto(app.url)
     page.wait_for_selector("#reflexviz-mode", timeout=60_000)
     _scene_canvas(page)
@@ -265,6 +304,40 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
         assert gained > 25, f"{name}: {gained} pixels of its colour around the fingertips"
     page.get_by_label("Pause").uncheck()
     assert wait(lambda: session.frame.phase in (Phase.LIFTING, Phase.HOLDING), 30)
+    assert errors == [], errors
+
+
+def test_the_finger_labels_and_the_mean_angle_tell_one_tick_while_a_grasp_runs(live):
+    """What a person compares: the fingers' labels (φ1, φ2) at the tips and ½(φ₁+φ₂) sensed,
+    wherever the page shows it, read from the page at one instant, many times while a grasp
+    adjusts, lifts and holds (not paused): the labels' mean is the shown mean, to its printed
+    rounding. With a noisy sensor φ moves by degrees from tick to tick, so two ticks apart show."""
+    app, session, page, errors = live
+    page.get_by_role("button", name="Reset", exact=True).click()
+    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0, 30), (  # a busy page is slow
+        session.frame.phase, session.frame.time, app.message.content)
+    errors.clear()
+    page.get_by_role("button", name="Reach + grasp").click()
+    assert wait(lambda: session.frame.info is not None and session.frame.info.in_contact.all(), 30), session.frame.phase
+    compared, means, ticks, worst = 0, set(), [], []
+    end = time.monotonic() + 60
+    while time.monotonic() < end and compared < 25:
+        shown = page.evaluate(LABELS_SHOWN)
+        ticks.append(session.frame.tick)
+        phis = {m.group(1): float(m.group(2)) for text in shown["labels"] for m in PHI.finditer(text)}
+        everywhere = "\n".join(shown["labels"]) + "\n" + re.sub(r"[ \t]", "", shown["page"])
+        mean = [float(m.group(1)) for m in MEAN.finditer(everywhere)]
+        if len(phis) != 2 or not mean:
+            continue
+        compared += 1
+        means.update(mean)
+        worst.append((max(abs(np.mean(list(phis.values())) - m) for m in mean), shown["labels"], mean))
+        time.sleep(0.1)
+    assert not session.frame.paused and ticks[-1] > ticks[0] + 200  # running all along
+    assert compared >= 10 and len(means) >= 5, (compared, means)  # many samples, and the angle moved
+    far = max(worst, key=lambda w: w[0])
+    assert far[0] <= 0.15, f"labels {far[1]} beside ½(φ₁+φ₂) {far[2]}: {far[0]:.2f}° apart; " + \
+        f"{sum(w[0] > 0.15 for w in worst)} of {compared} samples disagree"
     assert errors == [], errors
 
 
