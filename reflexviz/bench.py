@@ -107,22 +107,29 @@ def _fixed_tick(sim, obs: list, start: np.ndarray, n: int) -> np.ndarray:
     return us
 
 
-def _pauses(seconds: float, at_least_us: float = 30.0) -> str:
+def _pauses(seconds: float, at_least_us: float = 30.0, long_us: float = 80.0) -> str:
     """How often, and for how long, this process is stopped (the clock jumps by ``at_least_us``
-    or more between two reads in a tight loop): the hypervisor's and the kernel's interruptions."""
-    clock, gaps = time.perf_counter_ns, []
+    or more between two reads in a tight loop): the hypervisor's and the kernel's interruptions.
+    And the long stops (``long_us`` or more): how many follow the one before by a whole number of
+    10 ms, to 0.1 ms (at random about 2 % would): a 100 Hz tick below the guest stops it so."""
+    clock, stops = time.perf_counter_ns, []
     last = clock()
     end = last + int(seconds * 1e9)
     while last < end:
         now = clock()
         if now - last >= at_least_us * 1000:
-            gaps.append(now - last)
+            stops.append((last, now - last))
         last = now
-    gaps_us = np.array(gaps) / 1000
-    if not gaps_us.size:
+    if not stops:
         return f"none of {at_least_us:.0f} µs or more in {seconds:.0f} s"
+    at, gaps_us = (np.array(x, dtype=float) for x in zip(*stops))
+    gaps_us /= 1000
+    spacing_ms = np.diff(at[gaps_us >= long_us]) / 1e6
+    grid = f", {100 * np.mean(np.abs(spacing_ms - 10 * np.round(spacing_ms / 10)) < 0.1):.0f} % on a 10 ms grid" \
+        if spacing_ms.size >= 5 else ""
     return (f"{gaps_us.size / seconds:.0f}/s of {at_least_us:.0f} µs or more, {np.median(gaps_us):.0f} / "
-            f"{np.percentile(gaps_us, 99):.0f} µs median / p99, {gaps_us.sum() / (seconds * 1e4):.1f} % of the time")
+            f"{np.percentile(gaps_us, 99):.0f} µs median / p99, {gaps_us.sum() / (seconds * 1e4):.1f} % of the time; "
+            f"{(gaps_us >= long_us).sum() / seconds:.0f}/s of {long_us:.0f} µs or more{grid}")
 
 
 def _pressing_trajectory(sim, dt: float = 0.005, ticks: int = 1500) -> tuple[list, np.ndarray]:
@@ -203,7 +210,7 @@ def _control_step() -> dict:
     fixed = _fixed_tick(sim, obs, start, steps["us"].size)
     out["fixed_tick_us"] = _stats(fixed)
     out["fixed_tick_p99_over_median"] = round(float(np.percentile(fixed, 99) / np.median(fixed)), 2)
-    out["machine_pauses"] = _pauses(1.0)
+    out["machine_pauses"] = _pauses(2.0)
     for name in ("reaching", "closing", "adjusting", "lifting", "holding"):
         if (steps["phase"] == name).any():
             out[f"step_{name}_us"] = _stats(steps["us"][steps["phase"] == name])
