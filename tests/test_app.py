@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from reflexviz.app.app import App, gui_fields
-from reflexviz.app.overlays import angle_colour, arc_points, cap_circle, dashed_segments
+from reflexviz.app.overlays import View, angle_colour, arc_points, cap_circle, dashed_segments, under_on_screen
 from reflexviz.app.script import ScenarioError, drag, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
@@ -228,6 +228,30 @@ def test_overlay_geometry():
     assert t[0] == 0.0 and t[-1] == pytest.approx(1.0) and np.all(np.diff(t) > 0)  # end to end, in order
     np.testing.assert_allclose(np.diff(t), 1.0 / 23)  # 12 dashes and 11 gaps of one length
     assert angle_colour(0.05, 0.2)[1] > angle_colour(0.5, 0.2)[1]  # greener below the threshold
+
+
+def _on_screen(view: View, p: np.ndarray) -> np.ndarray:
+    """p's pixel offset from the screen's centre (right, down), an independent pinhole projection."""
+    f = (view.target - view.eye) / np.linalg.norm(view.target - view.eye)
+    up = view.up - (view.up @ f) * f
+    up /= np.linalg.norm(up)
+    r = p - view.eye
+    scale = view.height_px / (2 * (r @ f) * math.tan(view.fov / 2))
+    return np.array([r @ np.cross(f, up), -(r @ up)]) * scale
+
+
+@pytest.mark.parametrize("eye", [(1.0, 0.5, 0.6), (0.5, -0.8, 0.25), (0.9, 0.0, 1.4), (0.52, 0.0, 0.9)])
+def test_the_mean_angle_label_sits_under_the_finger_labels_on_the_pages_screen(eye):
+    """Whatever the camera (beside, behind, steeply above), ½(φ₁+φ₂)'s label lands 30 px under
+    the lower finger label, across the screen where the fingertips' centre is: in one view it had
+    lain 4 cm under the centre in the world, over the second finger's label on the screen."""
+    view = View(np.array(eye), np.array([0.5, 0.0, 0.2]), np.array([0.0, 0.0, 1.0]), math.radians(50), 720)
+    labels = np.array([[0.45, -0.07, 0.25], [0.55, 0.07, 0.21]])
+    centre = np.array([0.5, 0.0, 0.23])
+    mean = under_on_screen(labels, centre, view, 30)
+    shown = [_on_screen(view, q) for q in labels]
+    assert _on_screen(view, mean)[1] == pytest.approx(max(y for _, y in shown) + 30, abs=1e-6)
+    assert _on_screen(view, mean)[0] == pytest.approx(_on_screen(view, centre)[0], abs=1e-6)
 
 
 def test_cli_defaults_to_the_app_and_warns_for_open_hosts():

@@ -341,6 +341,31 @@ def test_the_finger_labels_and_the_mean_angle_tell_one_tick_while_a_grasp_runs(l
     assert errors == [], errors
 
 
+def test_pages_opened_during_a_grasp_draw_it_with_no_console_error(live):
+    """Tabs opened while the fingers touch, slide and lift: each gets the scene as it is at that
+    moment, overlays and all, with a clean console (an overlay batch whose count of arrows had
+    just changed reached a new page as points without their colours: "Invalid batched_colors
+    length", and drew nothing)."""
+    app, session, page, errors = live
+    page.get_by_role("button", name="Reset", exact=True).click()
+    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0, 30)
+    page.get_by_role("button", name="Reach + grasp").click()
+    assert wait(lambda: session.frame.info is not None and session.frame.info.in_contact.any(), 30), session.frame.phase
+    phases = []
+    for _ in range(3):
+        tab, seen = page.context.new_page(), []
+        tab.on("console", lambda m, seen=seen: seen.append(m.text) if m.type == "error" else None)
+        phases.append(session.frame.phase.value)
+        tab.goto(app.url)
+        tab.wait_for_selector("#reflexviz-mode", timeout=60_000)
+        time.sleep(2.0)  # the scene and a few overlay updates arrive
+        shown = tab.locator("#reflexviz-mode").inner_text()
+        tab.close()
+        assert seen == [], (phases[-1], seen)
+        assert shown.strip(), "the new page shows no mode banner"
+    assert errors == [], errors
+
+
 def test_compare_ghosts_appear_beside_the_robot_and_clear(live):
     app, session, page, errors = live
     page.get_by_role("tab", name="Replay").click()

@@ -36,7 +36,7 @@ def test_the_live_app_draws_the_true_contacts_and_both_angles(grasped):
     assert frame.truth is not None and frame.truth.touching.all()
     app.render()
     overlay = app.truth_overlay
-    assert overlay.toggle.visible and all(m.visible for m in overlay.markers) and overlay.normals.visible
+    assert overlay.toggle.visible and all(m.visible for m in overlay.markers) and all(n.visible for n in overlay.normals)
     np.testing.assert_allclose(overlay.markers[0].position, frame.truth.contacts[0], atol=1e-6)
     mean = app.overlays.mean_label
     assert mean.visible and " sensed · " in mean.text and mean.text.count("°") == 2
@@ -44,7 +44,7 @@ def test_the_live_app_draws_the_true_contacts_and_both_angles(grasped):
     assert np.isfinite(true).sum() > 100 and np.nanmax(true) > 10.0  # the true mean angle's curve
     overlay.toggle.value = False
     app.render()
-    assert not any(m.visible for m in overlay.markers) and not overlay.normals.visible
+    assert not any(m.visible for m in overlay.markers) and not any(n.visible for n in overlay.normals)
     overlay.toggle.value = True
 
 

@@ -18,6 +18,7 @@ are redrawn together, in one frame.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import viser
@@ -33,7 +34,8 @@ ARC_RADIUS = 0.03
 ARC_POINTS = 16
 DASHES = 12
 LABEL_OFFSET = 0.03  # m beyond the fingertip, away from the object
-MEAN_BELOW = 0.04  # m: the mean angle's label, under the fingertips' centre
+MEAN_BELOW = 0.04  # m: the mean angle's label under the fingertips' centre, with no camera to go by
+MEAN_GAP_PX = 30  # the mean angle's label this far below the lower finger label on the screen
 HIDDEN = np.zeros((1, 2, 3))  # the points of a handle not shown yet
 
 CONTACT = (0, 220, 255)  # not the fingertips' yellow
@@ -130,6 +132,47 @@ def finger_label(i: int, phi: float, theta: float, force: float) -> str:
     return " · ".join(parts)
 
 
+@dataclass(frozen=True)
+class View:
+    """A page's camera, as much of it as placing text on its screen needs."""
+
+    eye: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+    fov: float  # vertical, rad
+    height_px: int
+
+    @staticmethod
+    def of(server: viser.ViserServer) -> "View | None":
+        """The camera of the page connected first (None: no page, or one that has not said yet)."""
+        clients = server.get_clients()
+        if not clients:
+            return None
+        camera = clients[min(clients)].camera
+        try:
+            view = View(np.asarray(camera.position, dtype=float), np.asarray(camera.look_at, dtype=float),
+                        np.asarray(camera.up_direction, dtype=float), float(camera.fov), int(camera.image_height))
+        except (AttributeError, TypeError, ValueError):  # the page's first camera message has not come
+            return None
+        forward = view.target - view.eye
+        ok = np.all(np.isfinite(forward)) and np.linalg.norm(forward) > 1e-9 and view.height_px > 0 \
+            and np.linalg.norm(np.cross(forward, view.up)) > 1e-9 and 0 < view.fov < math.pi
+        return view if ok else None
+
+
+def under_on_screen(points: np.ndarray, base: np.ndarray, view: View, gap_px: float) -> np.ndarray:
+    """``base`` moved straight down the screen (along the camera's up, at its own depth) to
+    ``gap_px`` below the lowest of ``points`` as the camera sees them (perspective)."""
+    forward = (view.target - view.eye) / np.linalg.norm(view.target - view.eye)
+    up = view.up - (view.up @ forward) * forward
+    up /= np.linalg.norm(up)
+    depth = float((base - view.eye) @ forward)
+    metres_per_px = 2.0 * depth * math.tan(view.fov / 2) / view.height_px
+    rel = points - view.eye
+    lowest = float(np.min(rel @ up / (rel @ forward))) * depth  # each point's height on the screen, at base's depth
+    return base + (lowest - gap_px * metres_per_px - float((base - view.eye) @ up)) * up
+
+
 class Overlays:
     """Handles created once; every update changes their points, colours and visibility."""
 
@@ -142,8 +185,11 @@ class Overlays:
         self.enabled = {n: True for n in NAMES}
         self.contact_points = [sc.add_icosphere(f"/overlays/contact{i}", radius=0.004, color=CONTACT, visible=False)
                                for i in range(num_tips)]
-        self.normals = _arrows(server, "/overlays/normals", NORMAL, 0.0008, 0.0025, 0.005)
-        self.forces = _arrows(server, "/overlays/forces", FORCE, 0.0018, 0.0035, 0.006)
+        # One arrow handle per finger for what some fingers lack: a batch whose count of arrows
+        # changes sends its points and its colours apart, and a page that takes one without the
+        # other (a page connecting mid-grasp) logs "Invalid batched_colors length" and draws none.
+        self.normals = [_arrows(server, f"/overlays/normal{i}", NORMAL, 0.0008, 0.0025, 0.005) for i in range(num_tips)]
+        self.forces = [_arrows(server, f"/overlays/force{i}", FORCE, 0.0018, 0.0035, 0.006) for i in range(num_tips)]
         self.line = _segments(server, "/overlays/contact_line", LINE, 3.0)
         self.arcs = [_segments(server, f"/overlays/arc{i}", (255, 0, 0), 7.0) for i in range(num_tips)]
         self.caps = [_segments(server, f"/overlays/cap{i}", CAP, 2.0) for i in range(num_tips)]
@@ -177,7 +223,7 @@ class Overlays:
         info = frame.info
         on = self.enabled
         if info is None:
-            for h in (*self.contact_points, self.normals, self.forces, self.line, *self.arcs, *self.labels,
+            for h in (*self.contact_points, *self.normals, *self.forces, self.line, *self.arcs, *self.labels,
                       self.mean_label, self.velocities):
                 h.visible = False
             self._caps(frame, None, math.radians(delta_deg))
@@ -187,13 +233,11 @@ class Overlays:
             h.visible = bool(on["contacts"] and touch[i])
             if touch[i]:
                 h.position = c[i]
-        k = np.flatnonzero(touch)
-        self._arrows(self.normals, np.stack([c[k], c[k] + NORMAL_LENGTH * n[k]], axis=1)
-                     if on["normals"] and k.size else None, NORMAL)
         force = np.nan_to_num(frame.forces)
-        k = k[force[k] > 1e-3]
-        self._arrows(self.forces, np.stack([c[k], c[k] + FORCE_SCALE * force[k, None] * n[k]], axis=1)
-                     if on["forces"] and k.size else None, FORCE)
+        for i in range(self.m):
+            self._arrow(self.normals[i], c[i], c[i] + NORMAL_LENGTH * n[i], on["normals"] and touch[i])
+            self._arrow(self.forces[i], c[i], c[i] + FORCE_SCALE * force[i] * n[i],
+                        on["forces"] and touch[i] and force[i] > 1e-3)
         both = bool(touch.all())
         self.line.visible = bool(on["contact line"] and both)
         if self.line.visible:
@@ -219,8 +263,13 @@ class Overlays:
                 out = out / max(float(np.linalg.norm(out)), 1e-9)
                 label.position = frame.tip_x[i] + (self.tip_radius[i] + LABEL_OFFSET) * out + np.array([0, 0, 0.012])
         self.mean_label.visible = bool(on["angle arcs"] and angle_known(frame))
-        if self.mean_label.visible:
-            self.mean_label.position = centre - np.array([0.0, 0.0, MEAN_BELOW])
+        if self.mean_label.visible:  # under the finger labels on the page's screen, whatever its camera
+            shown = [label.position for label in self.labels if label.visible]
+            view = View.of(self.server) if shown else None
+            ahead = view is not None and all((np.asarray(q) - view.eye) @ (view.target - view.eye) > 0
+                                             for q in (*shown, centre))
+            self.mean_label.position = under_on_screen(np.array(shown), centre, view, MEAN_GAP_PX) if ahead \
+                else centre - np.array([0.0, 0.0, MEAN_BELOW])
         if text or not self.mean_label.text:  # every label, shown or not: one shown later tells the others' tick
             for i, label in enumerate(self.labels):
                 label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
@@ -228,6 +277,13 @@ class Overlays:
         start = np.where(touch[:, None], c, frame.tip_x)
         self._arrows(self.velocities, np.stack([start, start + VELOCITY_SCALE * info.linear], axis=1)
                      if on["desired velocities"] and np.any(np.abs(info.linear) > 0) else None, VELOCITY)
+
+    @staticmethod
+    def _arrow(handle, start: np.ndarray, end: np.ndarray, show: bool) -> None:
+        """One arrow from ``start`` to ``end``, or hidden (its colour is the one it was made with)."""
+        handle.visible = bool(show)
+        if handle.visible:
+            handle.points = np.stack([start, end])[None]
 
     @staticmethod
     def _arrows(handle, points: np.ndarray | None, rgb: tuple[int, int, int]) -> None:

@@ -44,8 +44,9 @@ class TruthOverlay:
         sc = server.scene
         self.markers = [sc.add_icosphere(f"/overlays/true_contact{i}", radius=0.0045, color=COLOUR, subdivisions=1,
                                          wireframe=True, visible=False) for i in range(num_tips)]
-        self.normals = sc.add_line_segments("/overlays/true_normals", HIDDEN, COLOUR, thickness=1.0,
-                                            thickness_units="screen", visible=False)
+        # One handle per finger: a batch of changing count sends its points and colours apart.
+        self.normals = [sc.add_line_segments(f"/overlays/true_normal{i}", HIDDEN, COLOUR, thickness=1.0,
+                                             thickness_units="screen", visible=False) for i in range(num_tips)]
         self.toggle = server.gui.add_checkbox(LABEL, True, visible=False,
                                               hint="The simulator's contacts and normals (hollow, cyan); "
                                                    "the controller never sees them")
@@ -58,15 +59,9 @@ class TruthOverlay:
         self.toggle.visible = truth is not None
         touching = truth.touching if truth is not None else np.zeros(len(self.markers), dtype=bool)
         show = self.enabled and truth is not None
-        for i, h in enumerate(self.markers):
-            h.visible = bool(show and touching[i])
-            if h.visible:
-                h.position = truth.contacts[i]
-        if show and touching.any():
-            c, n = truth.contacts[touching], truth.normals[touching]
-            points = np.stack([c, c + NORMAL_LENGTH * n], axis=1)
-            self.normals.points = points
-            self.normals.colors = np.broadcast_to(np.array(COLOUR, dtype=np.uint8), points.shape).copy()
-            self.normals.visible = True
-        else:
-            self.normals.visible = False
+        for i, (marker, normal) in enumerate(zip(self.markers, self.normals)):
+            marker.visible = normal.visible = bool(show and touching[i])
+            if marker.visible:
+                c = truth.contacts[i]
+                marker.position = c
+                normal.points = np.stack([c, c + NORMAL_LENGTH * truth.normals[i]])[None]
