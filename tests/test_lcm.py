@@ -62,6 +62,22 @@ def tactile_msg(m_tips=2, utime=None) -> tactile_t:
     return t
 
 
+def arm(session, timeout: float = 10.0) -> None:
+    """Press Arm until it is taken, as a user does: a robot (a sim-server) just started, or under
+    a loaded machine, can fall silent past the fault age once more, and Arm is then refused."""
+    refusals = []
+
+    def pressed() -> bool:
+        try:
+            session.arm()
+            return True
+        except ValueError as e:
+            refusals.append(str(e))
+            return False
+    assert wait(pressed, timeout=timeout, every=0.05), refusals[-3:]
+    assert all(r.startswith("cannot arm") for r in refusals), refusals[-3:]
+
+
 def test_generated_python_matches_the_lcm_files(tmp_path):
     gen = shutil.which("lcm-gen", path=str(Path(sys.executable).parent)) or shutil.which("lcm-gen")
     assert gen, "lcm-gen (from the lcm package) is needed"
@@ -279,6 +295,22 @@ def test_each_tick_waits_for_a_new_tactile_sample_and_samples_never_read_are_cou
     assert not hw.wait_for_sample(0.02)  # a joint state alone is no new sample: touch paces the reflex
 
 
+def test_ticking_without_the_thread_on_a_robot_runs_on_its_samples(robot):
+    """``run_until`` on a robot paces as the control thread does: a tick per sample as it comes."""
+    s = settings()
+    side = RobotSide(s, robot.spec.home)
+    side.live.set()
+    try:
+        with closing(Session.on_robot(record_dir=None, bridge=s)) as session:
+            read = []
+            session.on_frame(lambda _frame: read.append(session.backend.read_utimes[1]))
+            assert session.run_until(lambda _frame: len(read) >= 100, 5.0)
+    finally:
+        side.close()
+    fresh = sum(b > a for a, b in zip(read, read[1:]) if a > 0)
+    assert fresh >= 0.8 * len(read), (fresh, len(read))  # a new sample at (nearly) every tick
+
+
 def test_the_sender_time_stamp_check_is_optional(robot):
     s = replace(settings(), check_latency=True)
     hw = HardwareBackend(robot.spec, robot, s)
@@ -346,7 +378,7 @@ def test_cfgd_grasp_across_processes(hardware_session):
     session, server = hardware_session
     with pytest.raises(ValueError, match="disarmed: press Arm"):
         session.reach(target=np.array([0.5, 0.0, 0.05]))
-    session.arm()
+    arm(session)
     with pytest.raises(ValueError, match="object's position is unknown"):
         session.reach()
     with pytest.raises(ValueError, match="robot"):
@@ -366,7 +398,7 @@ def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recover
     hw = session.safety
     faults: list[tuple[float, float]] = []  # (time, how long the app had not been running by then)
     session.on_frame(lambda f: f.phase is Phase.FAULT and faults.append((f.time, hw.absent_s)))  # control thread
-    session.arm()
+    arm(session)
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: session.frame.phase in (Phase.CLOSING, Phase.ADJUSTING), timeout=30)
     server.send_signal(signal.SIGKILL)
@@ -390,7 +422,7 @@ def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recover
         assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the link did not come back"
         assert "data-link='up'" in link_html(session.frame.safety)
         assert session.frame.safety.state is SafetyState.FAULT  # the fault waits for a re-arm
-        session.arm()
+        arm(session)
         assert wait(lambda: session.frame.safety.state is SafetyState.ARMED and session.frame.phase is Phase.IDLE)
     finally:
         restarted.terminate()
@@ -430,7 +462,7 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     stepped, read = [], []  # every observation the controller stepped on; each tick's tactile sample
     session.loop.observers.append(lambda tick: tick.observation is not None and stepped.append(tick.observation.stamp))
     session.on_frame(lambda _frame: read.append(session.backend.read_utimes[1]))
-    session.arm()
+    arm(session)
     session.reach(target=np.array([0.5, 0.0, 0.05]))
     assert wait(lambda: len(session.logs) == 1)
     start = time.monotonic()
@@ -593,7 +625,7 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
                 closing(Session.on_robot(record_dir=None, bridge=s)) as session:
             session.start()
             assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
-            session.arm()
+            arm(session)
             session.reach(target=np.array([0.5, 0.0, 0.05]))
             assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
             time.sleep(0.3)

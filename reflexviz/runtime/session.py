@@ -572,13 +572,14 @@ class Session:
         self.backend.close()
 
     def run_until(self, predicate: Callable[[Frame], bool], timeout_s: float) -> bool:
-        """Without the loop thread: tick (in simulated time) until ``predicate`` or ``timeout_s`` of sim time."""
+        """Without the loop thread: tick until ``predicate`` or ``timeout_s`` of the backend's time
+        (a simulation's, as fast as it computes; a robot's, paced as the thread paces it)."""
         end = self.backend.time + timeout_s
         period = self.backend.control_period
+        self.pace.reset()
         while self.backend.time < end:
-            t0 = time.perf_counter()
             if predicate(self.tick()):
                 return True
             if self.backend.realtime:
-                time.sleep(max(0.0, period - (time.perf_counter() - t0)))
+                self.pace.wait(period)
         return False
