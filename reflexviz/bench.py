@@ -631,7 +631,7 @@ def _hardware(seconds: float) -> dict:
     session = Session.on_robot(record_dir=None, bridge=bridge)
     hw = session.backend
     app = App(session, port=8520)
-    ticks: list[tuple[float, float, float]] = []
+    ticks: list[tuple[float, float, float, int]] = []  # time, input age sensed / true, the tactile sample read
     states: list[SafetyState] = []  # each tick's safety state: a fault is an entry into FAULT
     session.on_frame(lambda f: ticks.append((time.perf_counter(), hw.input_age_s,  # a held tick has no sender age
                                              hw.input_sender_age_s if f.info is not None else math.nan,

@@ -252,6 +252,8 @@ def test_the_mean_angle_label_sits_under_the_finger_labels_on_the_pages_screen(e
     shown = [_on_screen(view, q) for q in labels]
     assert _on_screen(view, mean)[1] == pytest.approx(max(y for _, y in shown) + 30, abs=1e-6)
     assert _on_screen(view, mean)[0] == pytest.approx(_on_screen(view, centre)[0], abs=1e-6)
+    behind = view.eye + (view.eye - view.target)  # a label behind the camera has no place on its screen
+    assert under_on_screen(np.vstack([labels, behind]), centre, view, 30) is None
 
 
 def test_cli_defaults_to_the_app_and_warns_for_open_hosts():

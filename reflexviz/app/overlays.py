@@ -160,16 +160,19 @@ class View:
         return view if ok else None
 
 
-def under_on_screen(points: np.ndarray, base: np.ndarray, view: View, gap_px: float) -> np.ndarray:
+def under_on_screen(points: np.ndarray, base: np.ndarray, view: View, gap_px: float) -> np.ndarray | None:
     """``base`` moved straight down the screen (along the camera's up, at its own depth) to
-    ``gap_px`` below the lowest of ``points`` as the camera sees them (perspective)."""
+    ``gap_px`` below the lowest of ``points`` as the camera sees them (perspective); None when
+    ``base`` or a point is not in front of the camera."""
     forward = (view.target - view.eye) / np.linalg.norm(view.target - view.eye)
+    rel = points - view.eye
+    depths, depth = rel @ forward, float((base - view.eye) @ forward)
+    if depth <= 0 or not np.all(depths > 0):
+        return None
     up = view.up - (view.up @ forward) * forward
     up /= np.linalg.norm(up)
-    depth = float((base - view.eye) @ forward)
     metres_per_px = 2.0 * depth * math.tan(view.fov / 2) / view.height_px
-    rel = points - view.eye
-    lowest = float(np.min(rel @ up / (rel @ forward))) * depth  # each point's height on the screen, at base's depth
+    lowest = float(np.min(rel @ up / depths)) * depth  # each point's height on the screen, at base's depth
     return base + (lowest - gap_px * metres_per_px - float((base - view.eye) @ up)) * up
 
 
@@ -266,10 +269,8 @@ class Overlays:
         if self.mean_label.visible:  # under the finger labels on the page's screen, whatever its camera
             shown = [label.position for label in self.labels if label.visible]
             view = View.of(self.server) if shown else None
-            ahead = view is not None and all((np.asarray(q) - view.eye) @ (view.target - view.eye) > 0
-                                             for q in (*shown, centre))
-            self.mean_label.position = under_on_screen(np.array(shown), centre, view, MEAN_GAP_PX) if ahead \
-                else centre - np.array([0.0, 0.0, MEAN_BELOW])
+            placed = under_on_screen(np.array(shown), centre, view, MEAN_GAP_PX) if view is not None else None
+            self.mean_label.position = placed if placed is not None else centre - np.array([0.0, 0.0, MEAN_BELOW])
         if text or not self.mean_label.text:  # every label, shown or not: one shown later tells the others' tick
             for i, label in enumerate(self.labels):
                 label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))

@@ -19,20 +19,25 @@ NORMAL_LENGTH = 0.03  # m, as the sensed normals' arrows
 HIDDEN = np.zeros((1, 2, 3))
 
 
+def _sensed_angle(frame: Frame) -> bool:
+    return frame.info is not None and bool(np.isfinite(frame.info.angles).all())
+
+
+def _true_angle(frame: Frame) -> bool:
+    return frame.truth is not None and bool(np.isfinite(frame.truth.angles).all())
+
+
 def angle_known(frame: Frame) -> bool:
     """Whether ½(φ₁+φ₂) is known, sensed or true (every tip touches, as sensed or truly)."""
-    info, truth = frame.info, frame.truth
-    return bool(info is not None and np.isfinite(info.angles).all()
-                or truth is not None and np.isfinite(truth.angles).all())
+    return _sensed_angle(frame) or _true_angle(frame)
 
 
 def angle_text(frame: Frame) -> str:
     """½(φ₁+φ₂) sensed and true side by side, for its label ("–" where not every tip touches)."""
-    info, truth = frame.info, frame.truth
-    sensed = f"{math.degrees(info.mean_angle):.1f}°" if info is not None and np.isfinite(info.angles).all() else "–"
-    if truth is None:
+    sensed = f"{math.degrees(frame.info.mean_angle):.1f}°" if _sensed_angle(frame) else "–"
+    if frame.truth is None:
         return f"½(φ₁+φ₂) = {sensed} sensed"
-    true = f"{math.degrees(truth.mean_angle):.1f}°" if np.isfinite(truth.angles).all() else "–"
+    true = f"{math.degrees(frame.truth.mean_angle):.1f}°" if _true_angle(frame) else "–"
     return f"½(φ₁+φ₂) = {sensed} sensed · {true} true"
 
 
