@@ -21,18 +21,8 @@ from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Re
 from reflexviz.control.signals import Command, Observation
 from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks, frame_pose_task
 from reflexviz.control.tracking import TrackingQP
-from reflexviz.grasp import (
-    ANTIPODAL,
-    Phase,
-    ReflexState,
-    angles_and_gradients_from_directions,
-    cfgd_field,
-    closing_field,
-    orientation_field,
-    pgd_field,
-    with_normal_bias,
-)
-from reflexviz.grasp.geometry import angle
+from reflexviz.control import kernels
+from reflexviz.grasp import Phase, ReflexState, angles_and_gradients_from_directions, closing_field, orientation_field
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
@@ -124,7 +114,8 @@ class ReflexController:
         # fingertip twist): shared by every StepInfo rather than allocated per step.
         self._none, self._zero = np.full((robot.num_fingers, 3), np.nan), np.zeros((robot.num_fingers, 3))
         self._no_angles, self._untouched = np.full(robot.num_fingers, np.nan), np.zeros(robot.num_fingers, dtype=bool)
-        for a in (self._none, self._zero, self._no_angles, self._untouched):
+        self._touching = np.ones(robot.num_fingers, dtype=bool)
+        for a in (self._none, self._zero, self._no_angles, self._untouched, self._touching):
             a.flags.writeable = False
         self.params = validated(params)
         self.state = ControllerState()
@@ -175,9 +166,9 @@ class ReflexController:
 
     def _tactile(self, obs: Observation, kin: Kinematics) -> Sensed:
         """The contacts of one observation, without the angles: which fingertips touch, their
-        contact points c and normals n, normal forces and tip-frame unit directions. The
-        per-finger scalars are read as Python numbers: over m fingers, Python's ``all``/``any``
-        cost a tenth of numpy's reductions."""
+        contact points c and normals n (:func:`kernels.tip_contacts`), normal forces and tip-frame
+        unit directions. The per-finger scalars are read as Python numbers: over m fingers,
+        Python's ``all``/``any`` cost a tenth of numpy's reductions."""
         m = self.robot.num_fingers
         readings = obs.tactile
         if len(readings) != m:
@@ -189,21 +180,8 @@ class ReflexController:
             return Sensed(self._untouched, False, self._none, self._none, force, self._no_angles, None,
                           self._no_angles, self._none)
         p = np.array([r.point_tip for r in readings], dtype=float).reshape(m, 3)
-        norm = np.sqrt(np.vecdot(p, p))
-        touch = np.array(contacts) & (norm > 1e-9)  # NaN compares False
-        every = all(touch.tolist())
-        if every:
-            local = p / norm[:, None]
-        else:
-            local = np.divide(p, norm[:, None], out=np.full((m, 3), np.nan), where=touch[:, None])
-        n, c = self._on_tips(kin, local)
-        return Sensed(touch, every, c, n, force, self._no_angles, None, self._no_angles, local)
-
-    def _on_tips(self, kin: Kinematics, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Normals n (the sphere's outward normal, world frame) and contact points c from unit
-        contact directions in the tip frames."""
-        n = np.matvec(kin.R, local)
-        return n, kin.x + self.robot.tip_radii[:, None] * n
+        touch, local, n, c = kernels.tip_contacts(p, np.array(contacts), kin.R, kin.x, self.robot.tip_radii)
+        return Sensed(touch, all(touch.tolist()), c, n, force, self._no_angles, None, self._no_angles, local)
 
     def step(self, obs: Observation, requests: Sequence[Request] = ()) -> tuple[Command, StepInfo]:
         kin = self.robot.kinematics(obs.q, self.data)  # requests read the current palm pose
@@ -243,26 +221,21 @@ class ReflexController:
     def _read(self, contacts: Sensed) -> Sensed:
         """``contacts`` with φ_j (eq. 10) from c and n, their gradients ∇_{c_i} φ_j in the two modes
         (the only phases whose fields descend them), and θ_i (eq. 5) in each tip's frame
-        (θ_i = ∠(a_i, the contact direction), both fixed in the tip). c and n are finite and n unit
-        by construction (_tactile): the unchecked forms."""
+        (θ_i = ∠(a_i, the contact direction), both fixed in the tip), by the compiled kernels."""
         if not contacts.every:
             return contacts
-        c, n = contacts.c, contacts.n
-        contacts.theta = angle(self.robot.reference_directions, contacts.directions)
-        if self.state.phase is not Phase.CLOSING and self.state.phase is not Phase.ADJUSTING:
-            contacts.angles = ANTIPODAL.angles(c, n)
-        else:
-            contacts.angles, contacts.angle_gradients = ANTIPODAL.angles_and_gradients(c, n)
+        contacts.theta = kernels.angles(self.robot.reference_directions, contacts.directions)
+        gradients = self.state.phase is Phase.CLOSING or self.state.phase is Phase.ADJUSTING
+        contacts.angles, G = kernels.antipodal_angles(contacts.c, contacts.n, gradients)
+        contacts.angle_gradients = G if gradients else None
         return contacts
 
     def _held(self, kin: Kinematics, sensed: Sensed) -> Sensed:
         """Adjusting through a debounced contact loss: each lost finger at its last contact
         direction on the tip (the point moves with the tip), so the field carries on from there."""
-        lost = ~sensed.touch
-        local = np.where(lost[:, None], self.state.contact_directions, sensed.directions)
-        n, c = self._on_tips(kin, local)
-        return self._read(Sensed(np.ones_like(lost), True, c, n, sensed.force, self._no_angles, None,
-                                 self._no_angles, local))
+        local = np.where(sensed.touch[:, None], sensed.directions, self.state.contact_directions)
+        touch, local, n, c = kernels.tip_contacts(local, self._touching, kin.R, kin.x, self.robot.tip_radii)
+        return self._read(Sensed(touch, True, c, n, sensed.force, self._no_angles, None, self._no_angles, local))
 
     # Phase transitions ------------------------------------------------------------------------
     def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
@@ -328,8 +301,8 @@ class ReflexController:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
-        field = cfgd_field if p.method == "cfgd" else pgd_field  # n unit by construction (_tactile)
-        linear = with_normal_bias(field(sensed.angle_gradients, sensed.n, p.adjust_speed), sensed.n, p.normal_speed)
+        linear = kernels.adjustment_velocities(sensed.angle_gradients, sensed.n, p.adjust_speed, p.normal_speed,
+                                               p.method == "cfgd")  # n unit by construction (_tactile)
         delta = math.radians(p.delta_deg)
         past = sensed.theta > delta
         if not past.any():  # every contact inside the valid sensing area: no rotation task

@@ -1,0 +1,126 @@
+"""The control step's per-tick grasp maths, compiled: one tactile sample's m fingertips.
+
+On the (m, 3) arrays of one sample each numpy call costs about a microsecond whatever it
+computes, and the grasp maths of one adjusting tick made about thirty of them (issue 16's
+profile: 35 of its 110 µs). These kernels compute the same equations over one sample in one
+call each, compiled by numba when this module is imported (explicit signatures, cached on
+disk), so no tick ever waits for a compiler. :mod:`reflexviz.grasp` stays the definition and
+the batch form (studies, views, tests); ``tests/test_kernels.py`` holds each kernel to it.
+Float arguments and results only; NaN compares False, as in numpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numba import types as nt
+
+from reflexviz.grasp.stability import COINCIDENT
+
+
+def _in(ndim: int, dtype=nt.float64) -> nt.Array:
+    """An argument: read only, any layout (a writable or strided array converts to it)."""
+    return nt.Array(dtype, ndim, "A", readonly=True)
+
+
+def _out(ndim: int, dtype=nt.float64) -> nt.Array:
+    """A result: a new C-contiguous array."""
+    return nt.Array(dtype, ndim, "C")
+
+
+_TINY = 1e-9
+"""A contact offset on the tip shorter than this (m) gives no direction: no contact."""
+
+
+@njit(nt.Tuple((_out(1, nt.boolean), _out(2), _out(2), _out(2)))(_in(2), _in(1, nt.boolean), _in(3), _in(2), _in(1)),
+      cache=True)
+def tip_contacts(points, contact, R, x, radii):
+    """For each finger i: whether it touches (its sensor says so and its contact point lies off
+    the tip's centre), its unit contact direction in the tip frame, its outward normal
+    n_i = R_i · direction and its contact point c_i = x_i + r_i n_i (NaN rows where it does not
+    touch). ``points``: the sensed contact points in the tip frames."""
+    m = points.shape[0]
+    touch = np.zeros(m, dtype=np.bool_)
+    local, n, c = np.full((m, 3), np.nan), np.full((m, 3), np.nan), np.full((m, 3), np.nan)
+    for i in range(m):
+        length = math.sqrt(points[i, 0] ** 2 + points[i, 1] ** 2 + points[i, 2] ** 2)
+        if not (contact[i] and length > _TINY):  # NaN compares False
+            continue
+        touch[i] = True
+        for k in range(3):
+            local[i, k] = points[i, k] / length
+        for k in range(3):
+            n[i, k] = R[i, k, 0] * local[i, 0] + R[i, k, 1] * local[i, 1] + R[i, k, 2] * local[i, 2]
+            c[i, k] = x[i, k] + radii[i] * n[i, k]
+    return touch, local, n, c
+
+
+@njit(_out(1)(_in(2), _in(2)), cache=True)
+def angles(a, b):
+    """∠(a_i, b_i) = atan2(‖a_i × b_i‖, a_iᵀb_i) per row (:func:`reflexviz.grasp.geometry.angle`):
+    the sensing angles θ_i of eq. 5 from the tips' reference and contact directions."""
+    m = a.shape[0]
+    out = np.empty(m)
+    for i in range(m):
+        x0 = a[i, 1] * b[i, 2] - a[i, 2] * b[i, 1]
+        x1 = a[i, 2] * b[i, 0] - a[i, 0] * b[i, 2]
+        x2 = a[i, 0] * b[i, 1] - a[i, 1] * b[i, 0]
+        out[i] = math.atan2(math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), a[i, 0] * b[i, 0] + a[i, 1] * b[i, 1] + a[i, 2] * b[i, 2])
+    return out
+
+
+@njit(nt.Tuple((_out(1), _out(3)))(_in(2), _in(2), nt.boolean), cache=True)
+def antipodal_angles(c, n, gradients):
+    """φ_j = ∠(n_j, d_j), d_j the mean of the other contacts less c_j (eq. 10), and, if
+    ``gradients``, G[j, i] = ∇_{c_i} φ_j = W[j, i] (x_j × d_j) / (‖d_j‖² ‖x_j‖) with x_j = n_j × d_j
+    and W[j, i] = −1 if i = j else 1/(m − 1) (else G is left empty, (0, 0, 0)):
+    :meth:`reflexviz.grasp.stability.AntipodalStability.angles_and_gradients`. Coincident
+    contacts give φ = π/2; where the gradient is undefined (sin φ ≤ 1e-9, or coincident contacts) it is zero."""
+    m = c.shape[0]
+    phi = np.empty(m)
+    G = np.zeros((m, m, 3)) if gradients else np.zeros((0, 0, 0))
+    w = 1.0 / (m - 1)
+    for j in range(m):
+        d0, d1, d2 = -c[j, 0], -c[j, 1], -c[j, 2]
+        for i in range(m):
+            if i != j:
+                d0 += w * c[i, 0]
+                d1 += w * c[i, 1]
+                d2 += w * c[i, 2]
+        x0 = n[j, 1] * d2 - n[j, 2] * d1
+        x1 = n[j, 2] * d0 - n[j, 0] * d2
+        x2 = n[j, 0] * d1 - n[j, 1] * d0
+        xx, dd = x0 * x0 + x1 * x1 + x2 * x2, d0 * d0 + d1 * d1 + d2 * d2
+        s = math.sqrt(xx)
+        apart = dd > COINCIDENT * COINCIDENT
+        phi[j] = math.atan2(s, n[j, 0] * d0 + n[j, 1] * d1 + n[j, 2] * d2) if apart else math.pi / 2
+        if gradients and apart and xx > 1e-18 * dd:
+            k = dd * s
+            g0, g1, g2 = (x1 * d2 - x2 * d1) / k, (x2 * d0 - x0 * d2) / k, (x0 * d1 - x1 * d0) / k
+            for i in range(m):
+                wi = -1.0 if i == j else w
+                G[j, i, 0], G[j, i, 1], G[j, i, 2] = wi * g0, wi * g1, wi * g2
+    return phi, G
+
+
+@njit(_out(2)(_in(3), _in(2), nt.float64, nt.float64, nt.boolean), cache=True)
+def adjustment_velocities(G, n, speed, normal_speed, cross_finger):
+    """ẋ_i = −V_a (I − n_i n_iᵀ) g_i − V_n n_i (eq. 14), g_i = Σ_{j≠i} G[j, i] for CFGD (eq. 11)
+    or Σ_j G[j, i] = ∇_{c_i} f for PGD (eq. 4): :func:`reflexviz.grasp.cfgd_field` /
+    :func:`~reflexviz.grasp.pgd_field`, then :func:`~reflexviz.grasp.with_normal_bias`, for unit normals."""
+    m = n.shape[0]
+    v = np.empty((m, 3))
+    for i in range(m):
+        g0 = g1 = g2 = 0.0
+        for j in range(m):
+            if j != i or not cross_finger:
+                g0 += G[j, i, 0]
+                g1 += G[j, i, 1]
+                g2 += G[j, i, 2]
+        gn = g0 * n[i, 0] + g1 * n[i, 1] + g2 * n[i, 2]
+        v[i, 0] = -speed * (g0 - gn * n[i, 0]) - normal_speed * n[i, 0]
+        v[i, 1] = -speed * (g1 - gn * n[i, 1]) - normal_speed * n[i, 1]
+        v[i, 2] = -speed * (g2 - gn * n[i, 2]) - normal_speed * n[i, 2]
+    return v
