@@ -116,3 +116,20 @@ def test_adjustment_velocities_are_eq_11_or_4_with_eq_14(m, cross_finger):
         np.testing.assert_allclose(v, expected, rtol=1e-12, atol=1e-15)
         # In the tangent planes but for the normal term: ẋ_i · n_i = −V_n.
         np.testing.assert_allclose(np.vecdot(v, n), -normal_speed, atol=1e-15)
+
+
+def test_joint_box_is_the_clipped_horizon_bound():
+    n = 15
+    q_min, q_max = -RNG.uniform(0.5, 3, n), RNG.uniform(0.5, 3, n)
+    q_max[0] = np.inf  # an unlimited joint keeps its velocity box
+    limits, v = np.stack([q_min, q_max]), RNG.uniform(0.5, 2, n)
+    out = np.empty((2, n))
+    for _ in range(100):
+        q = RNG.uniform(-3.5, 3.5, n)  # some joints past a limit: the fastest allowed return
+        horizon = RNG.uniform(0.05, 1.0)
+        kernels.joint_box(limits, q, horizon, v, out)
+        np.testing.assert_allclose(out, np.clip((limits - q) / horizon, -v, v), rtol=1e-15, atol=0)
+    assert out[1, 0] == v[0]
+    q[3] = np.nan
+    kernels.joint_box(limits, q, 0.1, v, out)
+    assert np.isnan(out[:, 3]).all() and np.isfinite(np.delete(out, 3, axis=1)).all()

@@ -8,7 +8,7 @@ import reflexviz
 
 ROOT = Path(reflexviz.__file__).parent
 LAYERS = [
-    ("reflexviz._data", "reflexviz._pacing", "reflexviz._realtime", "reflexviz.config", "reflexviz.grasp"),
+    ("reflexviz._compiled", "reflexviz._data", "reflexviz._pacing", "reflexviz._realtime", "reflexviz.config", "reflexviz.grasp"),
     ("reflexviz.robot",),
     ("reflexviz.control",),
     ("reflexviz.backends", "reflexviz.log", "reflexviz.recording"),  # the log: a backend's ticks and its object

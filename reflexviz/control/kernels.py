@@ -1,4 +1,4 @@
-"""The control step's per-tick grasp maths, compiled: one tactile sample's m fingertips.
+"""The control step's per-tick maths, compiled: one tactile sample's m fingertips, one joint box.
 
 On the (m, 3) arrays of one sample each numpy call costs about a microsecond whatever it
 computes, and the grasp maths of one adjusting tick made about thirty of them (issue 16's
@@ -17,25 +17,15 @@ import numpy as np
 from numba import njit
 from numba import types as nt
 
+from reflexviz._compiled import arg, result
 from reflexviz.grasp.stability import COINCIDENT
-
-
-def _in(ndim: int, dtype=nt.float64) -> nt.Array:
-    """An argument: read only, any layout (a writable or strided array converts to it)."""
-    return nt.Array(dtype, ndim, "A", readonly=True)
-
-
-def _out(ndim: int, dtype=nt.float64) -> nt.Array:
-    """A result: a new C-contiguous array."""
-    return nt.Array(dtype, ndim, "C")
-
 
 _TINY = 1e-9
 """A contact offset on the tip shorter than this (m) gives no direction: no contact."""
 
 
-@njit(nt.Tuple((_out(1, nt.boolean), _out(2), _out(2), _out(2)))(_in(2), _in(1, nt.boolean), _in(3), _in(2), _in(1)),
-      cache=True)
+@njit(nt.Tuple((result(1, nt.boolean), result(2), result(2), result(2)))(
+    arg(2), arg(1, nt.boolean), arg(3), arg(2), arg(1)), cache=True)
 def tip_contacts(points, contact, R, x, radii):
     """For each finger i: whether it touches (its sensor says so and its contact point lies off
     the tip's centre), its unit contact direction in the tip frame, its outward normal
@@ -57,7 +47,7 @@ def tip_contacts(points, contact, R, x, radii):
     return touch, local, n, c
 
 
-@njit(_out(1)(_in(2), _in(2)), cache=True)
+@njit(result(1)(arg(2), arg(2)), cache=True)
 def angles(a, b):
     """∠(a_i, b_i) = atan2(‖a_i × b_i‖, a_iᵀb_i) per row (:func:`reflexviz.grasp.geometry.angle`):
     the sensing angles θ_i of eq. 5 from the tips' reference and contact directions."""
@@ -67,11 +57,12 @@ def angles(a, b):
         x0 = a[i, 1] * b[i, 2] - a[i, 2] * b[i, 1]
         x1 = a[i, 2] * b[i, 0] - a[i, 0] * b[i, 2]
         x2 = a[i, 0] * b[i, 1] - a[i, 1] * b[i, 0]
-        out[i] = math.atan2(math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), a[i, 0] * b[i, 0] + a[i, 1] * b[i, 1] + a[i, 2] * b[i, 2])
+        dot = a[i, 0] * b[i, 0] + a[i, 1] * b[i, 1] + a[i, 2] * b[i, 2]
+        out[i] = math.atan2(math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), dot)
     return out
 
 
-@njit(nt.Tuple((_out(1), _out(3)))(_in(2), _in(2), nt.boolean), cache=True)
+@njit(nt.Tuple((result(1), result(3)))(arg(2), arg(2), nt.boolean), cache=True)
 def antipodal_angles(c, n, gradients):
     """φ_j = ∠(n_j, d_j), d_j the mean of the other contacts less c_j (eq. 10), and, if
     ``gradients``, G[j, i] = ∇_{c_i} φ_j = W[j, i] (x_j × d_j) / (‖d_j‖² ‖x_j‖) with x_j = n_j × d_j
@@ -105,7 +96,7 @@ def antipodal_angles(c, n, gradients):
     return phi, G
 
 
-@njit(_out(2)(_in(3), _in(2), nt.float64, nt.float64, nt.boolean), cache=True)
+@njit(result(2)(arg(3), arg(2), nt.float64, nt.float64, nt.boolean), cache=True)
 def adjustment_velocities(G, n, speed, normal_speed, cross_finger):
     """ẋ_i = −V_a (I − n_i n_iᵀ) g_i − V_n n_i (eq. 14), g_i = Σ_{j≠i} G[j, i] for CFGD (eq. 11)
     or Σ_j G[j, i] = ∇_{c_i} f for PGD (eq. 4): :func:`reflexviz.grasp.cfgd_field` /
@@ -124,3 +115,12 @@ def adjustment_velocities(G, n, speed, normal_speed, cross_finger):
         v[i, 1] = -speed * (g1 - gn * n[i, 1]) - normal_speed * n[i, 1]
         v[i, 2] = -speed * (g2 - gn * n[i, 2]) - normal_speed * n[i, 2]
     return v
+
+
+@njit(nt.void(arg(2), arg(1), nt.float64, arg(1), result(2)), cache=True)
+def joint_box(limits, q, horizon, v, out):
+    """out[0] ≤ q̇ ≤ out[1] with out[b] = clip((limits[b] − q)/H, −v, v) (NaN stays NaN, as in
+    numpy): :class:`reflexviz.control.limits.JointBox`, whose ``limits`` are (q_min, q_max)."""
+    for b in range(2):
+        for k in range(q.shape[0]):
+            out[b, k] = np.maximum(np.minimum((limits[b, k] - q[k]) / horizon, v[k]), -v[k])

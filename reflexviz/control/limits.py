@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from reflexviz.control import kernels
 from reflexviz.robot.collision import Distances
 
 
@@ -31,21 +32,18 @@ class JointBox:
         self.vmax = np.asarray(vmax, dtype=float)
         self._limits = np.stack([q_min, q_max]).astype(float)
         self._bounds = np.empty_like(self._limits)  # reused: the QP reads it before the next call
-        self._scale, self._v, self._minus_v = None, self.vmax, -self.vmax
+        self._scale, self._v = None, self.vmax
 
     def bounds(self, q: np.ndarray, horizon: float, scale: float) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper), each (n,), valid until the next call."""
         if scale != self._scale:
             if not scale >= 0:
                 raise ValueError(f"the velocity scale must be non-negative, got {scale}")
-            self._scale, self._v, self._minus_v = scale, scale * self.vmax, -scale * self.vmax
+            self._scale, self._v = scale, scale * self.vmax
         if not horizon > 0:
             raise ValueError(f"the horizon must be positive, got {horizon}")
-        b = np.subtract(self._limits, q, out=self._bounds)
-        b *= 1.0 / horizon
-        np.minimum(b, self._v, out=b)
-        np.maximum(b, self._minus_v, out=b)
-        return b[0], b[1]
+        kernels.joint_box(self._limits, q, horizon, self._v, self._bounds)
+        return self._bounds[0], self._bounds[1]
 
 
 class CollisionLimit:

@@ -15,8 +15,10 @@ import coal
 import mujoco
 import numpy as np
 import pinocchio as pin
+from numba import njit
+from numba import types as nt
 
-from reflexviz.grasp.geometry import cross
+from reflexviz._compiled import arg, result
 from reflexviz.robot.model import Kinematics, RobotModel
 from reflexviz.robot.scene import SceneError
 
@@ -48,6 +50,27 @@ class Distances:
         w = np.full((self.values.size, 2, 3), np.nan)
         w[self.near] = self.points
         return w
+
+
+# Compiled at import (cached on disk): 0.8 µs a call where numpy's calls on a few pairs' arrays took 5.
+@njit(result(2)(arg(3), arg(2), arg(2), arg(1, nt.intp)), cache=True)
+def _pair_rows(witness, J, relative, near):
+    """The rows of dΓ/dq of the pairs ``near``, from their witness points p₁, p₂ and coal's normal n̂
+    (``witness`` (k', 3, 3)). ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with
+    Σ_j (v_j + ω_j × p) q̇_j over its supporting joints, the columns (v_j, ω_j) of Pinocchio's
+    world-frame data.J, and n̂ᵀ(v_j + ω_j × p) = (n̂, p × n̂)ᵀ(v_j, ω_j). Both witness points
+    have one moment, p₂ × n̂ = (p₁ + Γ n̂) × n̂ = p₁ × n̂, so each pair has one wrench (n̂, p₁ × n̂):
+    its row is that wrench times J over the joints that move one body and not the other."""
+    rows = np.empty((near.shape[0], J.shape[1]))
+    for r in range(near.shape[0]):
+        (p0, p1, p2), (n0, n1, n2) = witness[r, 0], witness[r, 2]
+        wrench = (n0, n1, n2, p1 * n2 - p2 * n1, p2 * n0 - p0 * n2, p0 * n1 - p1 * n0)
+        for c in range(J.shape[1]):
+            dot = 0.0
+            for a in range(6):
+                dot += wrench[a] * J[a, c]
+            rows[r, c] = dot * relative[near[r], c]
+    return rows
 
 
 _MIN_DISTANCE = operator.attrgetter("min_distance")
@@ -211,12 +234,5 @@ class CollisionModel:
             r = results[i]
             read += (r.getNearestPoint1(), r.getNearestPoint2(), r.normal)  # coal's n̂: p₂ − p₁ = Γ n̂, either sign of Γ
         witness = np.array(read).reshape(-1, 3, 3)
-        p, normal = witness[:, :2], witness[:, 2]  # (k', 2, 3), (k', 3)
-        # ḋ = n̂ᵀ(v(p₂) − v(p₁)); a point p on a body moves with Σ_j (v_j + ω_j × p) q̇_j over its
-        # supporting joints, the columns (v_j, ω_j) of Pinocchio's world-frame data.J, and
-        # n̂ᵀ(v_j + ω_j × p) = (n̂, p × n̂)ᵀ(v_j, ω_j). Both witness points have one moment,
-        # p₂ × n̂ = (p₁ + Γ n̂) × n̂ = p₁ × n̂, so each pair has one wrench (n̂, p₁ × n̂): its row is
-        # that wrench times J over the joints that move one body and not the other.
-        wrench = np.concatenate((normal, cross(p[:, 0], normal)), axis=1)  # (k', 6)
-        rows = (wrench @ robot_data.J) * self._relative.take(near, axis=0)
-        return Distances(values, near, rows, p, within, exact)
+        rows = _pair_rows(witness, robot_data.J, self._relative, near)
+        return Distances(values, near, rows, witness[:, :2], within, exact)
