@@ -261,6 +261,34 @@ def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, 
     assert not hw.link.behind() and hw.status().state is SafetyState.FAULT
 
 
+def test_a_stream_never_heard_is_no_link_while_messages_wait(bridge, robot):
+    """A robot starting up: its messages wait for a receive thread held up before it took any.
+    The link is not up until both streams have been heard (a CI run once saw link_ok, and a moment
+    later 'tactile never received': the joint state had been taken, the tactile still waited)."""
+    hw, lc, s, _, side = bridge
+    gate = threading.Event()
+    real = hw.robot
+
+    class HeldUp:  # the robot model, as the receive thread reads it while decoding, held up until the gate opens
+        def __getattr__(self, name):
+            if threading.current_thread().name == "reflexviz-lcm":
+                gate.wait()
+            return getattr(real, name)
+
+    hw.robot = HeldUp()
+    try:
+        side.live.set()
+        assert wait(hw.link.behind)  # the robot's messages wait in LCM's queue
+        status = hw.status()
+        assert not status.link_ok and status.state is SafetyState.NO_ROBOT
+        assert status.reason == "joint state never received"
+    finally:
+        gate.set()
+    hw.robot = real
+    assert wait(lambda: hw.status().link_ok)
+    assert hw.status().state is SafetyState.DISARMED and math.isfinite(hw.status().tactile_age_s)
+
+
 def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robot):
     hw, lc, s, _, _ = bridge
     lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())

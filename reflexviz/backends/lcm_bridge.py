@@ -282,19 +282,20 @@ class HardwareBackend:
         return self._age_s(state, now), self._age_s(tactile, now)
 
     def _lost(self, now: float) -> str | None:
-        """Why the link is lost — the joint state or tactile older than the fault age, or never
-        heard, by the silence this side watched — or None; never while messages wait for the
-        receive thread (they may be the fresh input)."""
+        """Why the link is lost — the joint state or tactile never heard, or older than the fault
+        age by the silence this side watched — or None. A stream heard before is not lost while
+        messages wait for the receive thread (they may be its fresh input); one never heard is,
+        whatever waits (a robot starting up sends its joint state before its first tactile sample)."""
         with self._lock:
             received = (("joint state", self._state), ("tactile", self._tactile))
         for name, r in received:
+            if r is None:
+                return f"{name} never received"
             age = self._age_s(r, now)
-            if (age if r is None else age - (self.absent_s - r.absent)) > self.fault_age_s:
+            if age - (self.absent_s - r.absent) > self.fault_age_s:
                 if self.link.behind():
                     return None
-                what = "never received" if r is None else \
-                    f"{1e3 * age:.0f} ms old (limit {1e3 * self.fault_age_s:.0f} ms)"
-                return f"{name} {what}"
+                return f"{name} {1e3 * age:.0f} ms old (limit {1e3 * self.fault_age_s:.0f} ms)"
         return None
 
     def check_watchdog(self) -> str | None:
