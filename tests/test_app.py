@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from reflexviz.app.app import App, gui_fields
+from reflexviz.app.camera import VIEWS, place
 from reflexviz.app.overlays import View, angle_colour, arc_points, cap_circle, dashed_segments, under_on_screen
 from reflexviz.app.script import ScenarioError, drag, load_scenario, run_scenario_file
 from reflexviz.app.server import host_warning
@@ -254,6 +255,31 @@ def test_the_mean_angle_label_sits_under_the_finger_labels_on_the_pages_screen(e
     assert _on_screen(view, mean)[0] == pytest.approx(_on_screen(view, centre)[0], abs=1e-6)
     behind = view.eye + (view.eye - view.target)  # a label behind the camera has no place on its screen
     assert under_on_screen(np.vstack([labels, behind]), centre, view, 30) is None
+
+
+@pytest.mark.parametrize("canvas", [(910, 720), (1550, 1080), None])
+def test_a_framing_clear_of_the_status_panel_puts_the_hand_mid_way_in_the_free_part(canvas):
+    """With a robot, the status panel (the Safety panel in it) stands tall at the view's right and
+    covered a finger's label at 1280×720: the hand is framed mid-way across the part it leaves free,
+    on the page's canvas, or a 1280×720 window's for a camera that has reported none."""
+
+    class Camera:  # a page's camera as viser holds it, or (no image size) the initial one
+        position = look_at = fov = None
+
+    camera = Camera()
+    if canvas is not None:
+        camera.image_width, camera.image_height = canvas
+    width, height = canvas or (910, 720)
+    hand = np.array([0.5, 0.0, 0.2])
+    for view in VIEWS.values():
+        place(camera, view, hand, clear_right_px=362, canvas_px=(910, 720))
+        seen = View(np.array(camera.position), np.array(camera.look_at), np.array([0.0, 0.0, 1.0]), camera.fov, height)
+        x, y = _on_screen(seen, hand)
+        assert width / 2 + x == pytest.approx((width - 362) / 2, abs=1e-6) and y == pytest.approx(0, abs=1e-6)
+        np.testing.assert_allclose(np.array(camera.position) - camera.look_at, view.offset)  # the view's own angle
+        place(camera, view, hand)  # nothing to clear: the hand in the middle
+        assert np.allclose(_on_screen(View(np.array(camera.position), np.array(camera.look_at),
+                                           np.array([0.0, 0.0, 1.0]), camera.fov, height), hand), 0)
 
 
 def test_cli_defaults_to_the_app_and_warns_for_open_hosts():

@@ -110,7 +110,7 @@ class App:
         self.server.gui.main_panel.set_width(PANEL_WIDTH)
         self.hardware = session.safety is not None  # a robot link: the Safety panel in the status panel, no object controls
         self.safety_panel: SafetyPanel | None = None
-        place(self.server.initial_camera, VIEWS[DEFAULT], self._focus(session.frame))
+        place(self.server.initial_camera, VIEWS[DEFAULT], self._focus(session.frame), **self._framing())
         self._model = None
         self._object_body: int | None = None
         self.view: MujocoSceneView | None = None
@@ -279,7 +279,14 @@ class App:
             target = target + np.array([0.0, 0.5 * GHOST_SPACING * ghosts, 0.0])
             view = type(view)(tuple((1.0 + 0.5 * ghosts) * np.array(OVERVIEW_ROW)), view.hint)
         for c in [client] if client is not None else self.server.get_clients().values():
-            place(c.camera, view, target)
+            place(c.camera, view, target, **self._framing())
+
+    def _framing(self) -> dict:
+        """With a robot the status panel, carrying the Safety panel, stands tall at the view's right:
+        the hand is framed in the part it leaves free (a 1280×720 window's, until a page reports its own)."""
+        if not self.hardware:
+            return {}
+        return dict(clear_right_px=STATUS_WIDTH + 12, canvas_px=(1280 - PANEL_WIDTH, 720))
 
     @staticmethod
     def _focus(frame: Frame) -> np.ndarray:

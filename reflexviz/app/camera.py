@@ -37,11 +37,23 @@ def focus(tips: np.ndarray, obj: np.ndarray) -> np.ndarray:
     return np.mean(tips, axis=0)
 
 
-def place(camera, view: View, target: np.ndarray) -> None:
-    """Put one client's (or the initial) camera at ``view`` around ``target``."""
+def place(camera, view: View, target: np.ndarray, clear_right_px: float = 0.0,
+          canvas_px: tuple[int, int] = (910, 720)) -> None:
+    """Put one client's (or the initial) camera at ``view`` around ``target``. With
+    ``clear_right_px``, ``target`` shows in the middle of the view left of that many pixels on
+    its right (a panel floating there), on the client's canvas, or ``canvas_px`` (width, height)
+    for a camera that has not reported one."""
     target = np.asarray(target, dtype=float)
+    offset = np.array(view.offset, dtype=float)
     camera.fov = FOV
-    camera.position = tuple(target + np.array(view.offset))
+    if clear_right_px:
+        width, height = (getattr(camera, "image_width", 0), getattr(camera, "image_height", 0))
+        if not (width > 0 and height > 0):
+            width, height = canvas_px
+        right = np.cross(-offset, [0.0, 0.0, 1.0])  # the camera's right, looking along −offset with +z up
+        half_width = np.linalg.norm(offset) * math.tan(FOV / 2) * width / height  # of the view at the target
+        target = target + right / np.linalg.norm(right) * half_width * (clear_right_px / width)
+    camera.position = tuple(target + offset)
     camera.look_at = tuple(target)
 
 
