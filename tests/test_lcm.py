@@ -631,6 +631,41 @@ def test_a_status_in_an_lcm_log_is_paired_with_the_state_and_tactile_its_step_re
     assert np.all(rec.probability[1] == 0.0)
 
 
+def test_a_contact_lost_while_adjusting_replays_held_at_its_last_direction(tmp_path, robot):
+    """The controller rides out a short contact loss while adjusting at the finger's last contact
+    direction on the tip: the LCM log's replay reads that tick so too (it used to read the lost
+    finger as no contact, and the angles as unknown); a loss while closing is no contact."""
+    from reflexviz.recording import Recording
+
+    s = settings()
+    path = tmp_path / "held.lcmlog"
+    log = lcm.EventLog(str(path), "w")
+    t0 = wall_utime()
+    touching = tactile_msg(utime=t0)
+    touching.probability = [1.0, 1.0]
+    touching.point = [[0.0, 0.01, 0.0], [0.0, -0.01, 0.0]]
+    lost = tactile_msg(utime=t0 + 5000)
+    lost.probability = [1.0, 0.0]  # the second finger lost
+    lost.point = [[0.0, 0.01, 0.0], [np.nan] * 3]
+    k = 0
+    for mode, tactile in [("adjusting", touching), ("adjusting", lost), ("closing", lost)]:
+        state = state_msg(robot.spec.home, utime=tactile.utime)
+        status = controller_status_t()
+        status.mode, status.state_utime, status.tactile_utime = mode, state.utime, tactile.utime
+        for channel, msg in [(STATE, state), (TACTILE, tactile), (STATUS, status)]:
+            log.write_event(t0 + 100 * k, s.channel(channel), msg.encode())
+            k += 1
+        tactile.utime += 10_000  # the closing tick's own sample
+    log.close()
+    rec = Recording.load(path)
+    assert rec.phase == ["adjusting", "adjusting", "closing"]
+    assert np.all(np.isfinite(rec.contacts[:2])) and np.all(np.isfinite(rec.angles[:2]))
+    np.testing.assert_allclose(rec.contacts[1], rec.contacts[0], atol=1e-15)  # one pose: held where it was
+    np.testing.assert_allclose(rec.angles[1], rec.angles[0], atol=1e-12)
+    assert np.all(np.isfinite(rec.contacts[2, 0])) and np.all(np.isnan(rec.contacts[2, 1]))
+    assert np.all(np.isnan(rec.angles[2]))
+
+
 @pytest.mark.slow
 def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     """The controller lifts on one sample of its own (the defaults: ½f below the stable threshold,

@@ -8,7 +8,8 @@ names the joint state and tactile message its period's step read (by their utime
 takes those, and the command received before it; a tick without them (a held period, a robot-only
 log, a message the logger missed) takes the newest received before it. The controller's
 contacts, normals, φᵢ (eq. 10) and θᵢ are read again from the tactile readings at the measured
-pose, as the controller reads them. What is not on the wire stays unknown: the controller's
+pose, as the controller reads them (a contact lost while adjusting held at its last direction, as
+the step held it). What is not on the wire stays unknown: the controller's
 parameters (the header carries the defaults), its desired fingertip velocities and the object.
 """
 
@@ -110,9 +111,13 @@ def _recent(recent: OrderedDict, msg):
 
 def _tick(t: float, state, tactile, command, status, robot: RobotModel, controller: ReflexController, data) -> dict:
     obs = observation(state, tactile, t, robot.num_fingers)
-    sensed = controller.sense(obs, robot.kinematics(obs.q, data))
     m = robot.num_fingers
     phase = status.mode if status is not None else Phase.IDLE.value  # (an unknown mode is refused as in any log)
+    try:
+        read_in = Phase(phase)
+    except ValueError:  # the log's checks refuse it, with the file and the tick
+        read_in = Phase.IDLE
+    sensed = controller.reread(obs, robot.kinematics(obs.q, data), read_in)
     qdot = np.asarray(command.qdot_des, dtype=float) if command is not None else np.full(robot.nv, np.nan)
     return {"t": t, "q": obs.q, "qdot_cmd": qdot, "phase": phase, "tactile": [tactile_record(r) for r in obs.tactile],
             "contacts": sensed.c, "normals": sensed.n, "angles": sensed.angles, "theta": sensed.theta,

@@ -218,6 +218,20 @@ class ReflexController:
                                     np.where(contacts.touch[:, None], contacts.directions, s.contact_directions))
         return self._read(contacts)
 
+    def reread(self, obs: Observation, kin: Kinematics, phase: Phase) -> Sensed:
+        """What a step in ``phase`` read from ``obs``, for a log that names each tick's phase but
+        not the controller's state (an LCM log): a finger's contact lost while adjusting is held at
+        its last sensed direction, as the step held it through the debounce (a loss outlasting it
+        ends the adjusting)."""
+        s = self.state
+        if s.contact_directions is None:
+            s.contact_directions = np.full((self.robot.num_fingers, 3), np.nan)
+        s.phase = phase
+        sensed = self.sense(obs, kin)
+        if phase is Phase.ADJUSTING and not sensed.every and np.isfinite(s.contact_directions).all():
+            sensed = self._held(kin, sensed)
+        return sensed
+
     def _read(self, contacts: Sensed) -> Sensed:
         """``contacts`` with φ_j (eq. 10) from c and n, their gradients ∇_{c_i} φ_j in the two modes
         (the only phases whose fields descend them), and θ_i (eq. 5) in each tip's frame
