@@ -622,6 +622,7 @@ def _hardware(seconds: float) -> dict:
 
     from reflexviz.app.app import App
     from reflexviz.backends.base import SafetyState
+    from reflexviz.backends.lcm_bridge import on_new_samples
     from reflexviz.config import BridgeSettings
     from reflexviz.runtime.session import Session
 
@@ -667,7 +668,7 @@ def _hardware(seconds: float) -> dict:
         server.wait(timeout=10)
     t, age, sender, sample = (np.array(x) for x in zip(*ticks))
     period = np.diff(t) * 1e3
-    new_sample = (sample[1:] > sample[:-1]) & (sample[:-1] > 0)  # a tick on a sample no tick had read
+    new_sample = on_new_samples(sample)
     faults = sum(b is SafetyState.FAULT and a is not SafetyState.FAULT for a, b in zip(states, states[1:]))
 
     def stats(x: np.ndarray) -> dict[str, float]:

@@ -95,8 +95,9 @@ def test_skipping_coal_on_ticks_where_every_pair_is_provably_far_changes_no_comm
 
 
 def test_the_pause_counter_sees_the_pauses_another_thread_forces_on_it():
-    """Another busy Python thread takes the GIL for the interpreter's switch interval (5 ms) at a
-    time: the spinning clock reader is stopped that long, at least tens of times a second."""
+    """Another busy Python thread takes the GIL for the interpreter's switch interval (5 ms by
+    default; 0.5 ms once a robot session has run in this process) at a time: the spinning clock
+    reader is stopped that long, at least tens of times a second."""
     import sys
     import threading
 
@@ -111,7 +112,7 @@ def test_the_pause_counter_sees_the_pauses_another_thread_forces_on_it():
     thread = threading.Thread(target=busy)
     thread.start()
     try:
-        seen = _pauses(0.5, at_least_us=1000.0)
+        seen = _pauses(0.5, at_least_us=0.2 * sys.getswitchinterval() * 1e6)
     finally:
         stop.set()
         thread.join()

@@ -24,7 +24,8 @@ from reflexviz.app.safety_panel import link_html
 from reflexviz.backends.base import SafetyState
 from reflexviz.runtime.loop import Loop
 from reflexviz.runtime.session import Session
-from reflexviz.backends.lcm_bridge import COMMAND, STATE, STATUS, TACTILE, HardwareBackend, LcmLink, wall_utime
+from reflexviz.backends.lcm_bridge import COMMAND, STATE, STATUS, TACTILE, HardwareBackend, LcmLink, on_new_samples, \
+    wall_utime
 from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t, joint_state_t, tactile_t
 from reflexviz.config import BridgeSettings
 from reflexviz.control.controller import Phase, ReflexController
@@ -335,7 +336,7 @@ def test_ticking_without_the_thread_on_a_robot_runs_on_its_samples(robot):
             assert session.run_until(lambda _frame: len(read) >= 100, 5.0)
     finally:
         side.close()
-    fresh = sum(b > a for a, b in zip(read, read[1:]) if a > 0)
+    fresh = on_new_samples(read).sum()
     assert fresh >= 0.8 * len(read), (fresh, len(read))  # a new sample at (nearly) every tick
 
 
@@ -518,7 +519,7 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     assert np.all(np.diff(stamps) > 0)
     episode = [t for t in stepped if stamps[0] <= t <= stamps[-1]]
     assert stamps == episode  # every step of the episode is in the log, in order (a held tick steps nothing)
-    fresh = sum(b > a for a, b in zip(read, read[1:]) if a > 0 and b > 0)  # ticks on a sample no tick had read
+    fresh = on_new_samples(read).sum()  # ticks on a sample no tick had read
     assert fresh >= 0.9 * len(read)  # the robot's sensor paces the loop: a tick per sample
     assert events[-1].get("closed") == "held"  # the recording ends with its episode, into the hold
     assert sum("params" in e for e in events) >= 1  # tuning is recorded with its time

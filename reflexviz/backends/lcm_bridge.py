@@ -50,6 +50,13 @@ class MessageError(ValueError):
     """A received message that must not be used; the text is the drop reason."""
 
 
+def on_new_samples(read: list[int] | np.ndarray) -> np.ndarray:
+    """For each tick after the first, whether it read a tactile sample no tick had read before it:
+    ``read`` holds each tick's tactile utime (:attr:`HardwareBackend.read_utimes`, 0 for a held tick)."""
+    r = np.asarray(read, dtype=np.int64)
+    return (r[1:] > r[:-1]) & (r[:-1] > 0)
+
+
 def decode_state(data: bytes, n: int, q_min: np.ndarray, q_max: np.ndarray, margin: float) -> joint_state_t:
     try:
         msg = joint_state_t.decode(data)
