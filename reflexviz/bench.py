@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
 
@@ -708,7 +710,8 @@ def run_bench(only: list[str], as_json: bool) -> int:
         if (only and name not in only) or (not only and name in OPT_IN):
             continue
         t0 = time.perf_counter()
-        results[name] = fn()
+        with contextlib.redirect_stdout(sys.stderr) if as_json else contextlib.nullcontext():
+            results[name] = fn()  # with --json, what a row prints (viser's banner) goes to stderr
         if not as_json:
             def show(v) -> str:
                 if isinstance(v, dict):

@@ -118,3 +118,27 @@ def test_the_pause_counter_sees_the_pauses_another_thread_forces_on_it():
         thread.join()
     rate, median = float(seen.split("/s")[0]), float(seen.split(", ")[1].split(" /")[0])
     assert rate >= 20 and median >= 0.5 * sys.getswitchinterval() * 1e6, seen
+
+
+def test_json_is_all_that_goes_to_stdout(capsys, monkeypatch):
+    """``--json`` output is for scripts: what a row prints on its way (viser prints its banner
+    for the ``app`` and ``hw`` rows' servers) goes to stderr, the figures alone to stdout."""
+    import json
+
+    from reflexviz import bench
+
+    def noisy() -> dict:
+        from reflexviz.app.app import App
+        from reflexviz.runtime.session import Session
+
+        session = Session.simulated(record_dir=None)
+        app = App(session, port=8531)  # a real viser server: its banner
+        app.close()
+        session.close()
+        return {"x": 1.0}
+
+    monkeypatch.setitem(bench.ROWS, "noisy", ("a row that prints", noisy))
+    assert bench.run_bench(["noisy"], as_json=True) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out) == {"noisy": {"x": 1.0}}
+    assert "8531" in err
