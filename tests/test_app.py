@@ -427,7 +427,7 @@ def test_the_finger_labels_and_the_mean_angle_are_sent_from_the_same_tick(app, s
     render call: with a noisy sensor, φ moves by degrees from tick to tick, and a label from one
     tick beside a mean from another would disagree. Each label's φ_i (to 0.1°) averages to the
     shown ½(φ₁+φ₂). The readout (HTML, which the page shows a frame before its canvas labels)
-    no longer carries it: test_browser.py checks what the page draws."""
+    no longer carries it, nor the forces: test_browser.py checks what the page draws."""
     import re
 
     session.reach()
@@ -448,7 +448,7 @@ def test_the_finger_labels_and_the_mean_angle_are_sent_from_the_same_tick(app, s
             continue
         phis = [float(re.search(r"φ\d ([-\d.]+)°", text).group(1)) for text in labels]
         assert abs(np.mean(phis) - float(sensed.group(1))) <= 0.1 + 1e-9, (labels, mean.text)
-        assert "sensed" not in app.readout.content  # shown once, beside the labels
+        assert "sensed" not in app.readout.content and " N" not in app.readout.content  # φ and F: on the labels only
         compared += 1
         seen.add(float(sensed.group(1)))
     assert compared > 100 and len(seen) > 10  # many ticks, and the angle did move meanwhile

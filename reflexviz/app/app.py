@@ -533,8 +533,9 @@ class App:
 
     def _update_readouts(self, frame: Frame, replaying: bool) -> None:
         info = frame.info
-        tips = " · ".join(f"tip {i + 1}: p={frame.probabilities[i]:.2f}, F={frame.forces[i]:.1f} N"
-                          for i in range(len(frame.probabilities)))
+        # Each tip's contact probability; its force F_i is on its label in the view, which the page
+        # draws a frame after this HTML (the two side by side disagreed while the force moved).
+        tips = " · ".join(f"tip {i + 1}: p={frame.probabilities[i]:.2f}" for i in range(len(frame.probabilities)))
         if replaying:
             first = self.timeline.readout(frame)
         else:
