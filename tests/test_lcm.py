@@ -223,6 +223,27 @@ def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision)
     assert hw.status().state is SafetyState.ARMED
 
 
+@contextmanager
+def receive_thread_held_up(hw: HardwareBackend):
+    """The backend's receive thread held up inside its first decode from here (it reads the robot
+    model there) until the block ends: the robot's messages wait in LCM's queue meanwhile."""
+    gate = threading.Event()
+    real = hw.robot
+
+    class HeldUp:
+        def __getattr__(self, name):
+            if threading.current_thread().name == "reflexviz-lcm":
+                gate.wait()
+            return getattr(real, name)
+
+    hw.robot = HeldUp()
+    try:
+        yield
+    finally:
+        gate.set()
+        hw.robot = real
+
+
 def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, robot):
     """On a busy machine the receive thread can be kept from running (the CPU, the GIL) while the
     robot goes on publishing: the input is then stale and the ticks hold, but the link is not lost
@@ -231,17 +252,7 @@ def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, 
     side.live.set()
     assert wait(lambda: hw.status().link_ok)
     hw.arm()
-    gate = threading.Event()
-    real = hw.robot
-
-    class HeldUp:  # the robot model, as the receive thread reads it while decoding, held up until the gate opens
-        def __getattr__(self, name):
-            if threading.current_thread().name == "reflexviz-lcm":
-                gate.wait()
-            return getattr(real, name)
-
-    hw.robot = HeldUp()
-    try:
+    with receive_thread_held_up(hw):
         end = time.monotonic() + 2 * hw.fault_age_s
         while time.monotonic() < end:  # ticks on time, watching
             assert hw.check_watchdog() is None
@@ -252,9 +263,6 @@ def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, 
         status = hw.status()
         assert hw.holds == holds + 1 and status.tactile_age_s > hw.fault_age_s
         assert status.state is SafetyState.ARMED and status.link_ok
-    finally:
-        gate.set()
-    hw.robot = real
     assert wait(lambda: hw.observe() is not None)  # taken: fresh again
     assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
     side.live.clear()
@@ -267,25 +275,12 @@ def test_a_stream_never_heard_is_no_link_while_messages_wait(bridge, robot):
     The link is not up until both streams have been heard (a CI run once saw link_ok, and a moment
     later 'tactile never received': the joint state had been taken, the tactile still waited)."""
     hw, lc, s, _, side = bridge
-    gate = threading.Event()
-    real = hw.robot
-
-    class HeldUp:  # the robot model, as the receive thread reads it while decoding, held up until the gate opens
-        def __getattr__(self, name):
-            if threading.current_thread().name == "reflexviz-lcm":
-                gate.wait()
-            return getattr(real, name)
-
-    hw.robot = HeldUp()
-    try:
+    with receive_thread_held_up(hw):
         side.live.set()
         assert wait(hw.link.behind)  # the robot's messages wait in LCM's queue
         status = hw.status()
         assert not status.link_ok and status.state is SafetyState.NO_ROBOT
         assert status.reason == "joint state never received"
-    finally:
-        gate.set()
-    hw.robot = real
     assert wait(lambda: hw.status().link_ok)
     assert hw.status().state is SafetyState.DISARMED and math.isfinite(hw.status().tactile_age_s)
 
