@@ -63,6 +63,14 @@ def tactile_msg(m_tips=2, utime=None) -> tactile_t:
     return t
 
 
+def touching_msg(points, utime=None) -> tactile_t:
+    """Every tip touching, at ``points`` in its own frame."""
+    t = tactile_msg(len(points), utime)
+    t.probability = [1.0] * len(points)
+    t.point = [list(p) for p in points]
+    return t
+
+
 def arm(session, timeout: float = 10.0) -> None:
     """Press Arm until it is taken, as a user does: a robot (a sim-server) just started, or under
     a loaded machine, can fall silent past the fault age once more, and Arm is then refused."""
@@ -608,9 +616,7 @@ def test_a_status_in_an_lcm_log_is_paired_with_the_state_and_tactile_its_step_re
     path = tmp_path / "paired.lcmlog"
     log = lcm.EventLog(str(path), "w")
     t0 = wall_utime()
-    touching = tactile_msg(utime=t0)
-    touching.probability = [1.0, 1.0]
-    touching.point = [[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0]]
+    touching = touching_msg([[0.01, 0.0, 0.0], [-0.01, 0.0, 0.0]], utime=t0)
     status = controller_status_t()
     status.mode, status.state_utime, status.tactile_utime = "adjusting", t0, t0  # read the first sample
     held = controller_status_t()
@@ -637,9 +643,7 @@ def test_a_contact_lost_while_adjusting_replays_held_at_its_last_direction(tmp_p
     path = tmp_path / "held.lcmlog"
     log = lcm.EventLog(str(path), "w")
     t0 = wall_utime()
-    touching = tactile_msg(utime=t0)
-    touching.probability = [1.0, 1.0]
-    touching.point = [[0.0, 0.01, 0.0], [0.0, -0.01, 0.0]]
+    touching = touching_msg([[0.0, 0.01, 0.0], [0.0, -0.01, 0.0]], utime=t0)
     lost = tactile_msg(utime=t0 + 5000)
     lost.probability = [1.0, 0.0]  # the second finger lost
     lost.point = [[0.0, 0.01, 0.0], [np.nan] * 3]
