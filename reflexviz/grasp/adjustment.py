@@ -47,7 +47,7 @@ def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunct
 
 def cfgd_field(gradients: np.ndarray, n: np.ndarray, speed: float) -> np.ndarray:
     """eq. 11 from the gradients G[..., j, i] = ∇_{c_i} φ_j at hand: finger i descends
-    Σ_{j≠i} G[j, i] (unchecked: unit normals and a finite speed; the controller's hot path)."""
+    Σ_{j≠i} G[j, i] (unchecked: unit normals and a finite speed)."""
     others = (gradients * _others(gradients.shape[-2])).sum(axis=-3)
     return -speed * tangent_projection(others, n)
 

@@ -1,8 +1,9 @@
 """Angles between vectors and their gradients, robust at the ends of arccos.
 
-Written for the controller's hot path as much as for batches: on the (m, 3) arrays of one
-tactile sample each numpy call costs about a microsecond whatever it computes, so these
-functions make few calls (``np.vecdot`` for dot products, a matmul and a matvec for a cross product).
+Written for batches and for one sample alike (the controller's per-tick forms are compiled, in
+reflexviz.control.kernels): on the (m, 3) arrays of one tactile sample each numpy call costs
+about a microsecond whatever it computes, so these functions make few calls (``np.vecdot`` for
+dot products, a matmul and a matvec for a cross product).
 """
 
 from __future__ import annotations

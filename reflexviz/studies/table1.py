@@ -28,7 +28,8 @@ PAPER = {"pgd": {"ellipsoid": 0.01, "superquadric": 0.12, "torus": 0.02},
 def cfgd_literal_velocities(c: np.ndarray, n: np.ndarray, speed: float) -> np.ndarray:
     """Eq. 11 exactly as printed: ẋ₁ = −V_a P₁ ∇_{c₁} φ₂(c₁, c₂, n₁), i.e. with n₁ in
     φ₂'s formula, ∠(n₁, c₁ − c₂). Kept to show that this reading does not reproduce
-    Table I; the controller uses ``reflexviz.grasp.cfgd_velocities``."""
+    Table I; the controller's is ``reflexviz.grasp.cfgd_velocities`` (per tick, its compiled form in
+    ``reflexviz.control.kernels``)."""
     g = ANTIPODAL.angle_gradients(c, n)
     # ∠(n_i, c_i − c_j) = π − φ_i, so its gradient in c_i is −∇_{c_i} φ_i.
     own = g[..., [0, 1], [0, 1], :]
