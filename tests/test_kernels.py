@@ -41,6 +41,18 @@ def test_tip_contacts_are_the_sphere_points_of_the_sensed_directions(m):
                 assert np.isnan(local[i]).all() and np.isnan(n[i]).all() and np.isnan(c[i]).all()
 
 
+def test_a_point_of_any_size_reads_as_its_direction_and_an_infinite_one_as_none():
+    R, x, radii = np.broadcast_to(np.eye(3), (2, 3, 3)), np.zeros((2, 3)), np.full(2, 0.01)
+    d = np.array([0.6, 0.0, 0.8])
+    for scale in (1e-8, 1.0, 1e150, 1e300):  # 1e300: the squares overflow
+        touch, local, n, c = kernels.tip_contacts(np.stack([scale * d, -scale * d]), np.ones(2, dtype=bool), R, x, radii)
+        assert touch.all()
+        np.testing.assert_allclose(local, [d, -d], rtol=0, atol=1e-15)
+    touch, local, n, c = kernels.tip_contacts(np.array([[np.inf, 0.0, 0.0], [0.0, 0.0, 1e-10]]), np.ones(2, dtype=bool),
+                                              R, x, radii)
+    assert touch.tolist() == [True, False] and np.isnan(n).all()  # touching with no direction; too close to the centre
+
+
 def test_a_point_at_the_tip_centre_or_not_a_number_is_no_contact():
     R, x, radii = np.broadcast_to(np.eye(3), (3, 3, 3)), np.zeros((3, 3)), np.full(3, 0.01)
     points = np.array([[0.0, 0.0, 0.0], [np.nan, 0.0, 0.01], [0.0, 0.0, 0.01]])
@@ -133,3 +145,24 @@ def test_joint_box_is_the_clipped_horizon_bound():
     q[3] = np.nan
     kernels.joint_box(limits, q, 0.1, v, out)
     assert np.isnan(out[:, 3]).all() and np.isfinite(np.delete(out, 3, axis=1)).all()
+
+
+def test_the_step_reads_a_huge_contact_point_as_its_direction_and_faults_on_an_infinite_one(robot, collision):
+    """On a robot the tactile message's finite points pass its checks, whatever their size: a point
+    1e200 m out must read as the same contact as one on the tip, never as a zero normal."""
+    from reflexviz.control.controller import ReflexController
+    from reflexviz.control.requests import Grasp
+    from reflexviz.control.signals import Observation, TactileReading
+
+    def step(point):
+        controller = ReflexController(robot, collision)
+        tactile = tuple(TactileReading(0.0, 1.0, np.asarray(p, dtype=float), 1.0) for p in (point, [0.0, 0.0, 0.01]))
+        return controller.step(Observation(0.0, robot.spec.home.copy(), np.zeros(robot.nv), tactile), [Grasp()])[1]
+
+    d = np.array([0.0, 0.6, 0.8]) * 0.01
+    near, far = step(d), step(1e202 * d)
+    np.testing.assert_allclose(far.contacts, near.contacts, atol=1e-15)
+    np.testing.assert_allclose(far.angles, near.angles, atol=1e-12)
+    assert np.all(far.angles > 0.1)  # this pose's grasp is far from antipodal: no false stable
+    with pytest.raises(ValueError, match="non-finite normal"):
+        step([np.inf, 0.0, 0.0])  # the loop faults on it, with this reason

@@ -30,17 +30,29 @@ def tip_contacts(points, contact, R, x, radii):
     """For each finger i: whether it touches (its sensor says so and its contact point lies off
     the tip's centre), its unit contact direction in the tip frame, its outward normal
     n_i = R_i · direction and its contact point c_i = x_i + r_i n_i (NaN rows where it does not
-    touch). ``points``: the sensed contact points in the tip frames."""
+    touch). ``points``: the sensed contact points in the tip frames; a NaN point is no contact, an
+    infinite one touches with no direction (NaN rows, which the mode update refuses: a fault).
+    The direction is taken scaled by the largest coordinate, so that no size of point overflows
+    to a zero normal (a point of 1e200 m read as n = 0 and φ = 0: a false stable grasp)."""
     m = points.shape[0]
     touch = np.zeros(m, dtype=np.bool_)
     local, n, c = np.full((m, 3), np.nan), np.full((m, 3), np.nan), np.full((m, 3), np.nan)
     for i in range(m):
-        length = math.sqrt(points[i, 0] ** 2 + points[i, 1] ** 2 + points[i, 2] ** 2)
-        if not (contact[i] and length > _TINY):  # NaN compares False
+        p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+        if not contact[i] or p0 != p0 or p1 != p1 or p2 != p2:
+            continue
+        big = max(abs(p0), abs(p1), abs(p2))
+        if big == math.inf:
+            touch[i] = True
+            continue
+        if not big > 0:
+            continue
+        p0, p1, p2 = p0 / big, p1 / big, p2 / big
+        length = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)  # in [1, √3]
+        if not big * length > _TINY:
             continue
         touch[i] = True
-        for k in range(3):
-            local[i, k] = points[i, k] / length
+        local[i, 0], local[i, 1], local[i, 2] = p0 / length, p1 / length, p2 / length
         for k in range(3):
             n[i, k] = R[i, k, 0] * local[i, 0] + R[i, k, 1] * local[i, 1] + R[i, k, 2] * local[i, 2]
             c[i, k] = x[i, k] + radii[i] * n[i, k]
