@@ -43,8 +43,6 @@ class OnSample:
         if not latest >= 0.5:
             raise ValueError(f"a tick's latest time must be at least half a period after the last, got {latest}")
         self.arrived, self.latest = arrived, latest
-        self.late = 0
-        """Iterations that began without a new sample, in total (the wait ran out)."""
         self.reset()
 
     def reset(self) -> None:
@@ -54,6 +52,5 @@ class OnSample:
         earliest = self.began + period / 2 - time.perf_counter()
         if earliest > 0:
             time.sleep(earliest)
-        if not self.arrived(max(0.0, self.began + self.latest * period - time.perf_counter())):
-            self.late += 1
+        self.arrived(max(0.0, self.began + self.latest * period - time.perf_counter()))  # False: late (counted there)
         self.reset()

@@ -30,6 +30,7 @@ class Samples:
     def __init__(self):
         self.new = threading.Event()
         self.timeouts: list[float] = []
+        self.late = 0  # waits that ran out
 
     def arrive(self) -> None:
         self.new.set()
@@ -38,6 +39,7 @@ class Samples:
         self.timeouts.append(timeout_s)
         arrived = self.new.wait(timeout_s)
         self.new.clear()  # the tick reads it
+        self.late += not arrived
         return arrived
 
 
@@ -50,7 +52,7 @@ def test_a_tick_runs_as_its_sample_arrives_not_on_a_clock_of_its_own():
     pace.wait(period)
     waited = time.perf_counter() - start
     assert 0.04 <= waited < 0.075  # at the sample, before the wait would have run out
-    assert pace.late == 0
+    assert samples.late == 0
     timer.join()
 
 
@@ -60,11 +62,11 @@ def test_no_sooner_than_half_a_period_and_no_later_than_latest_without_a_sample(
     samples.arrive()  # already there: a sensor faster than the period waits for half of it
     start = time.perf_counter()
     pace.wait(period)
-    assert time.perf_counter() - start >= period / 2 and pace.late == 0
+    assert time.perf_counter() - start >= period / 2 and samples.late == 0
     start = time.perf_counter()
     pace.wait(period)  # none arrives: the tick runs 1.5 periods after the one before, late
     assert time.perf_counter() - start >= 1.5 * period - 1e-3
-    assert pace.late == 1
+    assert samples.late == 1
     assert samples.timeouts[-1] <= 1.5 * period
 
 

@@ -1,6 +1,6 @@
 """The Safety panel of a robot link: the one safety state (no robot, disarmed, armed, fault,
 e-stopped), the robot-link indicator with the ages of the last joint state and tactile message,
-the counts of held ticks, skipped samples and superseded, malformed and clamped messages, and Arm,
+the counts of late and held ticks, skipped samples and superseded, malformed and clamped messages, and Arm,
 Disarm, E-stop (the app binds E). The banner shows the same state through :func:`safety_banner_html`, and the
 readouts say "no robot" rather than a rate through :func:`control_readout`."""
 
@@ -66,7 +66,8 @@ def link_html(status: SafetyStatus) -> str:
 
 
 def counts_text(status: SafetyStatus, scheduling: str) -> str:
-    return (f"held ticks {status.holds} · skipped samples {status.skipped} · superseded {status.superseded} · "
+    return (f"late ticks {status.late} · held ticks {status.holds} · skipped samples {status.skipped} · "
+            f"superseded {status.superseded} · "
             f"malformed {status.malformed} · "
             f"clamped {status.clamped}  \ncontrol thread: {scheduling}")
 

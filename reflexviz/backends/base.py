@@ -114,13 +114,16 @@ class SafetyStatus:
     """Since the newest joint state arrived (receiving side, monotonic clock); inf if never."""
     tactile_age_s: float
     link_ok: bool
-    """Not lost: both streams younger than the fault age by the silence this side watched, or
-    messages waiting for its receive thread; False turns the link indicator red."""
+    """Not lost: both streams heard, and younger than the fault age by the silence this side
+    watched or with messages waiting for its receive thread; False turns the link indicator red."""
     fault_age_s: float
     holds: int
     """Ticks held still because the input was older than the hold age while the link was not lost."""
     skipped: int
     """Tactile samples a newer one replaced before any tick read them (this side fell behind)."""
+    late: int
+    """Ticks that began without a new tactile sample while the link was not lost: none came within
+    1.5 periods (or the hold age) of the tick before, and the tick read the newest it had, or held."""
     superseded: int
     """Messages older than the newest already received (reordered by the network): not used."""
     malformed: int

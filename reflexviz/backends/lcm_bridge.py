@@ -202,6 +202,7 @@ class HardwareBackend:
         self._tactile_taken = 0  # valid tactile messages kept so far
         self._tactile_read = 0  # ... of them, when the last tick read one
         self.skipped = 0  # tactile samples a newer one replaced before any tick read them
+        self.late = 0  # waits for a sample that ran out while the link was not lost (a tick began without one)
         self.malformed: Counter[str] = Counter()
         self.superseded = 0
         self.received = 0
@@ -263,7 +264,10 @@ class HardwareBackend:
         or ``timeout_s`` has passed (False). The reflex acts on touch (Sec. III): a tick runs on
         each tactile sample, with the newest joint state beside it."""
         with self._arrived:
-            return self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s)
+            arrived = self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s)
+        if not arrived and self._lost(time.monotonic()) is None:  # a late tick (a robot not heard: no link)
+            self.late += 1
+        return arrived
 
     @property
     def malformed_total(self) -> int:
@@ -335,7 +339,7 @@ class HardwareBackend:
         with self._lock:
             malformed, superseded = self.malformed_total, self.superseded
         return SafetyStatus(state, reason, state_age, tactile_age, lost is None, self.fault_age_s, self.holds,
-                            self.skipped, superseded, malformed, self.clamped)
+                            self.skipped, self.late, superseded, malformed, self.clamped)
 
     # Backend interface ----------------------------------------------------------------------
     def observe(self) -> Observation | None:
