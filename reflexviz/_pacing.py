@@ -52,5 +52,5 @@ class OnSample:
         earliest = self.began + period / 2 - time.perf_counter()
         if earliest > 0:
             time.sleep(earliest)
-        self.arrived(max(0.0, self.began + self.latest * period - time.perf_counter()))  # False: late (counted there)
+        self.arrived(max(0.0, self.began + self.latest * period - time.perf_counter()))  # False: the tick runs late
         self.reset()

@@ -306,7 +306,7 @@ def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robo
 
 
 def test_each_tick_waits_for_a_new_tactile_sample_and_samples_never_read_are_counted(bridge, robot):
-    """And the waits that ran out with the link up: each such tick began without a new sample (late)."""
+    """And the ticks that begin with the link up but no new sample since the last: late."""
     hw, lc, s, _, _ = bridge
     assert not hw.wait_for_sample(0.02)  # the robot has not spoken
     t = wall_utime()
@@ -326,8 +326,10 @@ def test_each_tick_waits_for_a_new_tactile_sample_and_samples_never_read_are_cou
     lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t + 5).encode())
     assert wait(lambda: hw.received == 7)
     assert not hw.wait_for_sample(0.02)  # a joint state alone is no new sample: touch paces the reflex
-    assert hw.late == 3 and hw.status().late == 3  # the waits above that ran out, but the first (no robot yet)
-    assert "late ticks 3 · " in counts_text(hw.status(), "normal scheduling")  # as the Safety panel shows it
+    assert hw.late == 0  # every tick above read a new sample
+    hw.observe()  # a tick whose wait ran out: the newest sample it has is one it had read (held, if past the hold age)
+    assert hw.late == 1 and hw.status().late == 1
+    assert "late ticks 1 · " in counts_text(hw.status(), "normal scheduling")  # as the Safety panel shows it
 
 
 def test_ticking_without_the_thread_on_a_robot_runs_on_its_samples(robot):

@@ -202,7 +202,7 @@ class HardwareBackend:
         self._tactile_taken = 0  # valid tactile messages kept so far
         self._tactile_read = 0  # ... of them, when the last tick read one
         self.skipped = 0  # tactile samples a newer one replaced before any tick read them
-        self.late = 0  # waits for a sample that ran out while the link was not lost (a tick began without one)
+        self.late = 0  # ticks that began without a new tactile sample while the link was not lost
         self.malformed: Counter[str] = Counter()
         self.superseded = 0
         self.received = 0
@@ -264,10 +264,7 @@ class HardwareBackend:
         or ``timeout_s`` has passed (False). The reflex acts on touch (Sec. III): a tick runs on
         each tactile sample, with the newest joint state beside it."""
         with self._arrived:
-            arrived = self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s)
-        if not arrived and self._lost(time.monotonic()) is None:  # a late tick (a robot not heard: no link)
-            self.late += 1
-        return arrived
+            return self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s)
 
     @property
     def malformed_total(self) -> int:
@@ -349,15 +346,18 @@ class HardwareBackend:
         now = time.monotonic()
         with self._lock:
             state, tactile = self._state, self._tactile
-            self.skipped += max(0, self._tactile_taken - self._tactile_read - 1)
+            new = self._tactile_taken - self._tactile_read  # tactile samples since the last tick's
+            self.skipped += max(0, new - 1)
             self._tactile_read = self._tactile_taken
         age = max(self._age_s(state, now), self._age_s(tactile, now))
         self.input_age_s = age
         if age > self.hold_age_s:
             if self._lost(now) is None:
                 self.holds += 1
+                self.late += not new
             self.read_utimes = (0, 0)
             return None
+        self.late += not new  # input younger than the hold age: the link is not lost
         self.input_sender_age_s = (wall_utime() - min(state.msg.utime, tactile.msg.utime)) * 1e-6
         self.read_utimes = (state.msg.utime, tactile.msg.utime)
         return observation(state.msg, tactile.msg, now - self._t0, self.robot.num_fingers)

@@ -139,7 +139,7 @@ class Session:
         self.pace = Deadline(max_lag=0.1) if safety is None else \
             OnSample(safety.wait_for_sample, min(1.5, safety.hold_age_s / backend.control_period))
         """The control thread's pacing (``Deadline.dropped``: periods dropped with a backlog; a
-        robot's ticks that began without a new sample are counted by its backend, ``late``)."""
+        robot's ticks that began without a new sample are counted by its backend's ``observe``)."""
         self._paused = False
         self._single_steps = 0
         self.recorder = Recorder(record_dir)
