@@ -52,6 +52,12 @@ class ControllerParams:
     contact_debounce_ms: float = _p(50.0, 0.0, 500.0, "ms", "Contact debounce",
                                     "while adjusting, ride out a contact loss shorter than this on the last contact "
                                     "points (0: the paper's rule, back to closing at once)", slider=True)
+    closing_budget_s: float = _p(4.0, 0.5, 60.0, "s", "Closing budget",
+                                 "closing this long without sensed contact on every finger ends the grasp: "
+                                 "closed on nothing (the fingers open, then idle)")
+    stall_s: float = _p(1.0, 0.1, 10.0, "s", "Stall time",
+                        "a reach, a close, a release or a home that gains under 1 mm (0.01 rad) in this long "
+                        "has stopped: reach blocked, closed on nothing, named by what binds")
     horizon: float = _p(0.1, 0.005, 2.0, "s", "H horizon", "limit horizon H", slider=True)
     safety_margin: float = _p(0.005, 0.0, 0.05, "m", "ε_Γ margin", "minimum collision distance ε_Γ", slider=True)
     collision_activation: float = _p(0.05, 0.01, 0.3, "m", "Collision rows within",
@@ -150,9 +156,10 @@ def validated(params):
     return params
 
 
-PREDATED = {"contact_debounce_ms": 0.0, "stable_dwell_ms": 0.0}
+PREDATED = {"contact_debounce_ms": 0.0, "stable_dwell_ms": 0.0, "closing_budget_s": 60.0, "stall_s": 10.0}
 """Controller parameters added since the first logs were written, at the value that a log which
-does not name them ran with (the paper's rule). (A log names every parameter it ran with, V_n
+does not name them ran with (the paper's rule; the closing budget and stall time at their
+longest, the nearest to the none those logs ran with). (A log names every parameter it ran with, V_n
 included, so a changed default does not change how an older log re-runs.)"""
 
 

@@ -14,7 +14,9 @@ floats are written with repr, so a replay sees bit-identical values (NaN is writ
   the object's pose (for replay: the controller never sees it), and ``truth``, the simulator's
   contacts ``{"contacts": (m,3), "normals": (m,3), "angles": (m,)}`` (null rows where a tip does
   not touch the object; the whole record null on hardware).
-- Event: a ``result`` at an episode's end, and ``params``, ``sensor`` or ``closed`` with their time.
+- Event: a ``result`` at an episode's end; ``params``, ``sensor`` or ``closed`` with their time;
+  ``outcome`` (:func:`outcome_event`) when a motion ended not as asked — ``dropped``,
+  ``closed_on_nothing``, ``reach_blocked``, ``home_blocked``, ``open_blocked`` — with its ``message``.
 
 :func:`read_log` also opens ``reflexviz-episode/1`` logs, turned into this shape as they are read.
 """
@@ -83,6 +85,11 @@ def tick_record(obs: Observation, command: Command, info: StepInfo, object_posit
             "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
             "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
             "object": object_position, "object_quat": object_quat, "truth": truth_record(truth)}
+
+
+def outcome_event(t: float, outcome: str, message: str) -> dict:
+    """The event of a motion that ended not as asked (the controller's ``outcome`` and ``reason``)."""
+    return {"t": t, "outcome": outcome, "message": message}
 
 
 def _float(v: float | None) -> float:

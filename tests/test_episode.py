@@ -49,9 +49,9 @@ def test_episodes_are_deterministic(sim):
         assert a[key] == b[key]
 
 
-def test_missing_object_is_a_no_contact_outcome(sim):
+def test_missing_object_is_a_close_on_nothing_told_by_the_controller(sim):
     r = run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim)
-    assert r["outcome"] == "no_contact" and not r["lifted"]
+    assert r["outcome"] == "closed_on_nothing" and not r["lifted"]
 
 
 def test_bad_object_spec_is_a_clear_error(sim):

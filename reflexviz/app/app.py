@@ -44,7 +44,7 @@ from reflexviz.runtime.session import Frame, Session
 PHASE_COLOURS = {
     Phase.IDLE: "#6c757d", Phase.REACHING: "#0d6efd", Phase.CLOSING: "#fd7e14", Phase.ADJUSTING: "#d63384",
     Phase.STABLE: "#198754", Phase.LIFTING: "#20c997", Phase.HOLDING: "#198754", Phase.RELEASING: "#6f42c1",
-    Phase.FAULT: "#dc3545",
+    Phase.DROPPED: "#c2410c", Phase.HOMING: "#0b7285", Phase.FAULT: "#dc3545",
 }
 PLOT_EVERY = 3  # render frames per plot update
 PANEL_WIDTH = 370  # px of the docked control panel
@@ -55,7 +55,7 @@ GRASPING = (Phase.CLOSING, Phase.ADJUSTING, Phase.STABLE, Phase.LIFTING, Phase.H
 GIZMO_ABOVE = 0.06  # m: the object gizmo floats this far above the object's top, clear of the contacts
 SETTLE_S = 0.8  # s: a typed number is applied once it has not changed for this long, or on Enter
 
-SHORTCUTS = (("G", "Reflexive grasp"), ("R", "Reset"), ("P", "Pause / resume"), ("S", "Step one tick (pauses)"),
+SHORTCUTS = (("G", "Reflexive grasp"), ("H", "Home"), ("R", "Reset"), ("P", "Pause / resume"), ("S", "Step one tick (pauses)"),
              ("1 · 2 · 3", "Camera: hand · side · overview"), ("F", "Follow the hand"), ("E", "E-stop (robot only)"),
              ("Ctrl+K", "All commands"), ("?", "This help"))
 
@@ -84,6 +84,15 @@ def banner_html(phase: Phase, reason: str = "", replay: bool = False) -> str:
             f"style='background:{colour};color:white;{border}"
             f"padding:6px 10px;border-radius:6px;font-weight:bold;font-size:1.3em;text-align:center'>"
             f"{'REPLAY · ' if replay else ''}{phase.value.upper()}{extra}</div>")
+
+
+def told(frame: Frame) -> str:
+    """What the banner says under the mode: a fault's cause, or how the last motion ended when
+    not as asked ("lost the object at t = … s", "closed on nothing …", "reach blocked …")."""
+    info = frame.info
+    if info is None or not (frame.phase is Phase.FAULT or info.outcome):
+        return ""
+    return info.reason
 
 
 def help_markdown() -> str:
@@ -177,7 +186,10 @@ class App:
         self.btn_grasp = gui.add_button("Reflexive grasp", color="green", icon=viser.Icon.HAND_GRAB,
                                         hint="Close → adjust → stable → lift, from the current pose (G)")
         self.btn_lift = gui.add_button("Lift", icon=viser.Icon.ARROW_UP)
-        self.btn_release = gui.add_button("Release", icon=viser.Icon.HAND_STOP)
+        self.btn_release = gui.add_button("Release", icon=viser.Icon.HAND_STOP,
+                                          hint="Open the fingers to the home finger posture, then idle")
+        self.btn_home = gui.add_button("Home", icon=viser.Icon.HOME,
+                                       hint="Arm and hand back to the scene's home pose through the QP (H)")
         self.btn_reset = gui.add_button("Reset", color="red", icon=viser.Icon.REFRESH,
                                         hint="Robot home, object back, compared ghosts cleared (R)")
         self.pause = gui.add_checkbox("Pause", False, hint="Hold the control loop (P)")
@@ -230,6 +242,7 @@ class App:
         self.btn_grasp.on_click(lambda e: fb.guard(s.grasp, e.client))
         self.btn_lift.on_click(lambda e: fb.guard(s.lift, e.client))
         self.btn_release.on_click(lambda e: fb.guard(s.release, e.client))
+        self.btn_home.on_click(lambda e: fb.guard(s.home, e.client))
         self.btn_reset.on_click(lambda e: fb.guard(self._reset, e.client))
         self.pause.on_update(lambda _: s.set_paused(self.pause.value))
         self.btn_step.on_click(lambda _: self._step())
@@ -250,6 +263,7 @@ class App:
     def _build_shortcuts(self) -> None:
         gui, s, fb = self.server.gui, self.session, self.feedback
         commands = [("Reflexive grasp", "G", None, lambda e: fb.guard(s.grasp, e.client)),
+                    ("Home", "H", None, lambda e: fb.guard(s.home, e.client)),
                     ("Reset", "R", None, lambda e: fb.guard(self._reset, e.client)),
                     ("Pause / resume", "P", None, lambda _: setattr(self.pause, "value", not self.pause.value)),
                     ("Step one tick", "S", None, lambda _: self._step()),
@@ -483,7 +497,7 @@ class App:
         with self.server.atomic():
             self._show_scene(frame, replaying, refresh)
             self.truth_overlay.update(frame.truth)
-            reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
+            reason = told(frame)
             html = safety_banner_html(frame) or banner_html(frame.phase, reason, replay=replaying)
             if self.banner.content != html:
                 self.banner.content = html
@@ -542,6 +556,8 @@ class App:
             first = f"t = {frame.time:.3f} s · tick {frame.tick} · " + (
                 f"**paused** (Step one tick: +{1000 * self.session.backend.control_period:.0f} ms)" if frame.paused else
                 control_readout(frame))
+            if info is not None and info.outcome:
+                first += f"  \n**{info.reason}**"
         qp = "" if replaying else f"QP {info.qp_status if info else '–'} in {frame.qp_time_us:.0f} µs · "
         gizmo = "" if replaying or self.hardware or frame.phase is Phase.IDLE else \
             "  \n*The hand's pose gizmo is back when the robot is idle.*"

@@ -415,11 +415,11 @@ class HardwareBackend:
         msg.utime = wall_utime()
         self.link.publish(self.settings.channel(SIM_RESET), msg.encode())
 
-    def publish_status(self, mode: str, reason: str, mean_angle: float) -> None:
+    def publish_status(self, mode: str, reason: str, mean_angle: float, outcome: str = "") -> None:
         """This period's status, naming the joint state and tactile message its step read (by their
         utime), so that a recording of the channels pairs the status with the sample decided on."""
         msg = controller_status_t()
-        msg.utime, msg.seq, msg.mode, msg.reason = wall_utime(), self.seq, mode, reason
+        msg.utime, msg.seq, msg.mode, msg.reason, msg.outcome = wall_utime(), self.seq, mode, reason, outcome
         msg.armed = self.armed
         msg.mean_angle = float(mean_angle)
         msg.state_utime, msg.tactile_utime = self.read_utimes

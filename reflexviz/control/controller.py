@@ -5,19 +5,28 @@ from observation stamps, never the wall clock, so the same object runs batch stu
 app and hardware. Requests (:mod:`reflexviz.control.requests`) take effect inside ``step``,
 in the order given. Each step first advances the phase (:meth:`ReflexController._transition`),
 then asks that phase's task builder what the fingertips should do.
+
+Every motion ends in a told outcome, decided on what the controller senses (the joint
+encoders and the tactile readings, never the simulator's truth): a reach arrives or is
+blocked, a close touches with every finger or closes on nothing (its fingertips stalled, or
+its budget spent: the fingers open again, then idle), a lift or hold that loses the sensed
+contact on a finger past the debounce has dropped the object (the fingers stop), a release
+opens the fingers to the home posture, a home arrives or is blocked. A blocked motion names
+what binds: the joints at a limit, the collision pairs at the margin.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
 from reflexviz.config import ControllerParams, validated
-from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
+from reflexviz.control.progress import Progress
+from reflexviz.control.requests import Grasp, Home, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
 from reflexviz.control.signals import Command, Observation
 from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks, frame_pose_task
 from reflexviz.control.tracking import TrackingQP
@@ -28,8 +37,24 @@ from reflexviz.robot.model import Kinematics, RobotModel
 
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
+GRIP_READY = 0.9  # the lift goes at full speed once the weakest finger holds this share of the grip force
 REACH_TOLERANCE = 0.004
 REACH_SPEED = 0.15
+HOME_TOLERANCE = 0.01  # rad, every joint: arrived home
+OPEN_TOLERANCE = 0.02  # rad, every finger joint: opened to the home finger posture
+JOINT_SPEED = 1.0  # rad/s: the fastest a home or a release asks of a joint (the QP's box bounds it too)
+PROGRESS_M = 0.001  # a reach or a close that gains less than this in the stall time has stalled
+PROGRESS_RAD = 0.01  # … a home or a release
+AT_LIMIT_RAD = 0.02  # a joint this close to a limit binds
+AT_MARGIN_M = 0.002  # a collision pair this close to the safety margin binds
+
+DROPPED = "dropped"
+CLOSED_ON_NOTHING = "closed_on_nothing"
+REACH_BLOCKED = "reach_blocked"
+HOME_BLOCKED = "home_blocked"
+OPEN_BLOCKED = "open_blocked"
+OUTCOMES = (DROPPED, CLOSED_ON_NOTHING, REACH_BLOCKED, HOME_BLOCKED, OPEN_BLOCKED)
+"""How a motion ends when not as asked (``ControllerState.outcome``; "" otherwise)."""
 
 
 @dataclass
@@ -48,6 +73,7 @@ class StepInfo:
     qp_time_s: float = 0.0
     qp_iterations: int = 0  # OSQP's iterations; 0 when the unconstrained minimiser was feasible
     reason: str = ""
+    outcome: str = ""  # how the last motion ended when not as asked (controller.OUTCOMES), else ""
 
     @staticmethod
     def empty(phase: Phase, m: int, reason: str = "") -> "StepInfo":
@@ -99,8 +125,21 @@ class ControllerState:
     palm_target: pin.SE3 | None = None
     grasp_on_arrival: bool = False
     reason: str = ""
+    """Why: a fault's cause, or the message of the last outcome (\"lost the object at t = … s\")."""
+    outcome: str = ""
+    """How the last motion ended when not as asked (one of ``OUTCOMES``), "" otherwise."""
     contact_directions: np.ndarray | None = None
     """Each finger's last sensed contact direction in its tip frame (held through a debounced loss)."""
+    lost_since: float = math.nan
+    """While lifting or holding: when a finger's sensed contact was lost (NaN: every finger touches)."""
+    gripped: bool = False
+    """Every finger has held half the grip force since the lift began: the lift rises from then on
+    and a sensed contact lost past the debounce is a drop (before it, the grip is still building,
+    near the sensor's force floor, and the squeeze carries on along the retained normals)."""
+    watched: Phase | None = None
+    """The phase whose motion ``progress`` watches, and since when (``phase_since``)."""
+    phase_since: float = math.nan
+    progress: Progress = field(default_factory=Progress)
 
 
 class ReflexController:
@@ -119,6 +158,11 @@ class ReflexController:
             a.flags.writeable = False
         self.params = validated(params)
         self.state = ControllerState()
+        home = robot.spec.home
+        self._home, self._open = home.copy(), home[robot.finger_joints].copy()
+        self._identity = np.eye(robot.nv)
+        self._palm_still = np.zeros(6)
+        self._diagnosis = collision.create_data()  # what binds, read only when a motion stalls
 
     def fault(self, reason: str) -> None:
         """Stop now: zero velocity until a Stop (the control thread's own call, e.g. a lost link)."""
@@ -139,15 +183,18 @@ class ReflexController:
         retained = s.reflex.retained_normals  # fixed from here on: the modes are over
         s.squeeze = np.where(np.isfinite(retained), retained, 0.0)
         s.lift_start_z = float(kin.palm_position()[2])
+        s.lost_since, s.gripped = math.nan, False
         s.phase = Phase.LIFTING
 
     def _apply(self, request: Request, kin: Kinematics) -> None:
         s = self.state
+        if not isinstance(request, (SetParams, MovePalm)):  # a new motion: the last one's outcome is over
+            s.reason, s.outcome = "", ""
         match request:
             case SetParams(params):
                 self.params = params
             case Stop():
-                s.reason, s.phase = "", Phase.IDLE
+                s.phase = Phase.IDLE
             case Reach(target, then_grasp):
                 s.reach_target, s.grasp_on_arrival = target, then_grasp
                 s.palm_target = kin.palm_pose()
@@ -161,6 +208,8 @@ class ReflexController:
                 self._start_lift(kin)
             case Release():
                 s.phase = Phase.RELEASING
+            case Home():
+                s.phase, s.palm_target = Phase.HOMING, None
             case _:
                 raise TypeError(f"not a controller request: {request!r}")
 
@@ -199,7 +248,7 @@ class ReflexController:
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
-                        targets.linear, targets.angular, reason=s.reason)
+                        targets.linear, targets.angular, reason=s.reason, outcome=s.outcome)
         if targets.tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
@@ -255,13 +304,28 @@ class ReflexController:
     def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
         """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift, a
         contact loss while adjusting debounced by ``contact_debounce_ms``, stable once it has held
-        ``stable_dwell_ms``), and the end of the lift; several may follow one another in one step."""
+        ``stable_dwell_ms``), the end of the lift, and the ends not asked for (a blocked reach, a
+        close on nothing, a drop; see the module's docstring); several may follow one another in
+        one step."""
         s, p = self.state, self.params
-        if s.phase is Phase.REACHING and math.dist(s.reach_target, kin.centre()) < REACH_TOLERANCE:
-            if s.grasp_on_arrival:
-                self._start_grasp()
-            else:
-                s.phase, s.palm_target = Phase.IDLE, kin.palm_pose()
+        if s.phase is Phase.REACHING:
+            distance = math.dist(s.reach_target, kin.centre())
+            if distance < REACH_TOLERANCE:
+                if s.grasp_on_arrival:
+                    self._start_grasp()
+                else:
+                    s.phase, s.palm_target = Phase.IDLE, kin.palm_pose()
+            elif self._watch(now).distance_stalled(distance, now, PROGRESS_M, p.stall_s):
+                self._end(REACH_BLOCKED, f"reach blocked at t = {now:.2f} s, {1000 * distance:.0f} mm short",
+                          kin, Phase.IDLE)
+        if s.phase is Phase.CLOSING and not sensed.every:
+            progress = self._watch(now)
+            if now - s.phase_since >= p.closing_budget_s - 1e-9:
+                self._end(CLOSED_ON_NOTHING, f"closed on nothing at t = {now:.2f} s: no contact on "
+                          f"{self._untouched_fingers(sensed)} within the closing budget", None, Phase.RELEASING)
+            elif progress.points_stalled(kin.x, now, PROGRESS_M, p.stall_s):
+                self._end(CLOSED_ON_NOTHING, f"closed on nothing at t = {now:.2f} s: no contact on "
+                          f"{self._untouched_fingers(sensed)}, the fingertips stopped", kin, Phase.RELEASING)
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
             threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
             f = math.fsum(sensed.angles.tolist()) if sensed.every else math.nan
@@ -273,25 +337,89 @@ class ReflexController:
                 s.phase = s.reflex.mode
         if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= LIFT_HEIGHT:
             s.phase = Phase.HOLDING
+        if s.phase is Phase.LIFTING or s.phase is Phase.HOLDING:
+            if sensed.every:
+                s.lost_since = math.nan
+                s.gripped = s.gripped or min(sensed.force.tolist()) >= 0.5 * p.grip_force
+            elif s.gripped:
+                s.lost_since = s.lost_since if math.isfinite(s.lost_since) else now
+                if now - s.lost_since >= p.contact_debounce_ms / 1000.0 - 1e-9:
+                    self._end(DROPPED, f"lost the object at t = {s.lost_since:.2f} s "
+                              f"(no contact on {self._untouched_fingers(sensed)})", None, Phase.DROPPED)
+            if not s.gripped and self._watch(now) and now - s.phase_since >= p.closing_budget_s - 1e-9:
+                self._end(DROPPED, f"no grip at t = {now:.2f} s: the sensed force stayed under half the grip "
+                          f"force within the closing budget", None, Phase.DROPPED)
+        if s.phase is Phase.RELEASING:
+            gap = float(np.max(np.abs(kin.q[self.robot.finger_joints] - self._open)))
+            if gap < OPEN_TOLERANCE:
+                s.phase = Phase.IDLE
+            elif self._watch(now).distance_stalled(gap, now, PROGRESS_RAD, p.stall_s):
+                self._end(OPEN_BLOCKED, f"the fingers stopped opening at t = {now:.2f} s, "
+                          f"{gap:.2f} rad from the home posture", kin, Phase.IDLE)
+        if s.phase is Phase.HOMING:
+            gap = float(np.max(np.abs(kin.q - self._home)))
+            if gap < HOME_TOLERANCE:
+                s.phase = Phase.IDLE
+            elif self._watch(now).distance_stalled(gap, now, PROGRESS_RAD, p.stall_s):
+                self._end(HOME_BLOCKED, f"home blocked at t = {now:.2f} s, {gap:.2f} rad away", kin, Phase.IDLE)
+        if s.watched is not s.phase:  # a phase left: its motion is watched afresh when it comes back
+            s.watched = None
+
+    def _watch(self, now: float) -> Progress:
+        """The stall test of the current phase's motion, restarted when the phase has changed."""
+        s = self.state
+        if s.watched is not s.phase:
+            s.watched, s.phase_since = s.phase, now
+            s.progress.restart(now)
+        return s.progress
+
+    def _end(self, outcome: str, message: str, kin: Kinematics | None, then: Phase) -> None:
+        """A motion ended not as asked: say how (naming what binds, given ``kin``), go to ``then``."""
+        s = self.state
+        binding = self.binding(kin) if kin is not None else ""
+        s.outcome, s.reason = outcome, f"{message}: {binding}" if binding else message
+        s.phase, s.palm_target = then, None
+
+    @staticmethod
+    def _untouched_fingers(sensed: Sensed) -> str:
+        """"finger 2", "fingers 1 and 2", "fingers 1, 2 and 3": those without sensed contact."""
+        ids = [str(i + 1) for i, t in enumerate(sensed.touch.tolist()) if not t]
+        return f"finger {ids[0]}" if len(ids) == 1 else f"fingers {', '.join(ids[:-1])} and {ids[-1]}"
+
+    def binding(self, kin: Kinematics) -> str:
+        """What holds the robot at the configuration of ``kin``: the joints within AT_LIMIT_RAD of
+        a limit, the collision pairs within AT_MARGIN_M of the safety margin ("" if none)."""
+        r, q = self.robot, kin.q
+        out = [f"{r.joint_names[j]} at its {'upper' if q[j] > 0.5 * (r.q_min[j] + r.q_max[j]) else 'lower'} limit"
+               for j in range(r.nv)
+               if q[j] - r.q_min[j] < AT_LIMIT_RAD or r.q_max[j] - q[j] < AT_LIMIT_RAD]
+        d = self.collision.distances(kin, self._diagnosis, within=self.params.collision_activation)
+        names = self.collision.pair_names
+        out += [f"{names[k][0]}–{names[k][1]} {1000 * d.values[k]:.0f} mm apart"
+                for k in d.near.tolist() if d.values[k] < self.params.safety_margin + AT_MARGIN_M]
+        return "; ".join(out)
 
     # Task builders, one per phase ---------------------------------------------------------------
     def _targets(self, kin: Kinematics, sensed: Sensed) -> Targets:
         zero = self._zero
         phase = self.state.phase
-        if phase is Phase.FAULT:
+        if phase is Phase.FAULT or phase is Phase.DROPPED:  # stopped: the fingers hold where they are
             return Targets(None, zero, zero)
         if phase is Phase.IDLE:
             return Targets(self._idle_tasks(kin), zero, zero)
         if phase is Phase.REACHING:
             return Targets(self._reach_tasks(kin), zero, zero)
+        if phase is Phase.HOMING:
+            return Targets([self._joint_task(self._identity, self._home - kin.q)], zero, zero)
+        if phase is Phase.RELEASING:
+            opening = self._joint_task(self.robot.finger_selection, self._open - kin.q[self.robot.finger_joints])
+            return Targets([VelocityTask(kin.palm_jacobian(), self._palm_still), opening], zero, zero)
         if phase is Phase.ADJUSTING:
             return self._adjusting(kin, sensed)
         if phase is Phase.CLOSING:
             linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
         elif phase in (Phase.LIFTING, Phase.HOLDING):
             linear = self._lift_velocities(sensed.force)
-        elif phase is Phase.RELEASING:
-            linear = -closing_field(kin.x, self.params.closing_speed)
         else:
             raise AssertionError(phase)
         return Targets(fingertip_tasks(kin, linear), linear, zero)
@@ -302,6 +430,12 @@ class ReflexController:
         if s.palm_target is None:
             return None
         return [frame_pose_task(kin.palm_jacobian(), kin.palm_pose(), s.palm_target, self.params.reach_gain)]
+
+    def _joint_task(self, selection: np.ndarray, error: np.ndarray) -> VelocityTask:
+        """The selected joints toward a posture: q̇ = gain · error, at most JOINT_SPEED a joint."""
+        rate = self.params.reach_gain * error
+        fastest = float(np.max(np.abs(rate))) if rate.size else 0.0
+        return VelocityTask(selection, rate * (JOINT_SPEED / fastest) if fastest > JOINT_SPEED else rate)
 
     def _reach_tasks(self, kin: Kinematics) -> list[VelocityTask]:
         """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
@@ -329,11 +463,15 @@ class ReflexController:
     def _lift_velocities(self, force: np.ndarray) -> np.ndarray:
         """Up at the lift speed (while lifting), squeezing along the retained normals regulated
         toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
-        12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""
+        12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal).
+        The lift waits for the grip: its speed ramps from 0 at half the grip force on the
+        weakest finger to the full speed at GRIP_READY of it (lifting at once from a contact
+        just past the sensor's force floor let the grip sag under it for 60 ms, below the floor)."""
         p, s = self.params, self.state
         gain = np.minimum(np.maximum((p.grip_force - force) * (p.closing_speed / p.grip_force), -p.closing_speed),
                           p.closing_speed)
         v = gain[:, None] * s.squeeze
         if s.phase is Phase.LIFTING:
-            v[:, 2] += LIFT_SPEED
+            ready = (min(force.tolist()) / p.grip_force - 0.5) / (GRIP_READY - 0.5)
+            v[:, 2] += LIFT_SPEED * min(max(ready, 0.0), 1.0)
         return v

@@ -48,7 +48,12 @@ class Lift:
 
 @dataclass(frozen=True)
 class Release:
-    """Open the fingers (away from the centroid)."""
+    """Open the fingers to the home finger posture, the palm held still; then idle."""
+
+
+@dataclass(frozen=True)
+class Home:
+    """Back to the scene's home pose, every joint, through the QP (its limits and collision rows)."""
 
 
 @dataclass(frozen=True)
@@ -66,4 +71,4 @@ class SetParams:
         validated(self.params)
 
 
-Request = Reach | MovePalm | Grasp | Lift | Release | Stop | SetParams
+Request = Reach | MovePalm | Grasp | Lift | Release | Home | Stop | SetParams

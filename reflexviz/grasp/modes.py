@@ -23,7 +23,9 @@ import numpy as np
 
 class Phase(enum.Enum):
     """The one mode enum. CLOSING, ADJUSTING and STABLE are the paper's modes (the
-    transition rule below); the controller adds the phases around a grasp."""
+    transition rule below); the controller adds the phases around a grasp: DROPPED (the
+    sensed contact lost while lifting or holding: fingers stopped) and HOMING (back to the
+    scene's home pose) among them."""
 
     IDLE = "idle"
     REACHING = "reaching"
@@ -33,6 +35,8 @@ class Phase(enum.Enum):
     LIFTING = "lifting"
     HOLDING = "holding"
     RELEASING = "releasing"
+    DROPPED = "dropped"
+    HOMING = "homing"
     FAULT = "fault"
 
 

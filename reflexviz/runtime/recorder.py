@@ -1,6 +1,7 @@
 """The session's episode log: one file per grasp episode, opened when the episode begins,
-written every tick, and closed when the episode is over (into the hold, after a release or a
-fault, a stop, a reset, a new grasp, or the length cap), saying why."""
+written every tick, and closed when the episode is over (into the hold, after a release, a
+drop or a fault, a close on nothing or a blocked reach, a stop, a reset, a new grasp, or the
+length cap), saying why."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from reflexviz.runtime.log_writer import BackgroundLog
 
 HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
 RELEASE_RECORDED_S = 1.0  # … or into the release
-FAULT_RECORDED_S = 0.5  # … or after a fault
+FAULT_RECORDED_S = 0.5  # … or after a fault or a drop
 MAX_RECORDED_S = 60.0  # and is never longer than this
 
 
@@ -26,7 +27,8 @@ class Recorder:
         self.episodes = 0
         self._log: BackgroundLog | None = None  # written off the control thread
         self._ticks = 0
-        self._phase: Phase | None = None  # the recorded episode's mode, and since when
+        self._phase: Phase | None = None  # the recorded episode's mode, the one before it, and since when
+        self._before: Phase | None = None
         self._since = 0.0
 
     @property
@@ -43,7 +45,7 @@ class Recorder:
         stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
         path = Path(self.folder) / f"episode-{stamp}-{self.episodes:03d}.jsonl"
         self._log = BackgroundLog(EpisodeLog(path, header))
-        self._phase, self._since, self._ticks = None, t, 0
+        self._phase, self._before, self._since, self._ticks = None, None, t, 0
         self.logs.append(path)
 
     def note(self, event: dict) -> None:
@@ -51,13 +53,14 @@ class Recorder:
         if self._log is not None:
             self._log.event(event)
 
-    def tick(self, record: dict, phase: Phase, t: float, period: float) -> None:
-        """One tick of the open log; closes it when the episode is over."""
+    def tick(self, record: dict, phase: Phase, t: float, period: float, outcome: str = "") -> None:
+        """One tick of the open log; closes it when the episode is over (``outcome``: how the
+        controller's last motion ended, when not as asked)."""
         if self._log is None:
             return
         self._log.tick(record)
         self._ticks += 1
-        over = self._over(phase, t, period)
+        over = self._over(phase, t, period, outcome)
         if over:
             self.close(over, t)
 
@@ -68,20 +71,23 @@ class Recorder:
             self._log.close()
             self._log = None
 
-    def _over(self, phase: Phase, t: float, period: float) -> str | None:
+    def _over(self, phase: Phase, t: float, period: float, outcome: str = "") -> str | None:
         """Why the recorded episode is over, if it is: its hold or release has lasted long enough,
-        the controller stopped or faulted, or the recording reached its length cap."""
+        the controller dropped the object, faulted, stopped (released, or a motion's outcome), or
+        the recording reached its length cap."""
         if phase is not self._phase:
-            self._phase, self._since = phase, t
+            self._before, self._phase, self._since = self._phase, phase, t
         lasted = t - self._since
         if phase is Phase.HOLDING and lasted >= HOLD_RECORDED_S:
             return "held"
-        if phase is Phase.RELEASING and lasted >= RELEASE_RECORDED_S:
+        if phase is Phase.RELEASING and lasted >= RELEASE_RECORDED_S and not outcome:  # a close on nothing opens to idle
             return "released"
         if phase is Phase.FAULT and lasted >= FAULT_RECORDED_S:
             return "fault"
+        if phase is Phase.DROPPED and lasted >= FAULT_RECORDED_S:
+            return "dropped"
         if phase is Phase.IDLE:
-            return "stopped"
+            return outcome.replace("_", " ") if outcome else "released" if self._before is Phase.RELEASING else "stopped"
         if self._ticks * period >= MAX_RECORDED_S:
             return "length cap"
         return None

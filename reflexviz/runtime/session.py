@@ -34,9 +34,9 @@ from reflexviz.backends.objects import ObjectSpec, parse_object, random_object
 from reflexviz.backends.truth import ContactTruth
 from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import ReflexController, StepInfo
-from reflexviz.control.requests import Grasp, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
+from reflexviz.control.requests import Grasp, Home, Lift, MovePalm, Reach, Release, Request, SetParams, Stop
 from reflexviz.grasp import Phase
-from reflexviz.log import header, tick_record
+from reflexviz.log import header, outcome_event, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.robot.model import Kinematics
 from reflexviz.runtime.history import History
@@ -45,7 +45,7 @@ from reflexviz.runtime.recorder import Recorder
 from reflexviz.runtime.truth import TruthObserver
 
 JOURNAL = 200  # applied requests remembered
-MOTION = (Grasp, Reach, Lift, Release, MovePalm)  # refused unless a robot link allows motion
+MOTION = (Grasp, Reach, Lift, Release, Home, MovePalm)  # refused unless a robot link allows motion
 
 
 @dataclass(frozen=True)
@@ -203,6 +203,7 @@ class Session:
         self.loop = Loop(self.backend, self.controller, [*([self.truth] if self.truth else []), self._observe_tick])
         self.history = History()
         self._last_obs = None
+        self._outcome = ""  # the controller's outcome told last
         self._close_log(why)
 
     def _reset(self) -> None:
@@ -302,6 +303,12 @@ class Session:
     def release(self) -> int:
         self._refuse_motion()
         return self._put(Release())
+
+    def home(self) -> int:
+        """Arm and hand back to the scene's home pose through the QP (its limits and collision
+        rows), then idle; a home that stops short says what binds."""
+        self._refuse_motion()
+        return self._put(Home())
 
     def stop(self) -> int:
         return self._put(Stop())
@@ -480,12 +487,16 @@ class Session:
     def _observe_tick(self, tick: Tick) -> None:
         """The session's observer of the loop: status to the robot, log, plot history."""
         obs, info = tick.observation, tick.info
+        state = self.controller.state
         if self.safety is not None:
             if info is not None:
-                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle)
+                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle, info.outcome)
             else:  # a held tick: the controller did not step
-                state = self.controller.state
-                self.safety.publish_status(state.phase.value, state.reason, math.nan)
+                self.safety.publish_status(state.phase.value, state.reason, math.nan, state.outcome)
+        if state.outcome != self._outcome:  # a motion ended not as asked: told once, in the log and the view
+            self._outcome = state.outcome
+            if state.outcome:
+                self.recorder.note(outcome_event(self.backend.time, state.outcome, state.reason))
         if obs is not None:
             self._last_obs = obs
             if info.phase is Phase.FAULT and info.reason.startswith("bad observation"):
@@ -496,7 +507,7 @@ class Session:
                 self.recorder.tick(tick_record(obs, tick.command, info,
                                                sim.object_position() if sim else np.full(3, np.nan),
                                                sim.object_quat() if sim else np.full(4, np.nan), truth),
-                                   info.phase, obs.stamp, self.backend.control_period)
+                                   info.phase, obs.stamp, self.backend.control_period, info.outcome)
             self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot, truth)
 
     def _check_link(self, safety: Safety) -> None:

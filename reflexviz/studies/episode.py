@@ -24,7 +24,7 @@ from reflexviz.studies.measures import Measures
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
-CONTACT_TIMEOUT = 5.0
+CONTACT_TIMEOUT = 5.0  # all contact lost for this long, closing or adjusting: contact_lost
 HOLD_TIME = 2.0
 QP_FAIL_TIMEOUT = 0.5
 LIFT_SUCCESS = 0.08
@@ -78,8 +78,9 @@ class Simulation:
 
 class Outcome:
     """An observer of an episode's ticks that decides its outcome (Sec. IV-C protocol): reach
-    within REACH_TIMEOUT, first contact within CONTACT_TIMEOUT, stable within the grasp
-    time, then lift and hold HOLD_TIME; the QP failing for QP_FAIL_TIMEOUT ends it."""
+    within REACH_TIMEOUT, stable within the grasp time, then lift and hold HOLD_TIME; the QP
+    failing for QP_FAIL_TIMEOUT ends it, and so does any motion the controller tells ended not
+    as asked (its ``outcome``: a blocked reach, a close on nothing, a drop)."""
 
     def __init__(self, simulation, start_z: float):
         self.simulation, self.start_z = simulation, start_z
@@ -91,7 +92,7 @@ class Outcome:
         self.hold_start: float | None = None
         self.held = True
         self.steps = 0
-        self._phase, self._phase_start = Phase.IDLE, 0.0
+        self._phase = Phase.IDLE
         self._had_contact, self._last_contact = False, 0.0
         self._qp_fail_since: float | None = None
         self._t0: float | None = None
@@ -106,13 +107,14 @@ class Outcome:
             self._t0 = tick.observation.stamp
         t = tick.observation.stamp - self._t0  # from the episode's start
         if info.phase is not self._phase:
-            self._phase_start = t
             if info.phase is Phase.LIFTING:
                 self.angle_at_lift = float(np.degrees(info.mean_angle)) if np.all(np.isfinite(info.angles)) else None
                 self.stable_time = t
         self._phase = info.phase
         if info.phase is Phase.FAULT:
             return self._end(f"fault: {info.reason}")
+        if info.outcome:
+            return self._end(info.outcome)
         if info.in_contact.any():
             self._had_contact, self._last_contact = True, t
         if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING):
@@ -124,8 +126,6 @@ class Outcome:
         if info.phase is Phase.REACHING and t > REACH_TIMEOUT:
             return self._end("unreachable")
         if info.phase in (Phase.CLOSING, Phase.ADJUSTING):
-            if not self._had_contact and t - self._phase_start > CONTACT_TIMEOUT:
-                return self._end("no_contact")
             if self._had_contact and not info.in_contact.any() and t - self._last_contact > CONTACT_TIMEOUT:
                 return self._end("contact_lost")
             if self.stable_time is None and t > REACH_TIMEOUT + GRASP_TIMEOUT:

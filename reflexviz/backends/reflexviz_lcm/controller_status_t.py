@@ -10,11 +10,11 @@ import struct
 
 class controller_status_t(object):
 
-    __slots__ = ["utime", "seq", "mode", "reason", "armed", "mean_angle", "state_utime", "tactile_utime", "dropped_messages", "clamped_commands"]
+    __slots__ = ["utime", "seq", "mode", "reason", "outcome", "armed", "mean_angle", "state_utime", "tactile_utime", "dropped_messages", "clamped_commands"]
 
-    __typenames__ = ["int64_t", "int64_t", "string", "string", "boolean", "double", "int64_t", "int64_t", "int32_t", "int32_t"]
+    __typenames__ = ["int64_t", "int64_t", "string", "string", "string", "boolean", "double", "int64_t", "int64_t", "int32_t", "int32_t"]
 
-    __dimensions__ = [None, None, None, None, None, None, None, None, None, None]
+    __dimensions__ = [None, None, None, None, None, None, None, None, None, None, None]
 
     def __init__(self):
         self.utime = 0
@@ -29,13 +29,21 @@ class controller_status_t(object):
 
         self.reason = ""
         """
-        idle, reaching, closing, adjusting, stable, lifting, holding, releasing, fault
+        idle, reaching, closing, adjusting, stable, lifting, holding, releasing,
+        dropped, homing, fault
+        LCM Type: string
+        """
+
+        self.outcome = ""
+        """
+        why: a fault's cause, or the message of the last outcome
         LCM Type: string
         """
 
         self.armed = False
         """
-        why, when mode is fault
+        how the last motion ended when not as asked: dropped, closed_on_nothing,
+        reach_blocked, home_blocked, open_blocked; "" otherwise
         LCM Type: boolean
         """
 
@@ -82,6 +90,10 @@ class controller_status_t(object):
         buf.write(struct.pack('>I', len(__reason_encoded)+1))
         buf.write(__reason_encoded)
         buf.write(b"\0")
+        __outcome_encoded = self.outcome.encode('utf-8')
+        buf.write(struct.pack('>I', len(__outcome_encoded)+1))
+        buf.write(__outcome_encoded)
+        buf.write(b"\0")
         buf.write(struct.pack(">bdqqii", self.armed, self.mean_angle, self.state_utime, self.tactile_utime, self.dropped_messages, self.clamped_commands))
 
     @staticmethod
@@ -102,6 +114,8 @@ class controller_status_t(object):
         self.mode = buf.read(__mode_len)[:-1].decode('utf-8', 'replace')
         __reason_len = struct.unpack('>I', buf.read(4))[0]
         self.reason = buf.read(__reason_len)[:-1].decode('utf-8', 'replace')
+        __outcome_len = struct.unpack('>I', buf.read(4))[0]
+        self.outcome = buf.read(__outcome_len)[:-1].decode('utf-8', 'replace')
         self.armed = bool(struct.unpack('b', buf.read(1))[0])
         self.mean_angle, self.state_utime, self.tactile_utime, self.dropped_messages, self.clamped_commands = struct.unpack(">dqqii", buf.read(32))
         return self
@@ -109,7 +123,7 @@ class controller_status_t(object):
     @staticmethod
     def _get_hash_recursive(parents):
         if controller_status_t in parents: return 0
-        tmphash = (0x79c331330255bf0d) & 0xffffffffffffffff
+        tmphash = (0xe1adfd05b747e77c) & 0xffffffffffffffff
         tmphash  = (((tmphash<<1)&0xffffffffffffffff) + (tmphash>>63)) & 0xffffffffffffffff
         return tmphash
     _packed_fingerprint = None
