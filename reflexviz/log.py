@@ -7,8 +7,9 @@ floats are written with repr, so a replay sees bit-identical values (NaN is writ
 - Header (:func:`header`, the same shape for every writer): ``source`` (who wrote it),
   ``backend`` (sim or lcm), ``scene``, ``config`` (the episode as asked: object spec, method,
   reach offset, object yaw, seed), ``object`` (the parsed object), ``params``, ``sensor``,
-  ``object_start``, ``q_start``, and ``request`` (what opened the episode: reach or grasp,
-  null when the writer does not know).
+  ``object_start``, ``q_start``, ``request`` (what opened the episode: reach or grasp,
+  null when the writer does not know) and ``versions`` (of reflexviz and of MuJoCo, whose
+  physics a re-run repeats bit for bit only at the same version; absent in older logs).
 - Tick (:func:`tick_record`): time, joint positions, the commanded velocities, the mode,
   the tactile readings as named records, what the controller saw and decided, the QP status,
   the object's pose (for replay: the controller never sees it), and ``truth``, the simulator's
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
+from importlib.metadata import version
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Literal
 
@@ -62,7 +64,15 @@ def header(*, source: Source, backend: Literal["sim", "lcm"], scene: Path, objec
     return {"format": FORMAT, "source": source, "backend": backend, "scene": str(scene),
             "config": {"object": object_spec, "method": method, "offset": offset, "yaw_deg": yaw_deg, "seed": seed},
             "object": asdict(obj) if obj is not None else None, "params": asdict(params), "sensor": asdict(sensor),
-            "object_start": object_start, "q_start": q_start, "request": request, "sim_state": sim_state}
+            "object_start": object_start, "q_start": q_start, "request": request, "sim_state": sim_state,
+            "versions": versions()}
+
+
+def versions() -> dict[str, str]:
+    """What a re-run must match to repeat a simulated log bit for bit: the physics (MuJoCo's
+    results change in the last bits between releases: 4.0.1 → 4.1.0 moved a finger joint by
+    1e-20 rad in one period) and the controller."""
+    return {"reflexviz": version("reflexviz"), "mujoco": version("mujoco")}
 
 
 def tactile_record(r: TactileReading) -> dict:

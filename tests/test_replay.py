@@ -205,9 +205,30 @@ def test_v1_logs_open_with_named_readings_replay_and_export(tmp_path):
     assert episode.header["q_start"] is None and episode.header["sensor"]["rate_hz"] == 200.0
 
 
-def test_a_v1_episode_log_re_runs_bit_for_bit():
+def test_a_v1_episode_log_re_runs_within_the_tolerance_across_mujoco_versions():
+    """The v1 log was recorded with MuJoCo 4.0.1 and names no version: it re-ran bit for bit with
+    4.0.1 and within 8.2e-20 rad with 4.1.0 and 4.2.0, and the report says which comparison held."""
     same, report = verify_replay(DATA / "episode-v1.jsonl")
-    assert same and report.startswith("50 ticks re-run (the log ends before a result)"), report
+    assert same and report.startswith("50 ticks re-run with MuJoCo "), report
+    assert "recorded with a MuJoCo the log does not name" in report and "within 1e-09" in report
+
+
+def test_a_log_says_its_versions_and_a_re_run_at_the_same_version_is_bit_for_bit(tmp_path):
+    from reflexviz.log import versions
+    from reflexviz.studies.episode import EpisodeConfig, run_episode
+
+    path = tmp_path / "e.jsonl"
+    run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, log=path))
+    rec = Recording.load(path)
+    assert rec.header["versions"] == versions() and set(versions()) == {"reflexviz", "mujoco"}
+    same, report = verify_replay(path)
+    assert same and "bit for bit" in report and "MuJoCo" not in report, report
+    lines = path.read_text().splitlines()  # the same log, said to come from another MuJoCo
+    head = json.loads(lines[0])
+    head["versions"]["mujoco"] = "0.0.0"
+    (tmp_path / "other.jsonl").write_text("\n".join([json.dumps(head), *lines[1:]]) + "\n")
+    same, report = verify_replay(tmp_path / "other.jsonl")
+    assert same and "recorded with 0.0.0" in report and "max |Δq| = 0 rad" in report, report
 
 
 def test_a_log_from_another_checkout_finds_its_built_in_scene(tmp_path):

@@ -2,7 +2,9 @@
 header (scene, object and its start pose, start joint positions — or the simulation's whole
 snapshot, for an episode begun mid-session in the app — method, parameters, sensor, seed,
 the request that opened it), with the parameter changes made during it applied at their
-times, and every joint position is compared, bit for bit."""
+times, and every joint position is compared: bit for bit when the log was recorded with the
+MuJoCo that re-runs it, else within ``ACROSS_VERSIONS`` (MuJoCo's results differ in the last
+bits between releases, and a grasp's contacts make such differences grow)."""
 
 from __future__ import annotations
 
@@ -13,9 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from reflexviz.config import SensorParams, logged_params
-from reflexviz.log import LogError
+from reflexviz.log import LogError, versions
 from reflexviz.recording import Recording
 from reflexviz.studies.episode import EpisodeConfig, InitialState, Simulation, run_episode
+
+ACROSS_VERSIONS = 1e-9
+"""rad: how far a re-run with another MuJoCo may move a joint from its log (the v1 test log,
+50 ticks of a reach recorded with MuJoCo 4.0.1, re-runs within 8.2e-20 rad with 4.1.0 and 4.2.0)."""
 
 
 def episode_from_header(rec: Recording) -> tuple[EpisodeConfig, InitialState, Simulation]:
@@ -58,6 +64,14 @@ def verify_replay(path: Path) -> tuple[bool, str]:
     n = min(len(rec.t), len(again.t))
     if ended and len(again.t) != len(rec.t):
         return False, f"{len(rec.t)} ticks recorded, {len(again.t)} on re-running"
+    recorded = rec.header.get("versions", {}).get("mujoco")
+    running = versions()["mujoco"]
+    if recorded != running:
+        worst = float(np.max(np.abs(again.q[:n] - rec.q[:n]))) if n else 0.0
+        return worst <= ACROSS_VERSIONS, (
+            f"{n} ticks re-run with MuJoCo {running}, recorded with {recorded or 'a MuJoCo the log does not name'}: "
+            f"max |Δq| = {worst:.3g} rad ({'within' if worst <= ACROSS_VERSIONS else 'beyond'} {ACROSS_VERSIONS:g} "
+            f"across versions; bit for bit only at the same version)")
     diff = np.flatnonzero(np.any(again.q[:n] != rec.q[:n], axis=1))
     if diff.size:
         i = int(diff[0])
