@@ -221,6 +221,28 @@ def test_the_grasp_button_changes_the_mode_and_the_banner(live):
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", timeout=10_000)
 
 
+def test_a_close_on_nothing_is_told_in_the_banner_inside_the_viewport(live):
+    """From home the fingers close on air: the banner comes back to IDLE saying so (it used to
+    stay CLOSING with no message), and the next motion clears it."""
+    app, session, page, _ = live
+    page.get_by_role("button", name="Reset", exact=True).click()
+    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0)
+    page.get_by_role("button", name="Reflexive grasp").click()
+    told = ("(() => { const b = document.querySelector('#reflexviz-mode');"
+            " return b.dataset.mode === 'idle' && b.innerText.includes('closed on nothing'); })()")
+    page.wait_for_function(told, timeout=60_000)
+    banner = page.locator("#reflexviz-mode")
+    text = banner.inner_text()
+    assert text.startswith("IDLE") and "no contact on fingers 1 and 2" in text and "left_tip–right_tip" in text, text
+    box = banner.bounding_box()
+    assert box and box["x"] >= 0 and box["y"] >= 0 and box["x"] + box["width"] <= WIDTH and \
+        box["y"] + box["height"] <= HEIGHT, box
+    page.get_by_role("button", name="Home", exact=True).click()
+    page.wait_for_function("!document.querySelector('#reflexviz-mode').innerText.includes('closed on nothing')",
+                           timeout=30_000)
+    assert wait(lambda: session.frame.phase is Phase.IDLE, 30)
+
+
 def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
     app, session, page, _ = live
     page.mouse.click(300, 300)  # focus the 3D view, not a field

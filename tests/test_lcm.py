@@ -430,6 +430,27 @@ def test_cfgd_grasp_across_processes(hardware_session):
     assert np.degrees(np.mean(lift["angles"])) < 10.0
 
 
+@pytest.mark.slow
+def test_a_close_on_nothing_on_a_robot_ends_idle_and_its_status_says_so(hardware_session):
+    """From home the fingers close on air: the controller says so, opens the fingers and stops,
+    and an independent subscriber of the status channel hears the outcome (it used to stay in
+    CLOSING, saying nothing)."""
+    session, _ = hardware_session
+    s = session.backend.settings
+    heard: list[controller_status_t] = []
+    lc = lcm.LCM(URL)
+    lc.subscribe(s.channel(STATUS), lambda _c, data: heard.append(controller_status_t.decode(data)))
+    arm(session)
+    session.grasp()
+    end = time.monotonic() + 30
+    while time.monotonic() < end and not any(m.mode == "idle" and m.outcome for m in heard):
+        lc.handle_timeout(50)
+    told = [m for m in heard if m.outcome]
+    assert told and told[-1].mode == "idle" and told[-1].outcome == "closed_on_nothing", [m.mode for m in heard[-5:]]
+    assert told[0].mode == "releasing" and told[0].reason.startswith("closed on nothing at t = ")
+    assert session.frame.phase is Phase.IDLE and session.frame.info.outcome == "closed_on_nothing"
+
+
 def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recovers_by_itself(hardware_session):
     session, server = hardware_session
     hw = session.safety

@@ -87,11 +87,15 @@ def replay_series(rec: Recording) -> PlotSeries:
 
 
 def outcome(rec: Recording) -> str:
-    """How the episode ended: its result (episode and study logs), else lifted once it held,
-    else why its recording ended (app logs), else its last mode."""
+    """How the episode ended: its result (episode and study logs), else the last motion that
+    ended not as asked (dropped, closed_on_nothing, reach_blocked, …), else lifted once it
+    held, else why its recording ended (app logs), else its last mode."""
     for e in reversed(rec.events):
         if isinstance(e.get("result"), dict) and "outcome" in e["result"]:
             return str(e["result"]["outcome"])
+    for e in reversed(rec.events):
+        if isinstance(e.get("outcome"), str):
+            return e["outcome"]
     if "holding" in rec.phase:
         return "lifted"
     closed = next((e["closed"] for e in reversed(rec.events) if isinstance(e.get("closed"), str)), None)

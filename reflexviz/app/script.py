@@ -13,7 +13,7 @@ A scenario is a TOML file::
     object_pose = [0.5, 0.0, 0.05]        # drag the object's gizmo there and hold it
     yaw_deg = 20                          # (teleport when idle; during a grasp a spring pulls)
     [[step]]
-    press = "reach"                       # reach, grasp, lift, release, reset, step
+    press = "reach"                       # reach, grasp, lift, release, home, reset, step
     [[step]]
     wait_until = "holding"                # a mode; or wait_s = 1.5 (simulated time)
     timeout_s = 15
@@ -53,8 +53,9 @@ from reflexviz.config import ControllerParams, SensorParams
 from reflexviz.control.controller import Phase
 
 RENDER_EVERY = 7  # ticks per rendered frame (about 30 Hz of simulated time)
-BUTTONS = ("reach", "grasp", "lift", "release", "reset", "step")
+BUTTONS = ("reach", "grasp", "lift", "release", "home", "reset", "step")
 LEADS_TO = {"reach": Phase.REACHING, "grasp": Phase.CLOSING, "lift": Phase.LIFTING, "release": Phase.RELEASING,
+            "home": Phase.HOMING,
             "reset": Phase.IDLE}  # the mode each button starts ("step" runs one tick)
 PHASES = {p.value for p in Phase}
 KEYS = {"method", "set", "value", "object_pose", "yaw_deg", "press", "wait_until", "wait_s", "timeout_s",
@@ -221,7 +222,7 @@ class ScenarioRunner:
             if "press" in step:
                 press = step["press"]
                 button = {"reach": a.btn_reach, "grasp": a.btn_grasp, "lift": a.btn_lift, "release": a.btn_release,
-                          "reset": a.btn_reset, "step": a.btn_step}[press]
+                          "home": a.btn_home, "reset": a.btn_reset, "step": a.btn_step}[press]
                 before = self.session.frame
                 button.value = True  # what a click does: the button's callbacks run
                 self._tick()

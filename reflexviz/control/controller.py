@@ -317,7 +317,7 @@ class ReflexController:
                     s.phase, s.palm_target = Phase.IDLE, kin.palm_pose()
             elif self._watch(now).distance_stalled(distance, now, PROGRESS_M, p.stall_s):
                 self._end(REACH_BLOCKED, f"reach blocked at t = {now:.2f} s, {1000 * distance:.0f} mm short",
-                          kin, Phase.IDLE)
+                          kin, Phase.IDLE, "no joint at a limit, no pair at the margin: out of the arm's reach")
         if s.phase is Phase.CLOSING and not sensed.every:
             progress = self._watch(now)
             if now - s.phase_since >= p.closing_budget_s - 1e-9:
@@ -346,7 +346,8 @@ class ReflexController:
                 if now - s.lost_since >= p.contact_debounce_ms / 1000.0 - 1e-9:
                     self._end(DROPPED, f"lost the object at t = {s.lost_since:.2f} s "
                               f"(no contact on {self._untouched_fingers(sensed)})", None, Phase.DROPPED)
-            if not s.gripped and self._watch(now) and now - s.phase_since >= p.closing_budget_s - 1e-9:
+            self._watch(now)  # since when this phase has lasted (phase_since)
+            if not s.gripped and now - s.phase_since >= p.closing_budget_s - 1e-9:
                 self._end(DROPPED, f"no grip at t = {now:.2f} s: the sensed force stayed under half the grip "
                           f"force within the closing budget", None, Phase.DROPPED)
         if s.phase is Phase.RELEASING:
@@ -373,10 +374,11 @@ class ReflexController:
             s.progress.restart(now)
         return s.progress
 
-    def _end(self, outcome: str, message: str, kin: Kinematics | None, then: Phase) -> None:
-        """A motion ended not as asked: say how (naming what binds, given ``kin``), go to ``then``."""
+    def _end(self, outcome: str, message: str, kin: Kinematics | None, then: Phase, unbound: str = "") -> None:
+        """A motion ended not as asked: say how (naming what binds, given ``kin``, or ``unbound``
+        when nothing does), go to ``then``."""
         s = self.state
-        binding = self.binding(kin) if kin is not None else ""
+        binding = (self.binding(kin) or unbound) if kin is not None else ""
         s.outcome, s.reason = outcome, f"{message}: {binding}" if binding else message
         s.phase, s.palm_target = then, None
 

@@ -44,6 +44,16 @@ def succeeded(r: dict) -> bool:
     return bool(r["held"] and r["lifted"] and (r["stable"] or r["method"] == "vanilla"))
 
 
+def failures(records: list[dict]) -> str:
+    """How the trials that did not lift ended, most common first: "dropped 2 · closed_on_nothing 1"
+    ("" when every trial lifted)."""
+    counts: dict[str, int] = {}
+    for r in records:
+        if r["outcome"] != "lifted":
+            counts[r["outcome"]] = counts.get(r["outcome"], 0) + 1
+    return " · ".join(f"{name} {k}" for name, k in sorted(counts.items(), key=lambda c: (-c[1], c[0])))
+
+
 def _kind(records: list[dict], keys: dict[str, str]) -> str:
     """The first kind every record carries (the true metric once the episodes report it)."""
     return next((k for k, name in keys.items() if records and all(name in r for r in records)), list(keys)[-1])
@@ -69,6 +79,7 @@ def summarise(records: list[dict]) -> list[dict]:
             "successes": k, "success_rate": k / len(rs) if rs else None, "success_low": low, "success_high": high,
             "median_angle_at_lift_deg": float(np.median(angles)) if angles else None, "angle_kind": angle_kind,
             "median_adjust_time_s": float(np.median(times)) if times else None, "time_kind": time_kind,
+            "failures": failures(rs),
         })
     return rows
 
@@ -76,7 +87,8 @@ def summarise(records: list[dict]) -> list[dict]:
 def format_table(rows: list[dict], param: str) -> str:
     angle = f"angle at lift ({rows[0]['angle_kind']})" if rows else "angle at lift"
     time = "adjust time" if rows and rows[0]["time_kind"] == "adjustment" else "t stable (from start)"
-    head = f"{param:>18s} {'method':8s} {'shape':10s} {'n':>3s} {'success':>8s} {'95 % interval':>14s} {angle:>22s} {time:>22s}"
+    head = (f"{param:>18s} {'method':8s} {'shape':10s} {'n':>3s} {'success':>8s} {'95 % interval':>14s} {angle:>22s} "
+            f"{time:>22s}  not lifted")
     lines = [head, "-" * len(head)]
     for r in rows:
         rate = "-" if r["success_rate"] is None else f"{100 * r['success_rate']:.0f}%"
@@ -85,7 +97,7 @@ def format_table(rows: list[dict], param: str) -> str:
         t = "-" if r["median_adjust_time_s"] is None else f"{r['median_adjust_time_s']:.2f} s"
         errors = f"  ({r['errors']} could not run)" if r["errors"] else ""
         lines.append(f"{r['value']:>18g} {r['method']:8s} {r['shape']:10s} {r['trials']:3d} {rate:>8s} {band:>14s} "
-                     f"{a:>22s} {t:>22s}{errors}")
+                     f"{a:>22s} {t:>22s}  {r['failures']}{errors}".rstrip())
     return "\n".join(lines)
 
 

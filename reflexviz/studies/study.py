@@ -22,6 +22,7 @@ import numpy as np
 
 from reflexviz.backends.objects import SHAPES, SIZES
 from reflexviz.config import METHODS, ControllerParams, EpisodeParams, SensorParams
+from reflexviz.studies.curves import failures
 from reflexviz.studies.engines import Engine, Failure, LocalPool, run_all
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
@@ -212,6 +213,7 @@ def summarise(results: list[dict], threshold_deg: float = 10.0) -> list[dict]:
                                                        if r["mean_angle_at_lift_deg"] is None]),
             "median_mode_switches": _median([r["mode_switches"] for r in rs]),
             "median_object_shift_m": _median([r["object_shift_m"] for r in rs]),
+            "failures": failures(rs),
         })
     return rows
 
@@ -229,7 +231,7 @@ def format_table(rows: list[dict]) -> str:
         return "-" if v is None else format(v, fmt) + unit
 
     head = (f"{'object':32s} {'method':8s} {'n':>3s} {'stable':>7s} {'held':>6s} {'t_stable':>9s} {'t_adjust':>9s} "
-            f"{'switches':>8s} {'sensed':>7s} {'true':>7s} {'true<thr':>8s} {'hold':>7s} {'unlifted':>8s}")
+            f"{'switches':>8s} {'sensed':>7s} {'true':>7s} {'true<thr':>8s} {'hold':>7s} {'unlifted':>8s}  not lifted")
     lines = [head, "-" * len(head)]
 
     def pct(rate: float | None, width: int) -> str:
@@ -243,7 +245,7 @@ def format_table(rows: list[dict]) -> str:
             f"{num(r['median_adjust_time_s'], '.2f', ' s'):>9s} {num(r['median_mode_switches'], '.0f', ''):>8s} "
             f"{num(r['median_angle_at_lift_deg'], '.1f', '°'):>7s} {num(r['median_true_angle_at_lift_deg'], '.1f', '°'):>7s} "
             f"{pct(r['true_below_threshold_rate'], 8)} {num(r['median_true_angle_hold_deg'], '.1f', '°'):>7s} "
-            f"{num(r['median_true_angle_unlifted_deg'], '.1f', '°'):>8s}{errors}")
+            f"{num(r['median_true_angle_unlifted_deg'], '.1f', '°'):>8s}  {r['failures']}{errors}".rstrip())
     return "\n".join(lines)
 
 
