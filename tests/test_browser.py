@@ -225,8 +225,8 @@ def test_a_close_on_nothing_is_told_in_the_banner_inside_the_viewport(live):
     """From home the fingers close on air: the banner comes back to IDLE saying so (it used to
     stay CLOSING with no message), and the next motion clears it."""
     app, session, page, _ = live
-    page.get_by_role("button", name="Reset", exact=True).click()
-    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0)
+    reset = session.reset()  # set-up: the robot home (the page's Reset is tested elsewhere)
+    assert wait(lambda: any(a.seq == reset for a in session.journal) and session.frame.phase is Phase.IDLE, 30)
     page.get_by_role("button", name="Reflexive grasp").click()
     told = ("(() => { const b = document.querySelector('#reflexviz-mode');"
             " return b.dataset.mode === 'idle' && b.innerText.includes('closed on nothing'); })()")
