@@ -42,12 +42,15 @@ def _stats(x: list[float]) -> dict[str, float]:
     return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "n": len(x)}
 
 
-def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None, grasp: bool = True) -> dict[str, np.ndarray]:
+def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None, grasp: bool = True,
+                 params=None) -> dict[str, np.ndarray]:
     """Every control step over ``passes`` replays of ``obs``, a fresh controller sent Reach(start,
     then grasp) on the first tick of each: its µs, phase, OSQP iterations, QP status and time, in
     arrays allocated up front (keeping each StepInfo would itself set off the garbage collector),
     and the pauses of every collection that ran meanwhile. ``on_update`` sees each OSQP set-up
-    (JointVelocityQP's ``_Setup``) as its problem is handed to OSQP."""
+    (JointVelocityQP's ``_Setup``) as its problem is handed to OSQP; ``params``: the controller's
+    (default: the defaults)."""
+    from reflexviz.config import ControllerParams
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
     from reflexviz.grasp import Phase
@@ -68,7 +71,7 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None,
     gc.callbacks.append(collector)
     try:
         for _ in range(passes):
-            controller = ReflexController(sim.robot, sim.collision)
+            controller = ReflexController(sim.robot, sim.collision, params or ControllerParams())
             if on_update is not None:
                 qp = controller.qp.qp
                 update, build = qp._update, qp._osqp
@@ -134,16 +137,24 @@ def _pauses(seconds: float, at_least_us: float = 30.0, long_us: float = 80.0) ->
             f"{(gaps_us >= long_us).sum() / seconds:.0f}/s of {long_us:.0f} µs or more{grid}")
 
 
+def _pressing_params():
+    """The pressing run's controller: the stall time at its longest, so that its reach into the
+    table presses on for the run's 7.5 s rather than ending blocked after a second."""
+    from reflexviz.config import ControllerParams
+
+    return ControllerParams(stall_s=10.0)
+
+
 def _pressing_trajectory(sim, dt: float = 0.005, ticks: int = 1500) -> tuple[list, np.ndarray]:
     """Observations of the fingertips reaching for a point 3 cm under the table top, the joints
     integrated kinematically (q += q̇ dt, no contact): the table's collision rows bind once the
-    hand is down."""
+    hand is down (with the pressing run's parameters, :func:`_pressing_params`)."""
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
     from reflexviz.control.signals import Observation, TactileReading
 
     target = np.array([0.5, 0.0, -0.03])
-    controller = ReflexController(sim.robot, sim.collision)
+    controller = ReflexController(sim.robot, sim.collision, _pressing_params())
     q = sim.robot.spec.home.astype(float).copy()
     none = tuple(TactileReading.none() for _ in range(sim.robot.num_fingers))
     obs, requests = [], [Reach(target)]
@@ -232,7 +243,8 @@ def _control_step() -> dict:
     press, target = _pressing_trajectory(sim)
     problems: list[tuple] = []
     steps = _timed_steps(sim, press, target, passes=2,
-                         on_update=lambda s: problems.append((s.active, s.robust, s.data.copy(), s.l.copy(), s.u.copy())))
+                         on_update=lambda s: problems.append((s.active, s.robust, s.data.copy(), s.l.copy(), s.u.copy())),
+                         params=_pressing_params())
     binding = steps["iterations"] > 0
     out["pressing_ticks"] = f"{binding.sum() // 2} of {len(press)} bind"
     out["step_binding_us"] = _stats(steps["us"][binding])
@@ -350,7 +362,7 @@ def _mink() -> dict:
                                           ("pressing", press, target, False)):
         dt = trajectory[1].stamp - trajectory[0].stamp  # the tactile period
         # One pass: what the controller asked at each tick, mink's answer, both interleaved.
-        controller = ReflexController(sim.robot, sim.collision)
+        controller = ReflexController(sim.robot, sim.collision, *([_pressing_params()] if name == "pressing" else []))
         ik = _MinkIK(sim, controller.params, dt)
         requests, asked, inter_ours, inter_mink, gap, binding = [Reach(goal, then_grasp=grasp)], [], [], [], [], []
         for k, o in enumerate(trajectory):
@@ -375,7 +387,7 @@ def _mink() -> dict:
         # Alternating blocks: the controller's whole replay, then mink's on the same ticks.
         ours, theirs = [], []
         for _ in range(2):
-            steps = _timed_steps(sim, trajectory, goal, passes=1, grasp=grasp)
+            steps = _timed_steps(sim, trajectory, goal, passes=1, grasp=grasp, params=controller.params)
             ours.append(steps["us"][ticks])
             for (k, tasks, targets), chosen in zip(asked, pick):
                 for task, target_ in zip(tasks, targets):

@@ -49,6 +49,13 @@ class ControllerParams:
     stable_dwell_ms: float = _p(0.0, 0.0, 500.0, "ms", "Stable dwell",
                                 "lift once every finger has touched with ½f below the threshold this long "
                                 "(0: the paper's rule, on the first such sample)", slider=True)
+    stability_window_ms: float = _p(50.0, 0.0, 1000.0, "ms", "Stability window τ",
+                                    "judge stability on contacts averaged in each tip's frame over this time constant, "
+                                    "lifting once f̂ + z·σ_f is below the threshold (0: the paper's rule, "
+                                    "on one sample's f)", slider=True)
+    stability_confidence: float = _p(0.95, 0.5, 0.999, "", "Stability confidence",
+                                     "how sure the averaged f must be to lie below the threshold (z = its normal "
+                                     "quantile)", slider=True)
     contact_debounce_ms: float = _p(50.0, 0.0, 500.0, "ms", "Contact debounce",
                                     "while adjusting, ride out a contact loss shorter than this on the last contact "
                                     "points (0: the paper's rule, back to closing at once)", slider=True)
@@ -156,7 +163,8 @@ def validated(params):
     return params
 
 
-PREDATED = {"contact_debounce_ms": 0.0, "stable_dwell_ms": 0.0, "closing_budget_s": 60.0, "stall_s": 10.0}
+PREDATED = {"contact_debounce_ms": 0.0, "stable_dwell_ms": 0.0, "closing_budget_s": 60.0, "stall_s": 10.0,
+            "stability_window_ms": 0.0}
 """Controller parameters added since the first logs were written, at the value that a log which
 does not name them ran with (the paper's rule; the closing budget and stall time at their
 longest, the nearest to the none those logs ran with). (A log names every parameter it ran with, V_n

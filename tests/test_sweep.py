@@ -73,6 +73,7 @@ def test_wilson_interval():
 def _record(value, method, held, angle, **extra):
     return {"value": value, "method": method, "shape": "box", "size_index": 0, "trial": 0, "held": held,
             "lifted": held, "stable": held and method != "vanilla", "mean_angle_at_lift_deg": angle,
+            "outcome": "lifted" if held else "not_stable",
             "time_to_stable_s": 3.0 if held else None, **extra}
 
 

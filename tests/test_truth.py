@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from reflexviz.config import SensorParams
+from reflexviz.config import ControllerParams, SensorParams
 from reflexviz.grasp import ANTIPODAL
 from reflexviz.log import read_log
 from reflexviz.recording import Recording
@@ -95,17 +95,34 @@ def test_the_true_angle_at_lift_is_recomputed_from_the_logged_truth(episodes, tm
     assert np.median(hold) == pytest.approx(result["true_angle_hold_deg"], rel=1e-12)
 
 
-def test_the_sensed_angle_at_lift_is_biased_low_on_a_noisy_sensor():
-    """The mode machine lifts on the first sample whose sensed f passes the threshold, so on a
+PAPERS_RULE = ControllerParams(stability_window_ms=0.0)
+
+
+def test_the_sensed_angle_at_lift_is_biased_low_on_a_noisy_sensor_under_the_papers_rule():
+    """The paper's rule lifts on the first sample whose sensed f passes the threshold, so on a
     noisy sensor the sample that passes is, more often than not, one that reads low: the truth at
     lift is worse. A statistical claim, checked over seeds (one episode's truth moves with any
     change of rounding: the contact dynamics are chaotic)."""
     sim = Simulation.for_scene(None)
-    runs = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed)), sim) for seed in range(1, 7)]
+    runs = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed), controller=PAPERS_RULE), sim) for seed in range(1, 7)]
     sensed = np.array([r["mean_angle_at_lift_deg"] for r in runs])
     true = np.array([r["true_angle_at_lift_deg"] for r in runs])
     assert (sensed < 10.0).all()  # the threshold, on the sensed angle
     assert np.sum(true > sensed) >= 5 and np.median(true - sensed) > 1.0
+    assert all(r["estimated_angle_at_lift_deg"] is None for r in runs)
+
+
+def test_the_averaged_decision_lifts_under_the_threshold_where_the_papers_rule_lifts_above_it():
+    """The same episodes with the stability decision on averaged contacts (the default): the true
+    angle at lift is under the threshold in each, where the paper's rule left it above in most;
+    the decision's own angle lies its margin under the threshold."""
+    sim = Simulation.for_scene(None)
+    paper = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed), controller=PAPERS_RULE), sim) for seed in range(1, 5)]
+    averaged = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed)), sim) for seed in range(1, 5)]
+    assert sum(r["true_angle_at_lift_deg"] > 10.0 for r in paper) >= 2
+    assert all(r["held"] and r["true_angle_at_lift_deg"] < 10.0 for r in averaged), \
+        [r["true_angle_at_lift_deg"] for r in averaged]
+    assert all(r["estimated_angle_at_lift_deg"] < 10.0 for r in averaged)
 
 
 def test_a_vanilla_episode_s_true_angle_equals_its_sensed_one_only_by_chance(episodes):

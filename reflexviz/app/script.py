@@ -22,7 +22,7 @@ A scenario is a TOML file::
     [[step]]
     expect_mode = "holding"
     [[step]]
-    expect_angle_below_deg = 10           # ½(φ₁+φ₂) when the lift began
+    expect_angle_below_deg = 10           # ½(φ₁+φ₂) when the lift began, as the decision judged it
     [[step]]
     expect_lifted_m = 0.08                # object above its start by this much
     [[step]]
@@ -156,7 +156,7 @@ class ScenarioRunner:
         before = self.session.frame.phase
         f = self.session.tick()
         if f.phase is Phase.LIFTING and before is not Phase.LIFTING and f.info is not None:
-            self.angle_at_lift = math.degrees(f.info.mean_angle) if f.info.in_contact.all() else math.nan
+            self.angle_at_lift = math.degrees(f.info.decided_mean_angle) if f.info.in_contact.all() else math.nan
         if f.tick % RENDER_EVERY == 0:
             self.app.render(f)
 
@@ -258,7 +258,7 @@ class ScenarioRunner:
             if "expect_angle_below_deg" in step:
                 limit = float(step["expect_angle_below_deg"])
                 ok = self.angle_at_lift < limit
-                report.check(ok, f"{where}: mean angle at lift {self.angle_at_lift:.1f}° < {limit}°")
+                report.check(ok, f"{where}: mean angle at lift (as the decision judged it) {self.angle_at_lift:.1f}° < {limit}°")
             if "expect_lifted_m" in step:
                 rise = float(self.session.frame.object_position[2]) - self.start_z
                 ok = rise >= float(step["expect_lifted_m"])

@@ -32,6 +32,7 @@ from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.control import kernels
 from reflexviz.grasp import Phase, ReflexState, angles_and_gradients_from_directions, closing_field, orientation_field
+from reflexviz.grasp.estimate import ContactAverage, confidence_z, stability_bound
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
@@ -74,6 +75,8 @@ class StepInfo:
     qp_iterations: int = 0  # OSQP's iterations; 0 when the unconstrained minimiser was feasible
     reason: str = ""
     outcome: str = ""  # how the last motion ended when not as asked (controller.OUTCOMES), else ""
+    estimated_angles: np.ndarray | None = None  # φ̂_j at the averaged contacts (m,), None without the window
+    stability_margin: float = math.nan  # z σ_f / m (rad): how far below the threshold ½f̂ must lie to lift
 
     @staticmethod
     def empty(phase: Phase, m: int, reason: str = "") -> "StepInfo":
@@ -84,6 +87,17 @@ class StepInfo:
     @property
     def mean_angle(self) -> float:
         return float(self.angles.mean())
+
+    @property
+    def estimated_mean_angle(self) -> float:
+        """The mean of φ̂_j at the averaged contacts (the stability decision's; NaN without it)."""
+        return float(self.estimated_angles.mean()) if self.estimated_angles is not None else math.nan
+
+    @property
+    def decided_mean_angle(self) -> float:
+        """The mean angle the stability decision judged: the averaged one when there is one, else
+        one sample's (the paper's rule)."""
+        return self.estimated_mean_angle if self.estimated_angles is not None else self.mean_angle
 
 
 @dataclass(slots=True)
@@ -130,6 +144,8 @@ class ControllerState:
     """How the last motion ended when not as asked (one of ``OUTCOMES``), "" otherwise."""
     contact_directions: np.ndarray | None = None
     """Each finger's last sensed contact direction in its tip frame (held through a debounced loss)."""
+    average: ContactAverage | None = None
+    """The contacts averaged in each tip's frame for the stability decision (grasp.estimate)."""
     lost_since: float = math.nan
     """While lifting or holding: when a finger's sensed contact was lost (NaN: every finger touches)."""
     gripped: bool = False
@@ -172,6 +188,7 @@ class ReflexController:
     # Requests ---------------------------------------------------------------------------------
     def _start_grasp(self) -> None:
         self.state.reflex = ReflexState.initial(self.robot.num_fingers)
+        self.state.average = ContactAverage.empty(self.robot.num_fingers)
         self.state.contact_directions = np.full((self.robot.num_fingers, 3), np.nan)
         self.state.palm_target = None
         self.state.phase = Phase.CLOSING
@@ -239,7 +256,7 @@ class ReflexController:
         for request in requests:
             self._apply(request, kin)
         sensed = self.sense(obs, kin)
-        self._transition(kin, sensed, obs.stamp)
+        estimate = self._transition(kin, sensed, obs.stamp)
         if self.state.phase is Phase.ADJUSTING:
             if self.state.reflex.holding:
                 sensed = self._held(kin, sensed)
@@ -249,6 +266,8 @@ class ReflexController:
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
                         targets.linear, targets.angular, reason=s.reason, outcome=s.outcome)
+        if estimate is not None:
+            info.estimated_angles, info.stability_margin = estimate
         if targets.tasks is None:
             info.qp_status = "hold"
             return Command(obs.stamp, np.zeros(self.robot.nv)), info
@@ -301,13 +320,14 @@ class ReflexController:
         return self._read(Sensed(touch, True, c, n, sensed.force, self._no_angles, None, self._no_angles, local))
 
     # Phase transitions ------------------------------------------------------------------------
-    def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> None:
+    def _transition(self, kin: Kinematics, sensed: Sensed, now: float) -> tuple[np.ndarray, float] | None:
         """Reach arrival, the mode machine of Sec. III-A (closing ⇄ adjusting → stable ⇒ lift, a
         contact loss while adjusting debounced by ``contact_debounce_ms``, stable once it has held
         ``stable_dwell_ms``), the end of the lift, and the ends not asked for (a blocked reach, a
         close on nothing, a drop; see the module's docstring); several may follow one another in
-        one step."""
+        one step. Returns the averaged angles and the margin the decision used (None without them)."""
         s, p = self.state, self.params
+        estimate = None
         if s.phase is Phase.REACHING:
             distance = math.dist(s.reach_target, kin.centre())
             if distance < REACH_TOLERANCE:
@@ -329,6 +349,11 @@ class ReflexController:
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
             threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
             f = math.fsum(sensed.angles.tolist()) if sensed.every else math.nan
+            if p.stability_window_ms > 0 and p.method != "vanilla":  # vanilla lifts on contact, judging nothing
+                estimate = self._averaged(kin, sensed, now)
+                if sensed.every:  # the decision's f: the averaged f's upper bound (inf until the average is warm)
+                    f = math.fsum(estimate[0].tolist()) + self.robot.num_fingers * estimate[1] \
+                        if math.isfinite(estimate[1]) else math.inf
             dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
             s.reflex = s.reflex.update(sensed.touch, sensed.n, f, threshold, now, p.contact_debounce_ms / 1000.0, dwell)
             if s.reflex.mode is Phase.STABLE:
@@ -365,6 +390,23 @@ class ReflexController:
                 self._end(HOME_BLOCKED, f"home blocked at t = {now:.2f} s, {gap:.2f} rad away", kin, Phase.IDLE)
         if s.watched is not s.phase:  # a phase left: its motion is watched afresh when it comes back
             s.watched = None
+        return estimate
+
+    def _averaged(self, kin: Kinematics, sensed: Sensed, now: float) -> tuple[np.ndarray, float]:
+        """The stability decision's view of a sample (grasp.estimate): each finger's contact
+        direction averaged in its tip frame over the window τ, the angles φ̂_j at the averaged
+        contacts (NaN unless every finger touches) and the margin z σ_f / m on the mean angle
+        (NaN until every finger's average is warm)."""
+        p, s, m = self.params, self.state, self.robot.num_fingers
+        tau = p.stability_window_ms / 1000.0
+        s.average = s.average.update(sensed.directions, now, tau, p.contact_debounce_ms / 1000.0)
+        if not sensed.every:
+            return self._no_angles, math.nan
+        touch, _, n, c = kernels.tip_contacts(s.average.direction, self._touching, kin.R, kin.x, self.robot.tip_radii)
+        phi, G = kernels.antipodal_angles(c, n, True)
+        if not s.average.warm(now, tau):
+            return phi, math.nan
+        return phi, confidence_z(p.stability_confidence) * stability_bound(G, n, s.average, self.robot.tip_radii) / m
 
     def _watch(self, now: float) -> Progress:
         """The stall test of the current phase's motion, restarted when the phase has changed."""

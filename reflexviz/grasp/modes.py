@@ -57,8 +57,8 @@ def _next_mode(mode: Phase, all_in_contact: bool, f: float, threshold: float, lo
     if not all_in_contact:
         held = mode is Phase.ADJUSTING and lost_for < debounce - 1e-9  # stamps carry float error
         return Phase.ADJUSTING if held else Phase.CLOSING
-    if not math.isfinite(f):
-        raise ValueError(f"stability value f must be finite when all fingers touch, got {f}")
+    if math.isnan(f) or f == -math.inf:  # +inf: not judged yet (an average still warming), so not stable
+        raise ValueError(f"stability value f must be finite (or +inf, not judged yet) when all fingers touch, got {f}")
     if f < threshold and stable_for >= dwell - 1e-9:
         return Phase.STABLE
     return Phase.ADJUSTING

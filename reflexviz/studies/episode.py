@@ -88,6 +88,7 @@ class Outcome:
         self.done = False
         self.stable_time: float | None = None
         self.angle_at_lift: float | None = None
+        self.estimated_angle_at_lift: float | None = None
         self.last_angle: float | None = None
         self.hold_start: float | None = None
         self.held = True
@@ -109,6 +110,8 @@ class Outcome:
         if info.phase is not self._phase:
             if info.phase is Phase.LIFTING:
                 self.angle_at_lift = float(np.degrees(info.mean_angle)) if np.all(np.isfinite(info.angles)) else None
+                averaged = info.estimated_mean_angle
+                self.estimated_angle_at_lift = math.degrees(averaged) if math.isfinite(averaged) else None
                 self.stable_time = t
         self._phase = info.phase
         if info.phase is Phase.FAULT:
@@ -143,7 +146,9 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
 
     The result: ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
     ``mean_angle_at_lift_deg``, the *sensed* ½(φ₁+φ₂) on the tick that decided to lift (it passed
-    the threshold on that one noisy sample, so it is biased low), ``mean_angle_last_deg`` (the same,
+    the threshold on that one noisy sample under the paper's rule, so it is biased low),
+    ``estimated_angle_at_lift_deg``, the averaged one the stability decision judged (None under the
+    paper's rule, ``stability_window_ms`` 0), ``mean_angle_last_deg`` (the same,
     or the last sensed angle of a run that never lifted); ``time_to_stable_s``, from the episode's
     start (reach and closing included) to that decision, and ``adjust_time_s``, from the first tick
     with every finger in sensed contact to it; ``true_angle_at_lift_deg``, ``true_angle_hold_deg``
@@ -206,6 +211,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         "outcome": outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
         "stable": outcome.stable_time is not None and cfg.method != "vanilla",
         "mean_angle_at_lift_deg": outcome.angle_at_lift,
+        "estimated_angle_at_lift_deg": outcome.estimated_angle_at_lift,
         "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
         **measured,
         "lifted": bool(lifted),

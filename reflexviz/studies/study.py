@@ -99,7 +99,8 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
     return out
 
 
-RESULTS = ("outcome", "stable", "time_to_stable_s", "adjust_time_s", "mean_angle_at_lift_deg", "mean_angle_last_deg",
+RESULTS = ("outcome", "stable", "time_to_stable_s", "adjust_time_s", "mean_angle_at_lift_deg",
+           "estimated_angle_at_lift_deg", "mean_angle_last_deg",
            "true_angle_at_lift_deg", "true_angle_hold_deg", "true_angle_last_deg", "mode_switches", "max_theta_deg",
            "object_shift_m", "lifted", "held", "object_rise_m", "steps", "sim_time_s", "wall_time_s")
 """An episode's results kept in a study's record (see :func:`reflexviz.studies.episode.run_episode`)."""
