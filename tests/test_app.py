@@ -303,7 +303,7 @@ class _GlitchingSensor(MujocoSim):
 def test_a_nan_reading_is_a_safe_stop_not_a_crash():
     robot = RobotModel(load_scene(None))
     obj = parse_object("box:0.05x0.07x0.10")
-    backend = _GlitchingSensor(robot.spec, robot, obj, start_pose=default_pose(obj))
+    backend = _GlitchingSensor(robot.spec, robot, obj, start_pose=default_pose(robot.spec, obj))
     session = Session(backend, robot, record_dir=None)  # the backend is injected: no monkeypatching
     session.reach()
     for _ in range(5):

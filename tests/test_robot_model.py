@@ -123,3 +123,34 @@ def test_broken_mjcf_is_reported(tmp_path, scene):
     (tmp_path / scene.robot.name).write_text("<mujoco><worldbody><body name='x'>")
     with pytest.raises(SceneError, match="gen3_two_finger_hand.xml: Pinocchio could not read"):
         RobotModel(load_scene(path))
+
+
+def test_the_object_place_and_table_height_are_read_defaulted_and_checked(tmp_path, scene):
+    np.testing.assert_array_equal(scene.object_place, [0.5, 0.0])
+    assert scene.table_height == 0.0
+    place = "object_place = [0.5, 0.0]\ntable_height = 0.0\n"
+    moved = load_scene(_write_scene(tmp_path, scene, **{place: "object_place = [0.45, -0.1]\ntable_height = 0.02\n"}))
+    np.testing.assert_array_equal(moved.object_place, [0.45, -0.1])
+    assert moved.table_height == 0.02
+    unnamed = load_scene(_write_scene(tmp_path, scene, **{place: ""}))  # a scene that names neither
+    np.testing.assert_array_equal(unnamed.object_place, [0.5, 0.0])
+    assert unnamed.table_height == 0.0
+    for bad, message in (("object_place = [0.5]", r"object_place must be \[x, y\], two finite numbers"),
+                         ("object_place = [0.5, nan]", "object_place must be"),
+                         ('object_place = ["a", 0.0]', "object_place must be"),
+                         ("object_place = [true, 0.0]", "object_place must be"),
+                         ("table_height = inf", "table_height must be a finite number"),
+                         ('table_height = "low"', "table_height must be a finite number")):
+        path = _write_scene(tmp_path, scene, **{place: bad + "\n"})
+        with pytest.raises(SceneError, match=rf"scene.toml: {message}"):
+            load_scene(path)
+
+
+def test_the_simulation_stands_its_object_at_the_scenes_place(tmp_path, scene):
+    from reflexviz.backends.mujoco_sim import MujocoSim
+    from reflexviz.backends.objects import parse_object
+
+    path = _write_scene(tmp_path, scene, **{"object_place = [0.5, 0.0]": "object_place = [0.45, -0.05]"})
+    spec = load_scene(path)
+    sim = MujocoSim(spec, RobotModel(spec), parse_object("box:0.05x0.07x0.10"))
+    np.testing.assert_allclose(sim.object_position(), [0.45, -0.05, 0.05])

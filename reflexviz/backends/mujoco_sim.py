@@ -20,7 +20,6 @@ from reflexviz.robot.scene import SceneError, SceneSpec
 ARM_WINDUP = 0.05  # rad: how far a joint target may run ahead of the joint (arm)
 FINGER_WINDUP = 0.25  # rad: for fingers, which press on the object through this offset
 OBJECT_BODY = "object"
-OBJECT_XY = np.array([0.5, 0.0])  # where the object stands on the table by default
 SPRING_STIFFNESS = 60.0  # N/m of the object drag spring, as in MuJoCo's simulate viewer
 SPRING_DAMPING = 4.0  # N·s/m
 SPRING_MAX_FORCE = 20.0  # N per axis
@@ -34,7 +33,7 @@ def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
     except ValueError as e:
         raise SceneError(f"{scene.mjcf}: MuJoCo could not read this scene: {e}") from e
     if obj is not None:
-        body = spec.worldbody.add_body(name=OBJECT_BODY, pos=[*OBJECT_XY, obj.half_height()])
+        body = spec.worldbody.add_body(name=OBJECT_BODY, pos=default_pose(scene, obj).position.tolist())
         body.add_freejoint(name="object_free")
         geom_kw = dict(name="object_geom", rgba=[0.2, 0.55, 0.85, 1], mass=obj.mass,
                        friction=[obj.friction, 0.02, 0.0001], condim=6, contype=3, conaffinity=3)
@@ -72,9 +71,10 @@ def _unreading(v: list) -> TactileReading:
     return TactileReading(nan(v[0]), nan(v[1]), np.array([nan(x) for x in v[2:5]]), nan(v[5]))
 
 
-def default_pose(obj: ObjectSpec | None, yaw: float = 0.0) -> ObjectPose:
-    """Upright on the table at the default place."""
-    return ObjectPose(np.array([*OBJECT_XY, obj.half_height() if obj is not None else 0.0]), yaw)
+def default_pose(scene: SceneSpec, obj: ObjectSpec | None, yaw: float = 0.0) -> ObjectPose:
+    """Upright on the scene's table top at its object place."""
+    return ObjectPose(np.array([*scene.object_place, scene.table_height + (obj.half_height() if obj is not None else 0.0)]),
+                      yaw)
 
 
 class MujocoSim:
@@ -87,7 +87,7 @@ class MujocoSim:
                  seed: int = 0, start_pose: ObjectPose | None = None):
         self.scene, self.robot, self.seed = scene, robot, seed
         self.sensor = TactileEmulator(sensor, robot.num_fingers, seed)
-        self._load(obj, start_pose or default_pose(obj))
+        self._load(obj, start_pose or default_pose(scene, obj))
 
     @property
     def simulation(self) -> "MujocoSim":

@@ -7,6 +7,7 @@ writing files, not code.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +35,10 @@ class PairGroup:
     b: tuple[str, ...]
 
 
+DEFAULT_OBJECT_PLACE = np.array([0.5, 0.0])  # a scene that names no object place: below the default pose
+DEFAULT_OBJECT_PLACE.flags.writeable = False
+
+
 @dataclass(frozen=True)
 class SceneSpec:
     path: Path
@@ -48,6 +53,10 @@ class SceneSpec:
     self_pairs: tuple[PairGroup, ...]
     environment: tuple[str, ...]
     environment_links: tuple[str, ...]
+    object_place: np.ndarray
+    """(x, y) in m where an object stands: the simulation's object, the robot's first reach target."""
+    table_height: float
+    """z in m of the table top the object stands on; no reach target lies below it."""
 
 
 def default_scene_path() -> Path:
@@ -69,6 +78,23 @@ def _names(value: object, where: str, file: Path) -> tuple[str, ...]:
     if not isinstance(value, list) or not all(isinstance(v, str) for v in value) or not value:
         raise SceneError(f"{file}: {where} must be a non-empty list of names, got {value!r}")
     return tuple(value)
+
+
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _place(raw: dict, file: Path) -> tuple[np.ndarray, float]:
+    """``object_place = [x, y]`` and ``table_height = z`` (m), both optional."""
+    place = raw.get("object_place", DEFAULT_OBJECT_PLACE.tolist())
+    if not isinstance(place, list) or len(place) != 2 or not all(_number(v) for v in place):
+        raise SceneError(f"{file}: object_place must be [x, y], two finite numbers (m), got {place!r}")
+    height = raw.get("table_height", 0.0)
+    if not _number(height):
+        raise SceneError(f"{file}: table_height must be a finite number (m), got {height!r}")
+    where = np.array(place, dtype=float)
+    where.flags.writeable = False
+    return where, float(height)
 
 
 def _read(file: Path, seen: tuple[Path, ...] = ()) -> dict:
@@ -115,6 +141,7 @@ def load_scene(path: str | Path | None = None) -> SceneSpec:
     weights = raw.get("damping_weights", [1.0] * len(home))
     if len(weights) != len(home) or not all(isinstance(v, (int, float)) and v > 0 for v in weights):
         raise SceneError(f"{file}: damping_weights must be {len(home)} positive numbers, like home")
+    object_place, table_height = _place(raw, file)
     tips = []
     for k, tip in enumerate(_get(raw, "fingertips", list, "the scene", file)):
         where = f"fingertips[{k}]"
@@ -144,4 +171,6 @@ def load_scene(path: str | Path | None = None) -> SceneSpec:
         self_pairs=tuple(groups),
         environment=_names(collision.get("environment"), "collision.environment", file),
         environment_links=_names(collision.get("environment_links"), "collision.environment_links", file),
+        object_place=object_place,
+        table_height=table_height,
     )

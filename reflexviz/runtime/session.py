@@ -158,7 +158,7 @@ class Session:
         """The built-in MuJoCo simulation of the scene with an object."""
         robot = RobotModel(load_scene(scene))
         obj = parse_object(object_spec)
-        backend = MujocoSim(robot.spec, robot, obj, validated(sensor), seed, default_pose(obj, yaw))
+        backend = MujocoSim(robot.spec, robot, obj, validated(sensor), seed, default_pose(robot.spec, obj, yaw))
         return Session(backend, robot, params=params, seed=seed, record_dir=record_dir)
 
     @staticmethod
@@ -369,7 +369,7 @@ class Session:
 
         def act() -> None:
             if self.controller.state.phase in (Phase.IDLE, Phase.REACHING):
-                resting = default_pose(sim.object).position[2]  # a teleport never sinks it into the table
+                resting = default_pose(sim.scene, sim.object).position[2]  # a teleport never sinks it into the table
                 sim.place_object(ObjectPose(np.array([*position[:2], max(position[2], resting)]), float(yaw)))
             else:
                 sim.pull_object(position.copy())
@@ -387,7 +387,7 @@ class Session:
 
         def act() -> None:
             xy, yaw = sim.start_pose.position[:2], sim.start_pose.yaw
-            sim.set_object(obj, ObjectPose(np.array([*xy, obj.half_height()]), yaw))
+            sim.set_object(obj, ObjectPose(np.array([*xy, sim.scene.table_height + obj.half_height()]), yaw))
             self._restart()
         self._act(f"object {spec}", act, resets=True)
 
@@ -395,7 +395,7 @@ class Session:
         """A random object of the study's shapes and a random pose near the default place."""
         sim = self._simulation_only("the object")
         obj = random_object(rng)
-        pose = default_pose(obj, rng.uniform(-math.pi / 5, math.pi / 5))
+        pose = default_pose(sim.scene, obj, rng.uniform(-math.pi / 5, math.pi / 5))
         pose.position[:2] += rng.uniform(-0.02, 0.02, 2)
 
         def act() -> None:

@@ -57,7 +57,7 @@ class SimServer:
         self.robot = RobotModel(load_scene(self.scene))
         obj = parse_object(self.object_spec)
         self.sim = MujocoSim(self.robot.spec, self.robot, obj, self.sensor, self.seed,
-                             default_pose(obj, math.radians(self.yaw_deg)))
+                             default_pose(self.robot.spec, obj, math.radians(self.yaw_deg)))
         self.rng = np.random.default_rng(self.seed)
         self._command: tuple[joint_command_t, float] | None = None
         self._lock = threading.Lock()

@@ -50,7 +50,7 @@ class EpisodeConfig:
 @dataclass(frozen=True)
 class InitialState:
     """Where an episode starts when not from the default (robot home, object upright at
-    OBJECT_XY, reach then grasp): a recorded log's start, to run it again."""
+    the scene's object place, reach then grasp): a recorded log's start, to run it again."""
 
     q: np.ndarray
     object_position: np.ndarray
@@ -156,7 +156,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
     obj = parse_object(cfg.object, cfg.mass, cfg.friction)
-    start = np.array(initial.object_position, dtype=float) if initial else default_pose(obj).position
+    start = np.array(initial.object_position, dtype=float) if initial else default_pose(sim.robot.spec, obj).position
     backend = MujocoSim(sim.robot.spec, sim.robot, obj, cfg.sensor, cfg.seed, ObjectPose(start, np.deg2rad(cfg.yaw_deg)))
     q_start = np.array(initial.q, dtype=float) if initial else sim.robot.spec.home
     if initial and initial.sim_state is not None:
