@@ -29,6 +29,8 @@ from reflexviz.robot.model import Kinematics, RobotModel
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
 REACH_TOLERANCE = 0.004
+PRESHAPE_TOLERANCE = 0.05  # rad: a reach arrives with every finger joint this near its home angle
+SHAPE_HELD = 1e-3  # rad: a hand this near its home shape is held still in it (a reach from home is as it was)
 REACH_SPEED = 0.15
 
 
@@ -110,6 +112,11 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         fingers = robot.finger_selection
         self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
+        self._home_palm = robot.kinematics(robot.spec.home, self.data).palm_pose()
+        """The palm at the scene's home: a reach turns the palm to its orientation (Sec. IV-C
+        reaches from the default pose; each grasp's adjustment and lift tilt the palm, 9° in
+        the table scene's box, and a reach that kept the tilt compounded it grasp after grasp)."""
+        self._home_fingers = robot.spec.home[robot.finger_joints]  # the hand's pre-closure shape
         # Read-only arrays for what a step reports as none (no contact, no angle) or zero (no
         # fingertip twist): shared by every StepInfo rather than allocated per step.
         self._none, self._zero = np.full((robot.num_fingers, 3), np.nan), np.zeros((robot.num_fingers, 3))
@@ -150,7 +157,7 @@ class ReflexController:
                 s.reason, s.phase = "", Phase.IDLE
             case Reach(target, then_grasp):
                 s.reach_target, s.grasp_on_arrival = target, then_grasp
-                s.palm_target = kin.palm_pose()
+                s.palm_target = pin.SE3(self._home_palm.rotation, kin.palm_position())
                 s.phase = Phase.REACHING
             case MovePalm(target):
                 if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
@@ -257,7 +264,8 @@ class ReflexController:
         contact loss while adjusting debounced by ``contact_debounce_ms``, stable once it has held
         ``stable_dwell_ms``), and the end of the lift; several may follow one another in one step."""
         s, p = self.state, self.params
-        if s.phase is Phase.REACHING and math.dist(s.reach_target, kin.centre()) < REACH_TOLERANCE:
+        if s.phase is Phase.REACHING and math.dist(s.reach_target, kin.centre()) < REACH_TOLERANCE \
+                and np.abs(kin.q[self.robot.finger_joints] - self._home_fingers).max() < PRESHAPE_TOLERANCE:
             if s.grasp_on_arrival:
                 self._start_grasp()
             else:
@@ -304,12 +312,19 @@ class ReflexController:
         return [frame_pose_task(kin.palm_jacobian(), kin.palm_pose(), s.palm_target, self.params.reach_gain)]
 
     def _reach_tasks(self, kin: Kinematics) -> list[VelocityTask]:
-        """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
-        orientation kept: the palm target moves with the centre's error."""
+        """eq. 13, ẋ_c = x* − x_c, carried by the palm with the palm's orientation kept (the palm
+        target moves with the centre's error), while the fingers return to the scene's home
+        posture (held still once within ``SHAPE_HELD`` of it): the pre-closure shape that the
+        reach to the centre assumes (Sec. IV-C), which it arrives in. Fingers held where a release
+        left them, opened wide, put the centre at the palm, and a reach to an object's centre then
+        drove the palm into the object."""
         s, gain = self.state, self.params.reach_gain
         turn = pin.log3(s.palm_target.rotation @ kin.palm_rotation().T)
         twist = bounded_twist(gain * (s.reach_target - kin.centre()), gain * turn, REACH_SPEED, 1.0)
-        return [VelocityTask(kin.palm_jacobian(), twist), self._fingers_still]
+        shape = self._home_fingers - kin.q[self.robot.finger_joints]
+        fingers = self._fingers_still if np.abs(shape).max() < SHAPE_HELD else \
+            VelocityTask(self.robot.finger_selection, gain * shape)
+        return [VelocityTask(kin.palm_jacobian(), twist), fingers]
 
     def _adjusting(self, kin: Kinematics, sensed: Sensed) -> Targets:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
