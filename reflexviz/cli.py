@@ -21,11 +21,10 @@ from typing import Annotated, Any, Literal, Union
 
 import tyro
 
-from reflexviz.backends.objects import SPEC_HELP
+from reflexviz.backends.objects import DEFAULT_OBJECT, SPEC_HELP
 from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, EpisodeParams, Method, Preset, SensorParams,
                               validated)
 
-DEFAULT_OBJECT = "box:0.05x0.07x0.10"
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
 SceneArg = Annotated[Path | None, tyro.conf.arg(
     help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]

@@ -561,9 +561,10 @@ def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets
         assert "disarmed: press Arm" in app.message.content
         app.safety_panel.btn_arm.value = True
         assert session.tick().safety.state is SafetyState.ARMED
+        np.testing.assert_allclose(app.reach_target.marker.position, [0.5, 0.0, 0.05])  # the scene's box centre
         target = session.frame.tip_x.mean(axis=0) + np.array([0.0, 0.0, 0.05])
-        app.reach_target.marker.position = tuple(target)  # as a drag in the scene would
-        app.reach_target._sync(lambda: setattr(app.reach_target.field, "value", tuple(target)))
+        app.reach_target.field.value = tuple(target)  # typed: the marker follows
+        np.testing.assert_allclose(app.reach_target.marker.position, target)
         app.btn_reach.value = True
         assert wait(lambda: session.tick().phase is Phase.REACHING)  # (a tick with stale input holds, and waits)
         np.testing.assert_allclose(session.controller.state.reach_target, target)

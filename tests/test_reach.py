@@ -1,6 +1,8 @@
-"""The reach: a reach that arrives grasp after grasp, in simulation and on a stand-in robot
-across processes."""
+"""The reach: where it may be sent (the runtime refuses a target below the table top, out of
+the arm's reach or not finite, and the hardware page's marker with it), and a reach that
+arrives grasp after grasp, in simulation and on a stand-in robot across processes."""
 
+import os
 import signal
 import subprocess
 import sys
@@ -10,8 +12,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from reflexviz.app.script import drag
 from reflexviz.backends.base import SafetyState
+from reflexviz.config import BridgeSettings
 from reflexviz.control.controller import PRESHAPE_TOLERANCE, Phase
+from reflexviz.robot.workspace import ReachBound
 from reflexviz.runtime.session import Session
 
 from conftest import wait
@@ -25,6 +30,88 @@ def session():
     s = Session.simulated(record_dir=None)
     yield s
     s.close()
+
+
+def test_the_reach_bound_holds_for_every_arm_configuration(robot):
+    """‖x_c − (x_c − w)|home − s‖ ≤ the arm's links whenever the palm and fingers are as at home;
+    for any other palm orientation, the hand's offset turns with the palm."""
+    bound = ReachBound.of(robot)
+    data, rng = robot.create_data(), np.random.default_rng(0)
+    home = robot.kinematics(robot.spec.home, robot.create_data()).palm_rotation()
+    arm = np.setdiff1d(np.arange(robot.nv), robot.finger_joints)
+    lo, hi = np.maximum(robot.q_min, -np.pi), np.minimum(robot.q_max, np.pi)
+    farthest = 0.0
+    for _ in range(2000):
+        q = robot.spec.home.copy()
+        q[arm] = rng.uniform(lo[arm], hi[arm])
+        kin = robot.kinematics(q, data)
+        hand = kin.palm_rotation() @ home.T @ bound.hand
+        farthest = max(farthest, float(np.linalg.norm(kin.centre() - hand - bound.shoulder)))
+    assert farthest <= bound.links
+    assert farthest > 0.95 * bound.links  # and the bound is near what the arm stretches to
+    assert bound.radius == pytest.approx(bound.links - 0.10)
+
+
+def test_a_target_out_of_reach_below_the_table_or_not_finite_is_refused_and_nothing_moves(session):
+    q = session.frame.q.copy()
+    for target, message in (((1.0, 0.0, 0.05), r"the reach target \(1.000, 0.000, 0.050\) m is out of the arm's reach: "
+                                                r"with the palm and fingers as at home its wrist would be 1.02\d m from the "
+                                                r"shoulder, past 0.747 m \(the arm's links, 0.847 m, less 10 cm\)"),
+                            ((0.0, 0.0, 1.4), "out of the arm's reach"),
+                            ((0.5, 0.0, -0.01), r"below the table top \(z = 0.000 m\)"),
+                            ((np.nan, 0.0, 0.05), "3 finite numbers"),
+                            ((0.5, np.inf, 0.05), "3 finite numbers")):
+        with pytest.raises(ValueError, match=message):
+            session.reach(target=np.array(target))
+    with pytest.raises(ValueError, match="below the table top"):  # a target and an offset together
+        session.reach(offset=np.array([0.0, 0.0, -0.06]), target=OBJECT_CENTRE)
+    for _ in range(5):
+        frame = session.tick()
+    assert frame.phase is Phase.IDLE and not session.journal and session.recording is None
+    np.testing.assert_allclose(frame.q, q, atol=1e-4)  # nothing moved (the arm settles under gravity within 0.1 mm)
+    # The object's place plus a perception error, judged when the tick reads the object.
+    session.reach(offset=np.array([0.0, 0.0, -0.1]))
+    frame = session.tick()
+    assert "below the table top" in frame.message and session.journal[-1].error
+    assert frame.phase is Phase.IDLE and session.recording is None
+    session.reach(target=OBJECT_CENTRE)  # inside: taken
+    assert session.tick().phase is Phase.REACHING
+
+
+def test_the_hardware_marker_starts_at_the_object_place_is_labelled_and_refuses_what_the_session_refuses(tmp_path):
+    from reflexviz.app.app import App
+
+    bridge = BridgeSettings(channel_prefix=f"RT{os.getpid()}_")  # nobody answers: no robot, nothing moves
+    with closing(Session.on_robot(record_dir=None, bridge=bridge)) as session:
+        app = App(session, port=8720, presets_dir=tmp_path / "presets")
+        try:
+            marker = app.reach_target
+            np.testing.assert_allclose(marker.value, OBJECT_CENTRE)
+            np.testing.assert_allclose(marker.marker.position, OBJECT_CENTRE)
+            np.testing.assert_allclose(marker.field.value, OBJECT_CENTRE)
+            assert marker.label.text == "reach target"
+            assert marker.label.name.startswith(marker.marker.name + "/")  # it moves with the marker
+            inside = OBJECT_CENTRE + np.array([0.02, -0.03, 0.04])
+            drag(marker.marker, inside)
+            np.testing.assert_allclose(marker.field.value, inside)
+            np.testing.assert_allclose(marker.value, inside)
+            drag(marker.marker, (1.2, 0.0, 0.3))  # dragged out of reach: refused where the drag ends
+            assert "Refused" in app.message.content and "out of the arm's reach" in app.message.content
+            np.testing.assert_allclose(marker.marker.position, inside)
+            np.testing.assert_allclose(marker.field.value, inside)
+            drag(marker.marker, (1.2, 0.0, 0.3), phases=("start", "update"))  # mid-drag: not taken, not yet told
+            np.testing.assert_allclose(marker.value, inside)
+            drag(marker.marker, (1.2, 0.0, 0.3), phases=("end",))
+            app.feedback.clear()
+            marker.field.value = (0.5, 0.0, -0.02)  # typed below the table
+            assert "below the table top (z = 0.000 m)" in app.message.content
+            np.testing.assert_allclose(marker.field.value, inside)
+            np.testing.assert_allclose(marker.marker.position, inside)
+            marker.field.value = (0.5, float("nan"), 0.05)
+            assert "3 finite numbers" in app.message.content
+            np.testing.assert_allclose(marker.value, inside)
+        finally:
+            app.close()
 
 
 def _palm_turn_deg(robot, q) -> float:

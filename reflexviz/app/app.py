@@ -186,7 +186,8 @@ class App:
         self.perception_error = gui.add_vector3("Perception error (m)", (0.0, 0.0, 0.0), step=0.001,
                                                 hint="Reach target minus object centre, as in Sec. IV-C",
                                                 visible=not self.hardware)
-        self.reach_target = ReachTarget(self.server, s.frame.tip_x.mean(axis=0)) if self.hardware else None
+        self.reach_target = ReachTarget(self.server, s.object_place, s.check_reach_target, self.feedback) \
+            if self.hardware else None
         with gui.add_form("Object", visible=not self.hardware) as self.object_form:
             self.object_spec = gui.add_text("Spec", s.object_spec, hint="box:XxYxZ, cylinder:RxH, ellipsoid:AxBxC, "
                                             "sphere:R, capsule:RxL, mesh:FILE[:SCALE] (m); Enter applies")

@@ -57,6 +57,7 @@ class ObjectSpec:
         return list(self.size)
 
 SHAPES = ("box", "cylinder", "ellipsoid")
+DEFAULT_OBJECT = "box:0.05x0.07x0.10"  # the study's first box: the app's, the episode's and the sim-server's object
 SIZES: dict[str, tuple[str, ...]] = {
     # The simulation study's objects (Sec. IV-C, Fig. 9). Full sizes; y is the closing
     # direction of the hand at the reach pose.

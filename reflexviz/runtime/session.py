@@ -30,7 +30,7 @@ from reflexviz._realtime import prioritise
 from reflexviz.backends.base import Backend, ObjectPose, Safety, SafetyStatus
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
-from reflexviz.backends.objects import ObjectSpec, parse_object, random_object
+from reflexviz.backends.objects import DEFAULT_OBJECT, ObjectSpec, parse_object, random_object
 from reflexviz.backends.truth import ContactTruth
 from reflexviz.config import BridgeSettings, ControllerParams, SensorParams, validated, with_value
 from reflexviz.control.controller import ReflexController, StepInfo
@@ -39,6 +39,7 @@ from reflexviz.grasp import Phase
 from reflexviz.log import header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.robot.model import Kinematics
+from reflexviz.robot.workspace import ReachBound
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.recorder import Recorder
@@ -275,21 +276,41 @@ class Session:
         self._act("new episode", begin)
         return self._put(Grasp())
 
+    @cached_property
+    def reach_bound(self) -> ReachBound:
+        """Where a reach may be sent: above the table top, within the arm's reach."""
+        return ReachBound.of(self.robot)
+
+    def check_reach_target(self, target: np.ndarray) -> np.ndarray:
+        """``target`` as 3 floats, or a ValueError naming the limit it breaks (not finite, below
+        the table top, out of the arm's reach)."""
+        refusal = self.reach_bound.refusal(target)
+        if refusal is not None:
+            raise ValueError(refusal)
+        return np.array(target, dtype=float)
+
+    @property
+    def object_place(self) -> np.ndarray:
+        """The scene's object place with the default box standing there: its centre, where a
+        robot's reach target starts (a robot cannot see the object)."""
+        return default_pose(self.robot.spec, parse_object(DEFAULT_OBJECT)).position
+
     def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> int:
         """Reach the fingertip centre to ``target``, or to the object plus a perception error
-        (simulation only: a robot does not know where the object is), Sec. IV-C."""
+        (simulation only: a robot does not know where the object is), Sec. IV-C. A target out
+        of :attr:`reach_bound` is refused (ValueError), and nothing moves."""
         self._refuse_motion()
         offset = np.zeros(3) if offset is None else np.asarray(offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ValueError(f"offset must be 3 finite numbers, got {offset!r}")
         if target is None and self.simulation is None:
             raise ValueError("on a robot the object's position is unknown: give a target, or move the pre-closure pose")
-        fixed = None if target is None else Reach(target).target  # validates
+        fixed = None if target is None else self.check_reach_target(Reach(target).target + offset)
 
         def act() -> Reach:
             self._refuse_motion()
-            goal = (self.simulation.object_position() if fixed is None else fixed.copy()) + offset
-            goal[2] = max(goal[2], 0.03)  # keep the fingertips off the table
+            goal = self.check_reach_target(self.simulation.object_position() + offset) if fixed is None else fixed.copy()
+            goal[2] = max(goal[2], self.robot.spec.table_height + 0.03)  # keep the fingertips off the table
             if then_grasp:
                 self._begin_episode("reach", offset)
             return Reach(goal, then_grasp)
