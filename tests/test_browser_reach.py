@@ -16,10 +16,16 @@ from reflexviz.config import BridgeSettings
 from reflexviz.runtime.session import Session
 
 from conftest import wait
-from test_browser_safety import CHROMIUM, FLAGS, attribute, click
+from test_browser_safety import CHROMIUM, FLAGS, attribute
 
 playwright = pytest.importorskip("playwright.sync_api")
 pytestmark = pytest.mark.slow  # a browser and a robot process
+
+
+def click(page, name: str) -> None:
+    """A button, given the time a page drawing a moving robot in software takes to answer on a
+    loaded machine (minutes of grasps redraw the scene at the render rate)."""
+    page.get_by_role("button", name=name, exact=True).click(timeout=120_000)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +42,7 @@ def page_on_robot(tmp_path_factory):
         with playwright.sync_playwright() as pw:
             ctx = pw.chromium.launch_persistent_context(
                 str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, args=FLAGS, headless=True,
-                viewport={"width": 1280, "height": 720})
+                viewport={"width": 1280, "height": 900})  # as test_browser_safety.py
             page = ctx.new_page()
             page.goto(app.url)
             page.wait_for_selector("#reflexviz-link", timeout=60_000)
