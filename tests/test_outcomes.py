@@ -97,7 +97,7 @@ def test_a_lift_pressed_on_nothing_never_holds_and_says_no_grip():
 def blocked_reach(robot, collision, target) -> str:
     """The controller alone (no session to refuse the target): reach, and say how it ended."""
     obj = parse_object("box:0.05x0.07x0.10")
-    sim = MujocoSim(robot.spec, robot, obj, start_pose=default_pose(obj))
+    sim = MujocoSim(robot.spec, robot, obj, start_pose=default_pose(robot.spec, obj))
     loop = Loop(sim, ReflexController(robot, collision), [])
     tick = loop.tick([Reach(np.array(target))])
     while tick.info.phase is Phase.REACHING and sim.time < 15:
@@ -130,7 +130,7 @@ def cycle(s: Session, k: int) -> None:
     assert s.run_until(phase_is(Phase.IDLE), 10), (k, s.frame.phase, s.frame.info.reason)
     assert s.frame.info.outcome == "", (k, s.frame.info.reason)
     assert palm_gap(s) < 0.01 and finger_gap(s) < 0.05, (k, palm_gap(s), finger_gap(s))
-    s.set_object(default_pose(s.object).position)  # teleported back while idle, as a user's drag does
+    s.set_object(default_pose(s.robot.spec, s.object).position)  # teleported back while idle, as a user's drag does
     s.tick()
 
 

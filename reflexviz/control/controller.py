@@ -40,6 +40,8 @@ LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
 GRIP_READY = 0.9  # the lift goes at full speed once the weakest finger holds this share of the grip force
 REACH_TOLERANCE = 0.004
+PRESHAPE_TOLERANCE = 0.05  # rad: a reach arrives with every finger joint this near its home angle
+SHAPE_HELD = 1e-3  # rad: a hand this near its home shape is held still in it (a reach from home is as it was)
 REACH_SPEED = 0.15
 HOME_TOLERANCE = 0.01  # rad, every joint: arrived home
 OPEN_TOLERANCE = 0.02  # rad, every finger joint: opened to the home finger posture
@@ -165,6 +167,11 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         fingers = robot.finger_selection
         self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
+        self._home_palm = robot.kinematics(robot.spec.home, self.data).palm_pose()
+        """The palm at the scene's home: a reach turns the palm to its orientation (Sec. IV-C
+        reaches from the default pose; each grasp's adjustment and lift tilt the palm, 9° in
+        the table scene's box, and a reach that kept the tilt compounded it grasp after grasp)."""
+        self._home_fingers = robot.spec.home[robot.finger_joints]  # the hand's pre-closure shape
         # Read-only arrays for what a step reports as none (no contact, no angle) or zero (no
         # fingertip twist): shared by every StepInfo rather than allocated per step.
         self._none, self._zero = np.full((robot.num_fingers, 3), np.nan), np.zeros((robot.num_fingers, 3))
@@ -174,8 +181,7 @@ class ReflexController:
             a.flags.writeable = False
         self.params = validated(params)
         self.state = ControllerState()
-        home = robot.spec.home
-        self._home, self._open = home.copy(), home[robot.finger_joints].copy()
+        self._home = robot.spec.home.copy()
         self._identity = np.eye(robot.nv)
         self._palm_still = np.zeros(6)
         self._diagnosis = collision.create_data()  # what binds, read only when a motion stalls
@@ -214,7 +220,7 @@ class ReflexController:
                 s.phase = Phase.IDLE
             case Reach(target, then_grasp):
                 s.reach_target, s.grasp_on_arrival = target, then_grasp
-                s.palm_target = kin.palm_pose()
+                s.palm_target = pin.SE3(self._home_palm.rotation, kin.palm_position())
                 s.phase = Phase.REACHING
             case MovePalm(target):
                 if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
@@ -330,7 +336,8 @@ class ReflexController:
         estimate = None
         if s.phase is Phase.REACHING:
             distance = math.dist(s.reach_target, kin.centre())
-            if distance < REACH_TOLERANCE:
+            shaped = np.abs(kin.q[self.robot.finger_joints] - self._home_fingers).max() < PRESHAPE_TOLERANCE
+            if distance < REACH_TOLERANCE and shaped:
                 if s.grasp_on_arrival:
                     self._start_grasp()
                 else:
@@ -376,7 +383,7 @@ class ReflexController:
                 self._end(DROPPED, f"no grip at t = {now:.2f} s: the sensed force stayed under half the grip "
                           f"force within the closing budget", None, Phase.DROPPED)
         if s.phase is Phase.RELEASING:
-            gap = float(np.max(np.abs(kin.q[self.robot.finger_joints] - self._open)))
+            gap = float(np.max(np.abs(kin.q[self.robot.finger_joints] - self._home_fingers)))
             if gap < OPEN_TOLERANCE:
                 s.phase = Phase.IDLE
             elif self._watch(now).distance_stalled(gap, now, PROGRESS_RAD, p.stall_s):
@@ -456,7 +463,7 @@ class ReflexController:
         if phase is Phase.HOMING:
             return Targets([self._joint_task(self._identity, self._home - kin.q)], zero, zero)
         if phase is Phase.RELEASING:
-            opening = self._joint_task(self.robot.finger_selection, self._open - kin.q[self.robot.finger_joints])
+            opening = self._joint_task(self.robot.finger_selection, self._home_fingers - kin.q[self.robot.finger_joints])
             return Targets([VelocityTask(kin.palm_jacobian(), self._palm_still), opening], zero, zero)
         if phase is Phase.ADJUSTING:
             return self._adjusting(kin, sensed)
@@ -482,12 +489,19 @@ class ReflexController:
         return VelocityTask(selection, rate * (JOINT_SPEED / fastest) if fastest > JOINT_SPEED else rate)
 
     def _reach_tasks(self, kin: Kinematics) -> list[VelocityTask]:
-        """eq. 13, ẋ_c = x* − x_c, carried by the palm with the fingers held and the palm's
-        orientation kept: the palm target moves with the centre's error."""
+        """eq. 13, ẋ_c = x* − x_c, carried by the palm with the palm's orientation kept (the palm
+        target moves with the centre's error), while the fingers return to the scene's home
+        posture (held still once within ``SHAPE_HELD`` of it): the pre-closure shape that the
+        reach to the centre assumes (Sec. IV-C), which it arrives in. Fingers held where a release
+        left them, opened wide, put the centre at the palm, and a reach to an object's centre then
+        drove the palm into the object."""
         s, gain = self.state, self.params.reach_gain
         turn = pin.log3(s.palm_target.rotation @ kin.palm_rotation().T)
         twist = bounded_twist(gain * (s.reach_target - kin.centre()), gain * turn, REACH_SPEED, 1.0)
-        return [VelocityTask(kin.palm_jacobian(), twist), self._fingers_still]
+        shape = self._home_fingers - kin.q[self.robot.finger_joints]
+        fingers = self._fingers_still if np.abs(shape).max() < SHAPE_HELD else \
+            VelocityTask(self.robot.finger_selection, gain * shape)
+        return [VelocityTask(kin.palm_jacobian(), twist), fingers]
 
     def _adjusting(self, kin: Kinematics, sensed: Sensed) -> Targets:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),

@@ -1,0 +1,172 @@
+"""The reach: where it may be sent (the runtime refuses a target below the table top, out of
+the arm's reach or not finite, and the hardware page's marker with it), and a reach that
+arrives grasp after grasp, in simulation and on a stand-in robot across processes."""
+
+import os
+import signal
+import subprocess
+import sys
+from contextlib import closing
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from reflexviz.app.script import drag
+from reflexviz.backends.base import SafetyState
+from reflexviz.config import BridgeSettings
+from reflexviz.control.controller import PRESHAPE_TOLERANCE, Phase
+from reflexviz.robot.workspace import ReachBound
+from reflexviz.runtime.session import Session
+
+from conftest import wait
+
+OBJECT_CENTRE = np.array([0.5, 0.0, 0.05])  # the default box's centre at the table scene's object place
+RELEASE_S = 10.0  # long enough for a release to open the fingers to their joint limits
+
+
+@pytest.fixture()
+def session():
+    s = Session.simulated(record_dir=None)
+    yield s
+    s.close()
+
+
+def test_the_reach_bound_holds_for_every_arm_configuration(robot):
+    """‖x_c − (x_c − w)|home − s‖ ≤ the arm's links whenever the palm and fingers are as at home;
+    for any other palm orientation, the hand's offset turns with the palm."""
+    bound = ReachBound.of(robot)
+    data, rng = robot.create_data(), np.random.default_rng(0)
+    home = robot.kinematics(robot.spec.home, robot.create_data()).palm_rotation()
+    arm = np.setdiff1d(np.arange(robot.nv), robot.finger_joints)
+    lo, hi = np.maximum(robot.q_min, -np.pi), np.minimum(robot.q_max, np.pi)
+    farthest = 0.0
+    for _ in range(2000):
+        q = robot.spec.home.copy()
+        q[arm] = rng.uniform(lo[arm], hi[arm])
+        kin = robot.kinematics(q, data)
+        hand = kin.palm_rotation() @ home.T @ bound.hand
+        farthest = max(farthest, float(np.linalg.norm(kin.centre() - hand - bound.shoulder)))
+    assert farthest <= bound.links
+    assert farthest > 0.95 * bound.links  # and the bound is near what the arm stretches to
+    assert bound.radius == pytest.approx(bound.links - 0.10)
+
+
+def test_a_target_out_of_reach_below_the_table_or_not_finite_is_refused_and_nothing_moves(session):
+    q = session.frame.q.copy()
+    for target, message in (((1.0, 0.0, 0.05), r"the reach target \(1.000, 0.000, 0.050\) m is out of the arm's reach: "
+                                                r"with the palm and fingers as at home its wrist would be 1.02\d m from the "
+                                                r"shoulder, past 0.747 m \(the arm's links, 0.847 m, less 10 cm\)"),
+                            ((0.0, 0.0, 1.4), "out of the arm's reach"),
+                            ((0.5, 0.0, -0.01), r"below the table top \(z = 0.000 m\)"),
+                            ((np.nan, 0.0, 0.05), "3 finite numbers"),
+                            ((0.5, np.inf, 0.05), "3 finite numbers")):
+        with pytest.raises(ValueError, match=message):
+            session.reach(target=np.array(target))
+    with pytest.raises(ValueError, match="below the table top"):  # a target and an offset together
+        session.reach(offset=np.array([0.0, 0.0, -0.06]), target=OBJECT_CENTRE)
+    for _ in range(5):
+        frame = session.tick()
+    assert frame.phase is Phase.IDLE and not session.journal and session.recording is None
+    np.testing.assert_allclose(frame.q, q, atol=1e-4)  # nothing moved (the arm settles under gravity within 0.1 mm)
+    # The object's place plus a perception error, judged when the tick reads the object.
+    session.reach(offset=np.array([0.0, 0.0, -0.1]))
+    frame = session.tick()
+    assert "below the table top" in frame.message and session.journal[-1].error
+    assert frame.phase is Phase.IDLE and session.recording is None
+    session.reach(target=OBJECT_CENTRE)  # inside: taken
+    assert session.tick().phase is Phase.REACHING
+
+
+def test_the_hardware_marker_starts_at_the_object_place_is_labelled_and_refuses_what_the_session_refuses(tmp_path):
+    from reflexviz.app.app import App
+
+    bridge = BridgeSettings(channel_prefix=f"RT{os.getpid()}_")  # nobody answers: no robot, nothing moves
+    with closing(Session.on_robot(record_dir=None, bridge=bridge)) as session:
+        app = App(session, port=8720, presets_dir=tmp_path / "presets")
+        try:
+            marker = app.reach_target
+            np.testing.assert_allclose(marker.value, OBJECT_CENTRE)
+            np.testing.assert_allclose(marker.marker.position, OBJECT_CENTRE)
+            np.testing.assert_allclose(marker.field.value, OBJECT_CENTRE)
+            assert marker.label.text == "reach target"
+            assert marker.label.name.startswith(marker.marker.name + "/")  # it moves with the marker
+            inside = OBJECT_CENTRE + np.array([0.02, -0.03, 0.04])
+            drag(marker.marker, inside)
+            np.testing.assert_allclose(marker.field.value, inside)
+            np.testing.assert_allclose(marker.value, inside)
+            drag(marker.marker, (1.2, 0.0, 0.3))  # dragged out of reach: refused where the drag ends
+            assert "Refused" in app.message.content and "out of the arm's reach" in app.message.content
+            np.testing.assert_allclose(marker.marker.position, inside)
+            np.testing.assert_allclose(marker.field.value, inside)
+            drag(marker.marker, (1.2, 0.0, 0.3), phases=("start", "update"))  # mid-drag: not taken, not yet told
+            np.testing.assert_allclose(marker.value, inside)
+            drag(marker.marker, (1.2, 0.0, 0.3), phases=("end",))
+            app.feedback.clear()
+            marker.field.value = (0.5, 0.0, -0.02)  # typed below the table
+            assert "below the table top (z = 0.000 m)" in app.message.content
+            np.testing.assert_allclose(marker.field.value, inside)
+            np.testing.assert_allclose(marker.marker.position, inside)
+            marker.field.value = (0.5, float("nan"), 0.05)
+            assert "3 finite numbers" in app.message.content
+            np.testing.assert_allclose(marker.value, inside)
+        finally:
+            app.close()
+
+
+def _palm_turn_deg(robot, q) -> float:
+    kin = robot.kinematics(q, robot.create_data())
+    home = robot.kinematics(robot.spec.home, robot.create_data()).palm_rotation()
+    return float(np.degrees(np.linalg.norm(pin.log3(kin.palm_rotation() @ home.T))))
+
+
+def test_reach_and_grasp_holds_again_after_a_release_has_opened_the_fingers_wide(session):
+    """Three Reach + grasp / Release cycles, each release left to open the fingers to their limits
+    (a reach that held them there put the fingertip centre at the palm and pressed the palm into the
+    box); each reach arrives with the fingers at home and the palm turned back to home, the same
+    arm configuration every time."""
+    robot = session.robot
+    fingers = robot.finger_joints
+    arrivals = []
+    for cycle in range(3):
+        session.reach(target=OBJECT_CENTRE)
+        assert session.run_until(lambda f: f.phase is Phase.CLOSING, 20), (cycle, session.frame.phase)
+        q = session.frame.q
+        assert np.abs(q[fingers] - robot.spec.home[fingers]).max() < PRESHAPE_TOLERANCE
+        assert _palm_turn_deg(robot, q) < 1.0
+        arrivals.append(q)
+        assert session.run_until(lambda f: f.phase is Phase.HOLDING, 20), (cycle, session.frame.phase)
+        session.release()
+        session.run_until(lambda f: False, RELEASE_S)
+        opened = session.frame.q[fingers]
+        assert np.isclose(np.abs(opened[[0, 4]]), 1.0, atol=0.01).all()  # both MCR joints at their limits
+    arm = np.setdiff1d(np.arange(robot.nv), fingers)
+    # Joint 6 0.56 rad from cycle 0 to 2 when the reach kept the palm's tilt; now the first arrival
+    # (the fingers exactly home) differs by 0.02 rad, and each next by 0.004 (the arm's null space).
+    np.testing.assert_allclose(arrivals[1][arm], arrivals[0][arm], atol=0.03)
+    np.testing.assert_allclose(arrivals[2][arm], arrivals[1][arm], atol=0.01)
+
+
+@pytest.mark.slow
+def test_reach_and_grasp_holds_three_times_on_a_stand_in_robot(tmp_path):
+    """Through ``reflexviz sim-server``: the cycle that, before the reach pre-shaped the hand,
+    crept for 50 s with the palm on the box and never arrived."""
+    from test_lcm import arm, settings, stopped_at_exit
+
+    s = settings()
+    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.url", s.url,
+                               "--bridge.channel-prefix", s.channel_prefix],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    with stopped_at_exit(server, signal.SIGTERM), closing(Session.on_robot(record_dir=tmp_path, bridge=s)) as session:
+        session.start()
+        assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
+        arm(session)
+        fingers = session.robot.finger_joints
+        for cycle in range(3):
+            session.reach(target=OBJECT_CENTRE)
+            assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=40), \
+                (cycle, session.frame.phase, session.frame.message, session.frame.safety)
+            session.release()
+            # The fingers opened to their limits, as seconds of a user's reading leave them.
+            assert wait(lambda: np.isclose(np.abs(session.frame.q[fingers][[0, 4]]), 1.0, atol=0.01).all(), timeout=30)
+        assert session.frame.safety.state is SafetyState.ARMED and session.frame.safety.malformed == 0
