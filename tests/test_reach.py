@@ -22,7 +22,7 @@ from reflexviz.runtime.session import Session
 from conftest import wait
 
 OBJECT_CENTRE = np.array([0.5, 0.0, 0.05])  # the default box's centre at the table scene's object place
-RELEASE_S = 10.0  # long enough for a release to open the fingers to their joint limits
+RELEASE_S = 10.0  # long enough for a release to open the fingers to the home posture
 
 
 @pytest.fixture()
@@ -120,11 +120,11 @@ def _palm_turn_deg(robot, q) -> float:
     return float(np.degrees(np.linalg.norm(pin.log3(kin.palm_rotation() @ home.T))))
 
 
-def test_reach_and_grasp_holds_again_after_a_release_has_opened_the_fingers_wide(session):
-    """Three Reach + grasp / Release cycles, each release left to open the fingers to their limits
-    (a reach that held them there put the fingertip centre at the palm and pressed the palm into the
-    box); each reach arrives with the fingers at home and the palm turned back to home, the same
-    arm configuration every time."""
+def test_reach_and_grasp_holds_again_after_a_release(session):
+    """Three Reach + grasp / Release cycles (a release used to open the fingers to their limits, and
+    a reach that held them there put the fingertip centre at the palm and pressed the palm into the
+    box; it now opens them to the home finger posture); each reach arrives with the fingers at home
+    and the palm turned back to home, the same arm configuration every time."""
     robot = session.robot
     fingers = robot.finger_joints
     arrivals = []
@@ -137,9 +137,8 @@ def test_reach_and_grasp_holds_again_after_a_release_has_opened_the_fingers_wide
         arrivals.append(q)
         assert session.run_until(lambda f: f.phase is Phase.HOLDING, 20), (cycle, session.frame.phase)
         session.release()
-        session.run_until(lambda f: False, RELEASE_S)
-        opened = session.frame.q[fingers]
-        assert np.isclose(np.abs(opened[[0, 4]]), 1.0, atol=0.01).all()  # both MCR joints at their limits
+        assert session.run_until(lambda f: f.phase is Phase.IDLE, RELEASE_S)
+        assert np.abs(session.frame.q[fingers] - robot.spec.home[fingers]).max() < 0.02
     arm = np.setdiff1d(np.arange(robot.nv), fingers)
     # Joint 6 0.56 rad from cycle 0 to 2 when the reach kept the palm's tilt; now the first arrival
     # (the fingers exactly home) differs by 0.02 rad, and each next by 0.004 (the arm's null space).
@@ -148,9 +147,11 @@ def test_reach_and_grasp_holds_again_after_a_release_has_opened_the_fingers_wide
 
 
 @pytest.mark.slow
-def test_reach_and_grasp_holds_three_times_on_a_stand_in_robot(tmp_path):
+def test_reach_and_grasp_holds_five_times_on_a_stand_in_robot_and_home_brings_the_hand_back(tmp_path):
     """Through ``reflexviz sim-server``: the cycle that, before the reach pre-shaped the hand,
-    crept for 50 s with the palm on the box and never arrived."""
+    crept for 50 s with the palm on the box and never arrived; each Release opens the fingers to
+    the home posture and each Home brings the palm within 1 cm and the fingers within 0.05 rad of
+    home (the hand used to drift further from home with every cycle)."""
     from test_lcm import arm, settings, stopped_at_exit
 
     s = settings()
@@ -161,12 +162,20 @@ def test_reach_and_grasp_holds_three_times_on_a_stand_in_robot(tmp_path):
         session.start()
         assert wait(lambda: session.safety.status().link_ok, timeout=30), "the sim-server never answered"
         arm(session)
-        fingers = session.robot.finger_joints
-        for cycle in range(3):
+        robot = session.robot
+        fingers, home = robot.finger_joints, robot.spec.home
+        home_palm = robot.kinematics(home, robot.create_data()).palm_position()
+        for cycle in range(5):
             session.reach(target=OBJECT_CENTRE)
             assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=40), \
                 (cycle, session.frame.phase, session.frame.message, session.frame.safety)
             session.release()
-            # The fingers opened to their limits, as seconds of a user's reading leave them.
-            assert wait(lambda: np.isclose(np.abs(session.frame.q[fingers][[0, 4]]), 1.0, atol=0.01).all(), timeout=30)
+            assert wait(lambda: session.frame.phase is Phase.IDLE, timeout=30), (cycle, session.frame.phase)
+            assert np.abs(session.frame.q[fingers] - home[fingers]).max() < 0.02
+            session.home()
+            assert wait(lambda: session.frame.phase is Phase.HOMING, timeout=10)
+            assert wait(lambda: session.frame.phase is Phase.IDLE, timeout=30), (cycle, session.frame.phase)
+            f = session.frame
+            assert f.info.outcome == "", (cycle, f.info.reason)
+            assert np.linalg.norm(f.palm.translation - home_palm) < 0.01 and np.abs(f.q[fingers] - home[fingers]).max() < 0.05
         assert session.frame.safety.state is SafetyState.ARMED and session.frame.safety.malformed == 0
