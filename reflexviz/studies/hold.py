@@ -115,19 +115,21 @@ def hold_creep(object_spec: str, hold_s: float, *, seed: int = 0, controller: Co
                          wall_s=time.perf_counter() - t_wall)
     p0, R0, m0 = _in_palm(backend)
     z0 = float(backend.object_position()[2])
-    t0, creep, turn, drift, contact = backend.time, 0.0, 0.0, 0.0, True
-    curve, next_sample, hold_wall = [(0.0, 0.0)], SAMPLE_S, time.perf_counter()
-    while backend.time - t0 < hold_s - 1e-9 and creep <= DROPPED_M:
+    creep, turn, drift, contact = 0.0, 0.0, 0.0, True
+    period = backend.control_period  # the hold counted in whole control periods, as an episode's times are
+    ticks, every = max(1, round(hold_s / period)), max(1, round(SAMPLE_S / period))
+    curve, held, hold_wall = [(0.0, 0.0)], 0, time.perf_counter()
+    while held < ticks and creep <= DROPPED_M:
         tick = loop.tick()
+        held += 1
         contact = contact and bool(tick.info.in_contact.all())
         p, R, mid = _in_palm(backend)
         slip = float(np.linalg.norm(p - p0))
         creep, drift = max(creep, slip), max(drift, float(np.linalg.norm(mid - m0)))
         turn = max(turn, math.degrees(math.acos(np.clip((np.trace(R0.T @ R) - 1) / 2, -1.0, 1.0))))
-        if backend.time - t0 >= next_sample - 1e-9:
-            curve.append((round(backend.time - t0, 6), slip))
-            next_sample += SAMPLE_S
+        if held % every == 0:
+            curve.append((held * period, slip))
     z1 = float(backend.object_position()[2])
     now = time.perf_counter()
-    return HoldCreep(obj.spec, True, round(backend.time - t0, 6), creep, p - p0, z0, z1, contact, turn, drift, curve,
+    return HoldCreep(obj.spec, True, held * period, creep, p - p0, z0, z1, contact, turn, drift, curve,
                      now - t_wall, now - hold_wall)
