@@ -61,7 +61,8 @@ class ControllerParams:
     damping: float = _p(1e-4, 1e-8, 1.0, "", "λ damping", "joint-velocity damping λ of the QP")
     contact_probability: float = _p(0.5, 0.01, 0.99, "", "Contact probability",
                                     "a tip is in contact above this probability")
-    grip_force: float = _p(4.0, 0.5, 30.0, "N", "Grip force", "normal force each fingertip holds while lifting",
+    grip_force: float = _p(4.0, 0.5, 30.0, "N", "Grip force",
+                           "mean normal force of the fingertips while lifting and holding (one squeeze for all)",
                            slider=True)
 
 

@@ -329,11 +329,17 @@ class ReflexController:
     def _lift_velocities(self, force: np.ndarray) -> np.ndarray:
         """Up at the lift speed (while lifting), squeezing along the retained normals regulated
         toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
-        12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal)."""
+        12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal).
+
+        One squeeze for every finger, from the mean normal force of the fingers that touched: the
+        object's weight along the normals makes their forces differ, and a squeeze per finger
+        then never settles — one finger presses on while the other eases off, and the hand walks
+        the object sideways (0.05 mm/s on the box)."""
         p, s = self.params, self.state
-        gain = np.minimum(np.maximum((p.grip_force - force) * (p.closing_speed / p.grip_force), -p.closing_speed),
-                          p.closing_speed)
-        v = gain[:, None] * s.squeeze
+        touched = s.squeeze.any(axis=1)
+        mean = math.fsum(force[touched].tolist()) / int(touched.sum()) if touched.any() else 0.0
+        gain = min(max((p.grip_force - mean) * (p.closing_speed / p.grip_force), -p.closing_speed), p.closing_speed)
+        v = gain * s.squeeze
         if s.phase is Phase.LIFTING:
             v[:, 2] += LIFT_SPEED
         return v
