@@ -29,7 +29,8 @@
         <position kp="600" kv="20" forcerange="-52 52"/>
       </default>
       <default class="finger_joint">
-        <joint armature="0.0022" damping="0.1" frictionloss="0.04"/>
+        <joint armature="0.0022" damping="0.1" frictionloss="0.04" solreffriction="0.002 1"
+               solimpfriction="0.99 0.999 0.001"/>
         <position kp="6" kv="0.1" forcerange="-4 4"/>
       </default>
       <default class="tip">
