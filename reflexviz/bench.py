@@ -413,6 +413,19 @@ def _episode_speed() -> dict[str, float]:
     return {"realtime_factor": sim_s / wall_s, "sim_time_s": sim_s, "target": 10.0}
 
 
+def _hold() -> dict[str, dict[str, float]]:
+    """Each shape's creep in the palm frame over a minute of holding (the slow test holds ten), and
+    the hold's speed (sim time over wall time, noslip included)."""
+    from reflexviz.studies.episode import Simulation
+    from reflexviz.studies.hold import hold_creep
+
+    sim = Simulation.for_scene(None)
+    shapes = ("box:0.05x0.07x0.10", "cylinder:0.03x0.12", "ellipsoid:0.035x0.04x0.03")
+    runs = [hold_creep(spec, 60.0, sim=sim) for spec in shapes]
+    return {"creep_mm": {r.object.partition(":")[0]: r.creep_m * 1e3 for r in runs},
+            "realtime_factor": {r.object.partition(":")[0]: r.hold_s / r.hold_wall_s for r in runs}}
+
+
 def _study() -> dict[str, float]:
     """The default ``reflexviz study`` (10 trials × 5 sizes × 3 shapes × 3 methods) on all cores."""
     from reflexviz.studies.study import progress_bar, run_study, trials
@@ -693,6 +706,7 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; new-sample ticks, skipped; holds, faults)",
            lambda: _hardware(60.0)),
     "hw_5min": ("the same for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
+    "hold": ("creep over a 60 s hold, box / cylinder / ellipsoid (mm; target ≤ 1 over 600 s), × real time", _hold),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
     "engines": ("episodes/s: 1 and 2 local workers, 2-worker Dask LocalCluster (and start-up s)", _engines),
 }
