@@ -28,6 +28,8 @@
         <joint armature="0.05" damping="0.5"/>
         <position kp="600" kv="20" forcerange="-52 52"/>
       </default>
+      <!-- The fingers' dry friction as a stiff constraint: soft, it let the joints creep under a
+           held object's weight (README, "A hold that holds"). -->
       <default class="finger_joint">
         <joint armature="0.0022" damping="0.1" frictionloss="0.04" solreffriction="0.002 1"
                solimpfriction="0.99 0.999 0.001"/>

@@ -2,6 +2,8 @@
      obstacles; the object to grasp is added by the simulation and is unknown to the controller. -->
 <mujoco model="table">
   <include file="gen3_two_finger_hand.xml"/>
+  <!-- noslip: without its pass the soft friction cone let a held object creep out of the grasp
+       (README, "A hold that holds"). -->
   <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="5"/>
   <visual>
     <global offwidth="640" offheight="480"/>
