@@ -206,8 +206,10 @@ def test_v1_logs_open_with_named_readings_replay_and_export(tmp_path):
 
 
 def test_a_v1_episode_log_re_runs_within_the_tolerance_across_mujoco_versions():
-    """The v1 log was recorded with MuJoCo 4.0.1 and names no version: it re-ran bit for bit with
-    4.0.1 and within 8.2e-20 rad with 4.1.0 and 4.2.0, and the report says which comparison held."""
+    """A v1 log names no version, so it is compared within the tolerance across versions, and the
+    report says so (the fixture, first recorded with MuJoCo 4.0.1, re-ran bit for bit with 4.0.1
+    and within 8.2e-20 rad with 4.1.0 and 4.2.0; it was re-recorded when the fingertip contacts'
+    settings changed)."""
     same, report = verify_replay(DATA / "episode-v1.jsonl")
     assert same and report.startswith("50 ticks re-run with MuJoCo "), report
     assert "recorded with a MuJoCo the log does not name" in report and "within 1e-09" in report

@@ -522,13 +522,20 @@ class ReflexController:
         """Up at the lift speed (while lifting), squeezing along the retained normals regulated
         toward the grip force: V_c below it, easing off above it (an unregulated squeeze drove
         12 N into a 20 mm cylinder and popped it out of a grasp only 9° from antipodal).
+
+        One squeeze for every finger, from the mean normal force of the fingers that touched: the
+        object's weight along the normals makes their forces differ, and a squeeze per finger
+        then never settles — one finger presses on while the other eases off, and the hand walks
+        the object sideways (0.05 mm/s on the box).
+
         The lift waits for the grip: its speed ramps from 0 at half the grip force on the
         weakest finger to the full speed at GRIP_READY of it (lifting at once from a contact
         just past the sensor's force floor let the grip sag under it for 60 ms, below the floor)."""
         p, s = self.params, self.state
-        gain = np.minimum(np.maximum((p.grip_force - force) * (p.closing_speed / p.grip_force), -p.closing_speed),
-                          p.closing_speed)
-        v = gain[:, None] * s.squeeze
+        touched = s.squeeze.any(axis=1)
+        mean = math.fsum(force[touched].tolist()) / int(touched.sum()) if touched.any() else 0.0
+        gain = min(max((p.grip_force - mean) * (p.closing_speed / p.grip_force), -p.closing_speed), p.closing_speed)
+        v = gain * s.squeeze
         if s.phase is Phase.LIFTING:
             ready = (min(force.tolist()) / p.grip_force - 0.5) / (GRIP_READY - 0.5)
             v[:, 2] += LIFT_SPEED * min(max(ready, 0.0), 1.0)
