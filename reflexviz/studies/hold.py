@@ -97,7 +97,7 @@ def hold_creep(object_spec: str, hold_s: float, *, seed: int = 0, controller: Co
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(None)
     obj = parse_object(object_spec)
-    start = default_pose(obj)
+    start = default_pose(sim.robot.spec, obj)
     backend = MujocoSim(sim.robot.spec, sim.robot, obj, sensor, seed, start)
     if edit is not None:
         edit(backend.model)
