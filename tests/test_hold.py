@@ -29,6 +29,19 @@ def test_box_stays_put_over_a_20_s_hold(sim):
     assert settled < 0.02e-3, f"{settled * 1e3:.3f} mm over the last 10 s (before: 3.6 mm)"
 
 
+def test_without_the_scenes_noslip_and_stiff_finger_friction_the_box_slides(sim):
+    """The scenes' settings are what holds it: MuJoCo's defaults back (no noslip pass, the finger
+    joints' dry friction soft), the box slides as before, millimetres in 20 s."""
+    def old_physics(m):
+        m.opt.noslip_iterations = 0
+        fingers = [m.jnt_dofadr[m.joint(sim.robot.joint_names[j]).id] for j in sim.robot.finger_joints]
+        m.dof_solref[fingers] = [0.02, 1.0]
+        m.dof_solimp[fingers] = [0.9, 0.95, 0.001, 0.5, 2.0]
+
+    r = hold_creep(BOX, 20.0, sim=sim, edit=old_physics)
+    assert r.held and r.creep_m > 0.005
+
+
 @pytest.mark.parametrize("spec, hold_s", [(BOX, 600.0), (CYLINDER, 120.0), (ELLIPSOID, 120.0)])
 @pytest.mark.slow
 def test_held_objects_stay_within_a_millimetre(sim, spec, hold_s):

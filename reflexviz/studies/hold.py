@@ -26,7 +26,6 @@ from reflexviz.grasp import Phase
 from reflexviz.runtime.loop import Loop
 from reflexviz.studies.episode import GRASP_TIMEOUT, REACH_TIMEOUT, Simulation
 
-PALM_BODY = "palm"
 SAMPLE_S = 1.0  # the creep curve's spacing in simulated time
 DROPPED_M = 0.02  # a slip this large is a drop: the hold stops there
 
@@ -44,7 +43,7 @@ class HoldCreep:
     creep_m: float
     """The largest |slip| over the hold."""
     slip_end: np.ndarray
-    """The slip at the hold's end (palm frame, x out of the palm toward the fingers)."""
+    """The slip at the hold's end (in the palm frame, the scene's palm site)."""
     height_start_m: float
     height_end_m: float
     """The object's true height (its centre's z; the table top is z = 0) at the hold's start and end."""
@@ -62,10 +61,6 @@ class HoldCreep:
     hold_wall_s: float = 0.0
     """Wall time of the hold alone (its ratio to ``hold_s`` is the simulation's cost)."""
 
-    @property
-    def dropped(self) -> bool:
-        return self.creep_m > DROPPED_M
-
     def creep_over(self, t: float) -> float:
         """The largest |slip| within the first ``t`` seconds of the hold (from the curve)."""
         inside = [s for tt, s in self.curve if tt <= t + 1e-9]
@@ -73,8 +68,9 @@ class HoldCreep:
 
 
 def _palm_pose(sim: MujocoSim) -> tuple[np.ndarray, np.ndarray]:
-    body = sim.model.body(PALM_BODY).id
-    return sim.data.xpos[body].copy(), sim.data.xmat[body].reshape(3, 3).copy()
+    """The scene's palm site (the palm frame), from the simulator."""
+    site = sim.model.site(sim.scene.palm_site).id
+    return sim.data.site_xpos[site].copy(), sim.data.site_xmat[site].reshape(3, 3).copy()
 
 
 def _in_palm(sim: MujocoSim) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,8 +86,9 @@ def hold_creep(object_spec: str, hold_s: float, *, seed: int = 0, controller: Co
                sensor: SensorParams = SensorParams(), sim: Simulation | None = None,
                edit: Callable[[mujoco.MjModel], None] | None = None) -> HoldCreep:
     """Reach the object at its default place, grasp, lift and then hold for ``hold_s`` seconds
-    of simulated time (or until the object has slipped DROPPED_M). ``edit`` may change the compiled model before the run (candidate contact
-    settings for a measurement; the scenes' own settings are the default)."""
+    of simulated time (or until the object has slipped DROPPED_M). ``edit`` may change the
+    compiled model before the run: candidate contact settings for a measurement (the scene's
+    own are the default)."""
     if not (hold_s > 0 and math.isfinite(hold_s)):
         raise ValueError(f"hold time {hold_s} s must be positive and finite")
     t_wall = time.perf_counter()
