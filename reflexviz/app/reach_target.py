@@ -18,13 +18,15 @@ COLOUR = (220, 53, 69)
 
 
 class ReachTarget:
-    """Built in the GUI container open where it is made. ``check`` returns a target it accepts
-    as 3 floats and raises ValueError, naming the limit, for one it refuses."""
+    """Built in the GUI container open where it is made, at ``position`` (the scene's object
+    place: a scene placing it out of reach has *Reach + grasp* refused until the marker is moved).
+    ``check`` returns a target it accepts as 3 floats and raises ValueError, naming the limit,
+    for one it refuses."""
 
     def __init__(self, server: viser.ViserServer, position: np.ndarray, check: Callable[[np.ndarray], np.ndarray],
                  feedback: Feedback):
         self.check, self.feedback = check, feedback
-        self._accepted = check(position)
+        self._accepted = np.array(position, dtype=float)
         shown = self._shown(self._accepted)
         self.field = server.gui.add_vector3("Reach target (m)", shown, step=0.001,
                                             hint="Where Reach + grasp brings the fingertip centre (drag the red "
