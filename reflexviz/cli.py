@@ -23,7 +23,7 @@ import tyro
 
 from reflexviz.backends.objects import SPEC_HELP
 from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, EpisodeParams, Method, Preset, SensorParams,
-                              validated)
+                              ViewSettings, validated)
 
 DEFAULT_OBJECT = "box:0.05x0.07x0.10"
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
@@ -31,7 +31,7 @@ SceneArg = Annotated[Path | None, tyro.conf.arg(
     help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
 PresetArg = Annotated[Path | None, tyro.conf.arg(
     help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
-SECTIONS = ("controller", "sensor", "bridge", "episode")  # a verb's typed parameters, by field name
+SECTIONS = ("controller", "sensor", "bridge", "episode", "view")  # a verb's typed parameters, by field name
 Shape = Literal["box", "cylinder", "ellipsoid"]
 SHAPES: tuple[Shape, ...] = ("box", "cylinder", "ellipsoid")
 
@@ -382,6 +382,8 @@ class App:
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
     bridge: BridgeSettings = BridgeSettings()
     """The LCM bridge (with --backend lcm)."""
+    view: ViewSettings = ViewSettings()
+    """How the page is drawn (for a browser that renders on its CPU: --view.no-shadows --view.no-environment-light --view.no-fine-meshes)."""
 
     def run(self) -> int:
         from reflexviz.app.server import serve

@@ -121,6 +121,23 @@ class BridgeSettings:
         return f"{self.channel_prefix}{name}"
 
 
+@dataclass(frozen=True)
+class ViewSettings:
+    """How the app's page is drawn: how often while something moves and while nothing does, and
+    what a browser that renders on its CPU draws faster without."""
+
+    moving_hz: float = _p(30.0, 1.0, 60.0, "Hz", "View rate, moving",
+                          "scene and banner updates per second while a body moves or the shown state changes")
+    still_hz: float = _p(2.0, 0.2, 30.0, "Hz", "View rate, still",
+                         "updates per second while no body moves (readouts, the overlays' sensor noise)")
+    shadows: bool = True
+    """Shadows on the table (a CPU-rendered browser draws faster without)."""
+    environment_light: bool = True
+    """The environment map's light (without it, an ambient light; a CPU-rendered browser draws faster)."""
+    fine_meshes: bool = True
+    """Fine spheres, capsules and cylinders (coarse ones have a quarter of the triangles)."""
+
+
 def metadata(cls: type, name: str):
     """The metadata (label, unit, range, doc, …) of the field ``name`` of ``cls``."""
     for f in fields(cls):

@@ -2,7 +2,9 @@
 
 It owns no control state. GUI callbacks validate and forward requests to the session and
 answer in place (:mod:`reflexviz.app.feedback`); a render thread reads the session's latest
-frame at ``fps`` and moves body frames, overlays, the mode banner, readouts and plots.
+frame and moves body frames, overlays, the mode banner, readouts and plots: at the view rate
+while a body moves or the shown state changes, at the still rate otherwise, and only what moved
+(:mod:`reflexviz.app.changes`).
 
 Layout: the controls dock on the right in tabs (Grasp · Tune · Plots · Replay, and Hardware
 on a robot); the mode banner, the status line and the readouts float in the 3D view's bottom
@@ -24,6 +26,7 @@ import viser
 
 from reflexviz._pacing import Deadline
 from reflexviz.app.camera import DEFAULT, VIEWS, Follow, focus, place
+from reflexviz.app.changes import QUAT_EPS, ViewRate, assign
 from reflexviz.app.export import GHOST_SPACING
 from reflexviz.studies.compare import METHOD_COLOURS
 from reflexviz.app.feedback import Feedback
@@ -33,11 +36,12 @@ from reflexviz.app.plots import Plots
 from reflexviz.app.access import is_local, new_token, viser_server
 from reflexviz.app.page_files import PageFiles
 from reflexviz.app.reach_target import ReachTarget
+from reflexviz.app.rendering import Rendering
 from reflexviz.app.safety_panel import SafetyPanel, control_readout, safety_banner_html
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.timeline import Timeline
 from reflexviz.app.truth_overlay import TruthOverlay
-from reflexviz.config import ControllerParams, Preset, SensorParams, metadata
+from reflexviz.config import ControllerParams, Preset, SensorParams, ViewSettings, metadata, validated
 from reflexviz.control.controller import Phase
 from reflexviz.runtime.session import Frame, Session
 
@@ -46,7 +50,8 @@ PHASE_COLOURS = {
     Phase.STABLE: "#198754", Phase.LIFTING: "#20c997", Phase.HOLDING: "#198754", Phase.RELEASING: "#6f42c1",
     Phase.FAULT: "#dc3545",
 }
-PLOT_EVERY = 3  # render frames per plot update
+PLOT_EVERY = 3  # frames drawn per refresh of the readouts, the labels' text and the safety panel
+PLOT_PERIOD_S = 0.5  # s: the live plots are drawn again at most this often (each is 18 series of up to 600 points)
 PANEL_WIDTH = 370  # px of the docked control panel
 STATUS_WIDTH = 350  # px of the floating status panel
 SEE_THROUGH = 0.2  # the object's opacity during a grasp (when "See-through object" is on)
@@ -95,10 +100,12 @@ def help_markdown() -> str:
 class App:
     """One viser server showing one session."""
 
-    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080, fps: float = 30.0,
-                 presets_dir: Path = Path("out/presets"), page_reads: tuple[Path, ...] = ()):
+    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080,
+                 presets_dir: Path = Path("out/presets"), page_reads: tuple[Path, ...] = (),
+                 view: ViewSettings = ViewSettings()):
         self.session = session
-        self.fps = fps
+        self.view_settings = validated(view)
+        self.rate = ViewRate(self.view_settings)
         self.presets_dir = presets_dir
         self.out_dir = presets_dir.parent
         self.files = PageFiles(presets_dir.parent, tuple(page_reads))  # what the page may write and read
@@ -112,6 +119,7 @@ class App:
         self.safety_panel: SafetyPanel | None = None
         place(self.server.initial_camera, VIEWS[DEFAULT], self._focus(session.frame), **self._framing())
         self._model = None
+        self._rebuild = False  # the scene's meshes to be made again (fine or coarse ones asked)
         self._object_body: int | None = None
         self.view: MujocoSceneView | None = None
         robot = session.robot
@@ -127,6 +135,7 @@ class App:
         self._settling: dict[str, tuple[threading.Timer, tuple]] = {}  # fields being typed in
         self._settle_lock = threading.Lock()
         self._plotted: tuple | None = None
+        self._plotted_at = -math.inf
         self._build_status()
         self.feedback = Feedback(self.server, self.message)
         self._build_tabs()
@@ -202,6 +211,7 @@ class App:
                                                 hint="Draw the object translucent during a grasp, so the contacts, "
                                                      "normals and arcs inside it show")
             self.show_collision = gui.add_checkbox("Collision geoms", False)
+            self.rendering = Rendering(self.server, self.view_settings, lambda: setattr(self, "_rebuild", True))
         with gui.add_folder("Overlays", expand_by_default=False):
             self.overlay_toggles = {n: gui.add_checkbox(n, True) for n in OVERLAY_NAMES}
             self.truth_overlay = TruthOverlay(self.server, s.robot.num_fingers)
@@ -241,8 +251,10 @@ class App:
         self.camera_views.on_click(lambda e: self.set_camera(e.target.value, e.client))
         self.follow_hand.on_update(lambda _: setattr(self.follow, "on", bool(self.follow_hand.value)))
         self.show_collision.on_update(lambda _: self.view and self.view.show_collision(self.show_collision.value))
+        for toggle in (self.see_through, self.truth_overlay.toggle):
+            toggle.on_update(lambda _: self.rate.poke())
         for name, toggle in self.overlay_toggles.items():
-            toggle.on_update(lambda e, name=name: self.overlays.set_enabled(name, e.target.value))
+            toggle.on_update(lambda e, name=name: self._toggle_overlay(name, e.target.value))
         self.btn_save.on_click(lambda e: fb.guard(lambda: self._save_preset(e.client), e.client))
         self.btn_load.on_click(lambda e: fb.guard(self._load_preset, e.client))
         self.btn_csv.on_click(lambda e: fb.guard(lambda: self._download_csv(e.client), e.client))
@@ -363,6 +375,10 @@ class App:
         finally:
             self._reverting = False
 
+    def _toggle_overlay(self, name: str, on: bool) -> None:
+        self.overlays.set_enabled(name, on)
+        self.rate.poke()
+
     # Actions -------------------------------------------------------------------------------
     def _reset(self) -> None:
         self.timeline.clear_ghosts()  # compared runs started from the state being left
@@ -470,42 +486,62 @@ class App:
 
     # Rendering -------------------------------------------------------------------------------
     def render(self, frame: Frame | None = None) -> None:
-        """Show one frame: the replayed one if the timeline is replaying, else the session's
-        (the render thread calls this at ``fps``; a scenario passes the live frame)."""
+        """Show one frame: the replayed one if the timeline is replaying, else the session's (a
+        scenario passes the live frame); the readouts, plots and labels' text every
+        ``PLOT_EVERY`` calls."""
         replaying = False
         if frame is None:
-            replayed = self.timeline.current()
-            replaying = replayed is not None
-            frame = replayed or self.session.frame
+            frame, replaying = self._frame()
+        self._draw(frame, replaying, refresh=self._rendered % PLOT_EVERY == 0)
+
+    def _frame(self) -> tuple[Frame, bool]:
+        """The frame to show now and whether it is a replay's (advances the replay's clock)."""
+        replayed = self.timeline.current()
+        return (replayed, True) if replayed is not None else (self.session.frame, False)
+
+    def _banner(self, frame: Frame, replaying: bool) -> str:
+        reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
+        return safety_banner_html(frame) or banner_html(frame.phase, reason, replay=replaying)
+
+    def _shown_state(self, frame: Frame, banner: str) -> tuple:
+        """What, besides the bodies' poses, a change of which is drawn at once (the banner tells the
+        mode, the safety state and a replay)."""
+        safety = frame.safety
+        return (banner, id(frame.model), frame.paused, frame.message, self._rebuild,
+                None if safety is None else (safety.state, safety.link_ok))
+
+    def _draw(self, frame: Frame, replaying: bool, refresh: bool) -> None:
         if not replaying:
             self.timeline.follow_live(frame)
-        refresh = self._rendered % PLOT_EVERY == 0  # the readouts, the plots and the labels' text
+        html = self._banner(frame, replaying)
+        # The banner first and alone: a page busy drawing the 3D view applies an update of its
+        # panels at once, and one that comes with scene updates only with the next frame it draws.
+        if self.banner.content != html:
+            self.banner.content = html
         with self.server.atomic():
             self._show_scene(frame, replaying, refresh)
             self.truth_overlay.update(frame.truth)
-            reason = frame.info.reason if frame.info is not None and frame.phase is Phase.FAULT else ""
-            html = safety_banner_html(frame) or banner_html(frame.phase, reason, replay=replaying)
-            if self.banner.content != html:
-                self.banner.content = html
             self._show_gizmos(frame, replaying)
-            if refresh:
-                if self.safety_panel is not None and not replaying:
-                    self.safety_panel.update(frame)
-                self._update_readouts(frame, replaying)
-                self._update_plots()
-                self.timeline.poll_new_logs()
+        if refresh:
+            if self.safety_panel is not None and not replaying:
+                self.safety_panel.update(frame)
+            self._update_readouts(frame, replaying)
+            self._update_plots()
+            self.timeline.poll_new_logs()
         self.follow.update(np.mean(frame.tip_x, axis=0))
+        self.rate.drawn(self._shown_state(frame, html), frame.body_xpos, frame.body_xquat)
         self._rendered += 1
         self._render_times.append(time.perf_counter())
         if frame.message and not replaying and not self.message.content:
             self.message.content = f"**{frame.message}**"
 
     def _show_scene(self, frame: Frame, replaying: bool, refresh: bool) -> None:
-        if frame.model is not self._model:
+        if frame.model is not self._model or self._rebuild:
             if self.view is not None:
                 self.view.remove()
             tips = {frame.model.geom(t.geom).id for t in self.session.robot.spec.fingertips}
-            self.view = MujocoSceneView(self.server, frame.model, always_show=tips)
+            self._rebuild = False
+            self.view = MujocoSceneView(self.server, frame.model, always_show=tips, fine=self.rendering.fine_meshes.value)
             self.view.show_collision(self.show_collision.value)
             self._model = frame.model
             self._object_body = next((b for b in range(frame.model.nbody) if frame.model.body(b).name == "object"), None)
@@ -525,11 +561,11 @@ class App:
         # The pre-closure gizmo is a tool for the idle robot; during a grasp it would hide the hand.
         self.palm_gizmo.visible = (frame.phase is Phase.IDLE and not replaying) or self._dragging_palm
         if not self._dragging_palm and (frame.phase is not Phase.IDLE or frame.palm_target is None):
-            self.palm_gizmo.position = frame.palm.translation
-            self.palm_gizmo.wxyz = pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]]
+            assign(self.palm_gizmo, "position", frame.palm.translation)
+            assign(self.palm_gizmo, "wxyz", pin.Quaternion(frame.palm.rotation).coeffs()[[3, 0, 1, 2]], QUAT_EPS)
         self.object_gizmo.visible = not self.hardware and not replaying
         if not self._dragging_object and not self.hardware and np.all(np.isfinite(frame.object_position)):
-            self.object_gizmo.position = self.object_gizmo_at(frame.object_position)
+            assign(self.object_gizmo, "position", self.object_gizmo_at(frame.object_position))
 
     def _update_readouts(self, frame: Frame, replaying: bool) -> None:
         info = frame.info
@@ -551,18 +587,22 @@ class App:
             f"{tips}{gizmo}")  # ½(φ₁+φ₂) is a label in the view, beside the fingers' (overlays.py)
 
     def _update_plots(self) -> None:
+        """Draw the plots again when what they show changed: at once for another episode, replay
+        or set of ghosts, else (the live series, a replay's cursor) at most every ``PLOT_PERIOD_S``."""
         replayed = self.timeline.plot_series()
-        cursor = self.timeline.cursor
         ghosts = self.timeline.ghost_curves()
-        if replayed is not None:
-            key = (id(replayed), cursor, tuple(m for m, _, _ in ghosts))
-            if key == self._plotted:
-                return  # a paused replay: nothing new to draw
-            self._plotted = key
-            self.plots.show(replayed, cursor, ghosts)
-            return
-        self._plotted = None
-        self.plots.show(self.session.history.series(), None, ghosts)
+        shown = (id(replayed), tuple(m for m, _, _ in ghosts))
+        live = replayed is None
+        now = time.perf_counter()
+        moving = (self.session.frame.tick if live else self.timeline.cursor)
+        if self._plotted is not None and self._plotted[0] == shown and (
+                self._plotted[1] == moving or now - self._plotted_at < PLOT_PERIOD_S):
+            return  # nothing new (paused), or drawn a moment ago
+        self._plotted, self._plotted_at = (shown, moving), now
+        if live:
+            self.plots.show(self.session.history.series(), None, ghosts)
+        else:
+            self.plots.show(replayed, self.timeline.cursor, ghosts)
 
     def render_rate_hz(self) -> float:
         times = self._render_times[-60:]
@@ -571,15 +611,22 @@ class App:
         return (len(times) - 1) / max(times[-1] - times[0], 1e-9)
 
     def _render_loop(self) -> None:
-        deadline = Deadline(max_lag=1.0 / self.fps)  # fell behind: skip frames rather than burst
+        """At the view rate: draw the frame if the shown state changed or a body moved; else once
+        per still period (the readouts, and the overlays' noise while nothing moves)."""
+        period = self.rate.period_s
+        deadline = Deadline(max_lag=period)  # fell behind: skip frames rather than burst
         while self._running.is_set():
             try:
-                self.render()
+                frame, replaying = self._frame()
+                still = self.rate.still_due()
+                if still or self.rate.changed(self._shown_state(frame, self._banner(frame, replaying)),
+                                              frame.body_xpos, frame.body_xquat):
+                    self._draw(frame, replaying, refresh=still or self._rendered % PLOT_EVERY == 0)
             except Exception as e:  # a view error must not take the session down
                 self.message.content = f"**render error:** {e!r}"
             if len(self._render_times) > 600:
                 del self._render_times[:300]
-            deadline.wait(1.0 / self.fps)
+            deadline.wait(period)
 
     def start(self) -> None:
         self.render()

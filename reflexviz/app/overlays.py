@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import viser
 
+from reflexviz.app.changes import assign
 from reflexviz.app.truth_overlay import angle_known, angle_text
 from reflexviz.grasp.geometry import angle
 from reflexviz.runtime.session import Frame
@@ -177,7 +178,8 @@ def under_on_screen(points: np.ndarray, base: np.ndarray, view: View, gap_px: fl
 
 
 class Overlays:
-    """Handles created once; every update changes their points, colours and visibility."""
+    """Handles created once; every update changes their points, colours and visibility (points
+    and positions only where they moved by more than the page shows: :func:`changes.assign`)."""
 
     def __init__(self, server: viser.ViserServer, num_tips: int, tip_radius: np.ndarray, reference_dirs: np.ndarray):
         self.server = server
@@ -214,7 +216,7 @@ class Overlays:
             self.spring.visible = False
             return
         pts = dashed_segments(np.asarray(start, dtype=float), np.asarray(end, dtype=float), 8)
-        self.spring.points = pts
+        assign(self.spring, "points", pts)
         self.spring.colors = segment_colours(pts, SPRING)
         self.spring.visible = True
 
@@ -235,7 +237,7 @@ class Overlays:
         for i, h in enumerate(self.contact_points):
             h.visible = bool(on["contacts"] and touch[i])
             if touch[i]:
-                h.position = c[i]
+                assign(h, "position", c[i])
         force = np.nan_to_num(frame.forces)
         for i in range(self.m):
             self._arrow(self.normals[i], c[i], c[i] + NORMAL_LENGTH * n[i], on["normals"] and touch[i])
@@ -245,7 +247,7 @@ class Overlays:
         self.line.visible = bool(on["contact line"] and both)
         if self.line.visible:
             pts = dashed_segments(c[0], c[1]) if self.m == 2 else polyline_segments(np.vstack([c, c[:1]]))
-            self.line.points = pts
+            assign(self.line, "points", pts)
             self.line.colors = segment_colours(pts, LINE)
         threshold = math.radians(threshold_deg)
         for i in range(self.m):
@@ -255,7 +257,7 @@ class Overlays:
                 phi = float(info.angles[i])
                 others = (np.sum(c, axis=0) - c[i]) / (self.m - 1)  # the side of n_i the arc opens to
                 pts = polyline_segments(arc_points(c[i], n[i], turned(n[i], others - c[i], phi)))
-                self.arcs[i].points = pts
+                assign(self.arcs[i], "points", pts)
                 self.arcs[i].colors = segment_colours(pts, angle_colour(phi, threshold))
         self._caps(frame, info, math.radians(delta_deg))
         centre = np.mean(frame.tip_x, axis=0)
@@ -264,13 +266,13 @@ class Overlays:
             if label.visible:
                 out = frame.tip_x[i] - centre
                 out = out / max(float(np.linalg.norm(out)), 1e-9)
-                label.position = frame.tip_x[i] + (self.tip_radius[i] + LABEL_OFFSET) * out + np.array([0, 0, 0.012])
+                assign(label, "position", frame.tip_x[i] + (self.tip_radius[i] + LABEL_OFFSET) * out + np.array([0, 0, 0.012]))
         self.mean_label.visible = bool(on["angle arcs"] and angle_known(frame))
         if self.mean_label.visible:  # under the finger labels on the page's screen, whatever its camera
             shown = [label.position for label in self.labels if label.visible]
             view = View.of(self.server) if shown else None
             placed = under_on_screen(np.array(shown), centre, view, MEAN_GAP_PX) if view is not None else None
-            self.mean_label.position = placed if placed is not None else centre - np.array([0.0, 0.0, MEAN_BELOW])
+            assign(self.mean_label, "position", placed if placed is not None else centre - np.array([0.0, 0.0, MEAN_BELOW]))
         if text or not self.mean_label.text:  # every label, shown or not: one shown later tells the others' tick
             for i, label in enumerate(self.labels):
                 label.text = finger_label(i, float(info.angles[i]), float(info.sensing_angles[i]), float(force[i]))
@@ -284,14 +286,14 @@ class Overlays:
         """One arrow from ``start`` to ``end``, or hidden (its colour is the one it was made with)."""
         handle.visible = bool(show)
         if handle.visible:
-            handle.points = np.stack([start, end])[None]
+            assign(handle, "points", np.stack([start, end])[None])
 
     @staticmethod
     def _arrows(handle, points: np.ndarray | None, rgb: tuple[int, int, int]) -> None:
         """Show arrows (k, 2, 3), or hide them (None)."""
         handle.visible = points is not None
         if points is not None:
-            handle.points = points
+            assign(handle, "points", points)
             handle.colors = arrow_colours(points, rgb)
 
     def _caps(self, frame: Frame, info, delta: float) -> None:
@@ -304,5 +306,5 @@ class Overlays:
             pts = polyline_segments(cap_circle(frame.tip_x[i], axis, 1.02 * self.tip_radius[i],
                                                min(delta, math.pi - 1e-3)))
             theta = float(info.sensing_angles[i]) if info is not None else math.nan
-            cap.points = pts
+            assign(cap, "points", pts)
             cap.colors = segment_colours(pts, CAP_OUT if math.isfinite(theta) and theta > delta else CAP)

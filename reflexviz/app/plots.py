@@ -22,7 +22,7 @@ import viser.uplot
 
 from reflexviz.runtime.history import PlotSeries
 
-MAX_POINTS = 1200  # per series sent to the browser
+MAX_POINTS = 600  # per series sent to the browser: two per pixel of a plot 300 px wide
 HEIGHT = 112  # px of each plot's canvas: the three fit a 720 px screen
 ANGLE_TOP = 60.0  # deg: ½(φ₁+φ₂) axis
 F_TOP = 2 * ANGLE_TOP

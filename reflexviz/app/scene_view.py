@@ -1,5 +1,5 @@
 """The MuJoCo model in viser: one frame per body, its geoms as meshes sent once; each
-update moves only the body frames."""
+update moves only the body frames that moved by more than the page shows."""
 
 from __future__ import annotations
 
@@ -8,23 +8,27 @@ import numpy as np
 import trimesh
 import viser
 
+from reflexviz.app.changes import QUAT_EPS, assign
+
 COLLISION_GROUP = 3
 
 
-def geom_mesh(model: mujoco.MjModel, g: int) -> trimesh.Trimesh | None:
-    """The geom's surface in its own frame (every MuJoCo primitive, and meshes)."""
+def geom_mesh(model: mujoco.MjModel, g: int, fine: bool = True) -> trimesh.Trimesh | None:
+    """The geom's surface in its own frame (every MuJoCo primitive, and meshes); ``fine``: the
+    curved primitives with four times the triangles of the coarse ones."""
     t, size = model.geom_type[g], model.geom_size[g]
     T = mujoco.mjtGeom
     if t == T.mjGEOM_BOX:
         return trimesh.creation.box(extents=2 * size)
     if t == T.mjGEOM_SPHERE:
-        return trimesh.creation.icosphere(subdivisions=2, radius=size[0])
+        return trimesh.creation.icosphere(subdivisions=2 if fine else 1, radius=size[0])
     if t == T.mjGEOM_CAPSULE:
-        return trimesh.creation.capsule(height=2 * size[1], radius=size[0], count=[16, 16])
+        count = [16, 16] if fine else [8, 8]
+        return trimesh.creation.capsule(height=2 * size[1], radius=size[0], count=count)
     if t == T.mjGEOM_CYLINDER:
-        return trimesh.creation.cylinder(radius=size[0], height=2 * size[1], sections=24)
+        return trimesh.creation.cylinder(radius=size[0], height=2 * size[1], sections=24 if fine else 12)
     if t == T.mjGEOM_ELLIPSOID:
-        mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+        mesh = trimesh.creation.icosphere(subdivisions=3 if fine else 2, radius=1.0)
         mesh.apply_scale(size)
         return mesh
     if t == T.mjGEOM_PLANE:
@@ -62,10 +66,11 @@ class MujocoSceneView:
 
     def __init__(self, server: viser.ViserServer, model: mujoco.MjModel, always_show: set[int] = frozenset(),
                  root: str = "/world", ghost: tuple[int, int, int] | None = None,
-                 offset: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+                 offset: tuple[float, float, float] = (0.0, 0.0, 0.0), fine: bool = True):
         """``ghost``: draw every visible geom translucent in this colour (a compared run), its
-        table fainter, the whole scene shifted by ``offset`` so that it stands beside the main one."""
-        self.server, self.model, self.root, self.ghost = server, model, root, ghost
+        table fainter, the whole scene shifted by ``offset`` so that it stands beside the main one;
+        ``fine``: fine or coarse curved primitives (:func:`geom_mesh`)."""
+        self.server, self.model, self.root, self.ghost, self.fine = server, model, root, ghost, fine
         self.root_frame = server.scene.add_frame(root, show_axes=False, position=offset)
         self.bodies: dict[int, viser.FrameHandle] = {}
         self.visual: dict[int, list[tuple[viser.MeshHandle, float]]] = {}  # per body: its drawn geoms, their alpha
@@ -82,7 +87,7 @@ class MujocoSceneView:
             frame = self.server.scene.add_frame(f"{self.root}/{name}", show_axes=False)
             self.bodies[b] = frame
             for g in geoms:
-                mesh = geom_mesh(m, g)
+                mesh = geom_mesh(m, g, self.fine)
                 if mesh is None:
                     continue
                 colour, alpha = _colour(m, g)
@@ -111,10 +116,10 @@ class MujocoSceneView:
             handle.opacity = value if value < 1 else None
 
     def update(self, xpos: np.ndarray, xquat: np.ndarray) -> None:
-        """Move the body frames (no geometry is re-sent)."""
+        """Move the body frames that moved (no geometry is re-sent)."""
         for b, frame in self.bodies.items():
-            frame.position = xpos[b]
-            frame.wxyz = xquat[b]
+            assign(frame, "position", xpos[b])
+            assign(frame, "wxyz", xquat[b], QUAT_EPS)
 
     def remove(self) -> None:
         for frame in self.bodies.values():

@@ -81,7 +81,7 @@ def serve(args) -> int:
     except ValueError as e:  # bad scene or object spec
         print(f"error: {e}", file=sys.stderr)
         return 2
-    app = App(session, host=args.host, port=args.port, page_reads=page_reads(args))
+    app = App(session, host=args.host, port=args.port, page_reads=page_reads(args), view=args.view)
     session.start()
     app.start()
     print(f"reflexviz app: {app.url}  (scene {session.robot.spec.name}; Ctrl-C stops)", flush=True)

@@ -10,6 +10,7 @@ import math
 import numpy as np
 import viser
 
+from reflexviz.app.changes import assign
 from reflexviz.backends.truth import ContactTruth
 from reflexviz.runtime.session import Frame
 
@@ -68,5 +69,5 @@ class TruthOverlay:
             marker.visible = normal.visible = bool(show and touching[i])
             if marker.visible:
                 c = truth.contacts[i]
-                marker.position = c
-                normal.points = np.stack([c, c + NORMAL_LENGTH * truth.normals[i]])[None]
+                assign(marker, "position", c)
+                assign(normal, "points", np.stack([c, c + NORMAL_LENGTH * truth.normals[i]])[None])
