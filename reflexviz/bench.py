@@ -448,8 +448,65 @@ def _engines() -> dict:
     return out
 
 
-def _app() -> dict[str, float]:
-    """The app with one headless Chromium attached: render rate, real-time factor, click → mode delay."""
+# In the page: frames in which WebGL drew (the 3D view rendered), and, once armed with
+# __watch(attr, value), when #reflexviz-mode first had data-<attr> = value and when the frame that
+# shows it was painted (the task after the next animation frame's rendering). Wall clock
+# (Date.now), which the server's time.time() shares on one host.
+PAGE_PROBE = """(() => {
+  if (window.__probe) return; window.__probe = true;
+  window.__drawn = 0; let drew = false;
+  for (const C of [WebGL2RenderingContext, WebGLRenderingContext])
+    for (const f of ['drawElements', 'drawArrays', 'drawElementsInstanced', 'drawArraysInstanced']) {
+      const g = C.prototype[f];
+      if (g) C.prototype[f] = function (...a) { drew = true; return g.apply(this, a); };
+    }
+  const loop = () => { if (drew) { window.__drawn++; drew = false; } requestAnimationFrame(loop); };
+  requestAnimationFrame(loop);
+  window.__seen = null;
+  window.__watch = (attr, value) => {
+    window.__seen = null;
+    const check = () => {
+      const e = document.querySelector('#reflexviz-mode');
+      if (window.__seen || !e || e.dataset[attr] !== value) return;
+      const shown = [Date.now()];
+      window.__seen = shown;
+      requestAnimationFrame(() => { const c = new MessageChannel(); c.port1.onmessage = () => shown.push(Date.now()); c.port2.postMessage(0); });
+    };
+    new MutationObserver(check).observe(document.body, {subtree: true, childList: true, attributes: true});
+    check();
+  };
+})()"""
+
+
+def _page_frames_hz(page, seconds: float) -> float:
+    """The frames per second in which the page's 3D view rendered, over ``seconds``."""
+    n0, t0 = page.evaluate("window.__drawn"), time.perf_counter()
+    time.sleep(seconds)
+    return (page.evaluate("window.__drawn") - n0) / (time.perf_counter() - t0)
+
+
+def _seen(page, timeout_s: float) -> tuple[float, float] | None:
+    """(in the DOM, painted) wall-clock times of what ``__watch`` waits for, or None in time."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        seen = page.evaluate("window.__seen")
+        if seen and len(seen) == 2:
+            return seen[0] / 1e3, seen[1] / 1e3
+        time.sleep(0.02)
+    return None
+
+
+def _load() -> float:
+    import os
+
+    return round(os.getloadavg()[0], 2)
+
+
+def _app() -> dict:
+    """The app with one headless Chromium attached: the server's draw rate while the hand moves and
+    the real-time factor; the page's 3D frames per second while the hand moves and while nothing
+    does, and the bytes it receives per second; click → the banner's new mode in the page's DOM and
+    painted (median / max of 8)."""
     import shutil
     import tempfile
 
@@ -459,41 +516,46 @@ def _app() -> dict[str, float]:
     from reflexviz.runtime.session import Session
 
     chromium = shutil.which("chromium") or "/usr/bin/chromium"
-    flags = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
-             "--no-first-run", "--disable-background-networking", "--disable-sync"]
     session = Session.simulated(record_dir=None)
     app = App(session, port=8500)
     session.start()
     app.start()
-    delays = []
+    delays, painted, received = [], [], []
     try:
         with sync_playwright() as p, tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
-            ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=flags, headless=True)
+            ctx = p.chromium.launch_persistent_context(profile, executable_path=chromium, args=CHROMIUM_FLAGS,
+                                                       headless=True, viewport={"width": 1280, "height": 720})
             page = ctx.new_page()
+            page.on("websocket", lambda ws: ws.on("framereceived", lambda payload: received.append(len(payload))))
             page.goto(app.url)
             page.wait_for_selector("#reflexviz-mode", timeout=60_000)
-            time.sleep(2.0)
-            n0, s0, w0 = app._rendered, session.frame.time, time.perf_counter()
-            time.sleep(10.0)
+            page.evaluate(PAGE_PROBE)
+            time.sleep(3.0)
+            b0 = sum(received)
+            still_hz = _page_frames_hz(page, 6.0)
+            still_kib = (sum(received) - b0) / 6.0 / 1024
+            session.reach()  # the hand moves for seconds: reach, close, adjust, lift
+            time.sleep(0.5)
+            n0, s0, w0, b0 = app._rendered, session.frame.time, time.perf_counter(), sum(received)
+            moving_hz = _page_frames_hz(page, 6.0)
             render_hz = (app._rendered - n0) / (time.perf_counter() - w0)
             rtf = (session.frame.time - s0) / (time.perf_counter() - w0)
+            moving_kib = (sum(received) - b0) / (time.perf_counter() - w0) / 1024
+            session.reset()
+            time.sleep(1.0)
             # Timed inside the page: from the click event to the banner's mode attribute changing
-            # (a MutationObserver), so the browser automation's own latency is not counted.
-            page.evaluate("""() => {
-                window.__clicks = []; window.__modes = [];
-                document.addEventListener('click', () => window.__clicks.push(performance.now()), true);
-                new MutationObserver(() => {
-                    const el = document.querySelector('#reflexviz-mode');
-                    if (el) window.__modes.push([performance.now(), el.dataset.mode]);
-                }).observe(document.body, {subtree: true, childList: true, attributes: true});
-            }""")
+            # (a MutationObserver) and to the frame that shows it painted, so the browser
+            # automation's own latency is not counted.
+            page.evaluate("""() => { window.__clicks = [];
+                document.addEventListener('click', () => window.__clicks.push(Date.now()), true); }""")
             for _ in range(8):
+                page.evaluate("window.__watch('mode', 'closing')")
                 page.get_by_role("button", name="Reflexive grasp").click()
-                page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'",
-                                       polling=5)
-                clicked = page.evaluate("window.__clicks[window.__clicks.length - 1]")
-                changed = page.evaluate(f"window.__modes.filter(m => m[1] === 'closing' && m[0] >= {clicked})[0][0]")
-                delays.append(changed - clicked)
+                seen = _seen(page, 30.0)
+                clicked = page.evaluate("window.__clicks[window.__clicks.length - 1]") / 1e3
+                if seen is not None:
+                    delays.append((seen[0] - clicked) * 1e3)
+                    painted.append((seen[1] - clicked) * 1e3)
                 page.get_by_role("button", name="Reset").click()
                 page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", polling=5)
                 time.sleep(0.3)
@@ -501,8 +563,15 @@ def _app() -> dict[str, float]:
     finally:
         app.close()
         session.close()
-    return {"render_hz": render_hz, "realtime_factor": rtf, "click_to_mode_ms": {"median": float(np.median(delays)),
-            "max": float(np.max(delays))}, "targets": "≥ 30 Hz, ≥ 0.95, ≤ 100 ms"}
+
+    def ms(x: list[float]) -> dict[str, float]:
+        return {"median": float(np.median(x)), "max": float(np.max(x))} if x else {"median": math.nan, "max": math.nan}
+
+    return {"render_hz": render_hz, "realtime_factor": rtf,
+            "page_frames_hz": {"moving": moving_hz, "still": still_hz},
+            "page_received_kib_s": {"moving": moving_kib, "still": still_kib},
+            "click_to_mode_ms": ms(delays), "click_to_painted_ms": ms(painted), "load": _load(),
+            "targets": "≥ 30 Hz, ≥ 0.95, ≤ 100 ms"}
 
 
 def _lcm() -> dict:
@@ -609,18 +678,66 @@ def repeated_grasps(session, seconds: float, target=STAND_IN_TARGET) -> list[boo
     return results
 
 
+def _cdp_page(pw, profile):
+    """The page of a Chromium started with --remote-debugging-port=0 on ``profile``, through CDP."""
+    port_file = profile / "DevToolsActivePort"
+    if not _until(port_file.exists, 30):
+        raise RuntimeError("the browser never opened its debugging port")
+    browser = pw.chromium.connect_over_cdp(f"http://127.0.0.1:{port_file.read_text().split()[0]}")
+    return next(p for c in browser.contexts for p in c.pages if p.url.startswith("http"))
+
+
+def _fault_seen(server, session, page, decided: list[float], kills: list[tuple[float, float, float]]):
+    """Arm the still robot, kill its sim-server and time the fault: kill → the server's decision,
+    decision → the banner's FAULT in the page's DOM and painted (appended to ``kills``); the
+    sim-server started again (returned) and the session reset."""
+    import signal
+    import subprocess
+
+    home = session.robot.spec.home
+    _until(lambda: session.frame.safety.link_ok and np.allclose(session.frame.q, home, atol=1e-3), 20)
+    session.arm()
+    time.sleep(2.0)
+    page.evaluate("window.__watch('safety', 'fault')")
+    decided.clear()
+    killed = time.time()
+    server.send_signal(signal.SIGKILL)
+    server.wait(timeout=10)
+    seen = _seen(page, 30.0)
+    if decided and seen is not None:
+        kills.append((decided[0] - killed, seen[0] - decided[0], seen[1] - decided[0]))
+    restarted = subprocess.Popen(server.args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _until(lambda: session.frame.safety.link_ok, 30)
+    session.reset()
+    return restarted
+
+
+def _kill_figures(kills: list[tuple[float, float, float]]) -> dict:
+    if not kills:
+        return {"fault_seen": "never"}
+    k = np.array(kills) * 1e3
+    return {f"kill_to_fault_decision_ms": {"median": float(np.median(k[:, 0])), "max": float(np.max(k[:, 0]))},
+            "fault_decision_to_dom_ms": {"median": float(np.median(k[:, 1])), "max": float(np.max(k[:, 1]))},
+            "fault_decision_to_painted_ms": {"median": float(np.median(k[:, 2])), "max": float(np.max(k[:, 2]))}}
+
+
 def _hardware(seconds: float) -> dict:
     """The app on the hardware path — ``reflexviz sim-server`` in its own process, one headless
     Chromium on the page (its own process, as a user's browser is) — doing repeated grasps for
     ``seconds``: the control thread's period, the input age at each tick (sensed: since arrival,
     on the receiving side's clock; true: since the sim-server stamped it, on the same host's
     clock), the share of ticks that read a sample no tick had read, the samples no tick read, the
-    ticks held and the faults."""
+    ticks held and the faults, the page's 3D frames per second; then, three times, the sim-server
+    killed while armed and still: kill → the server's fault decision, and decision → the banner's
+    FAULT in the page's DOM and painted (median / max)."""
     import os
     import shutil
     import subprocess
     import sys
     import tempfile
+    from pathlib import Path
+
+    from playwright.sync_api import sync_playwright
 
     from reflexviz.app.app import App
     from reflexviz.backends.base import SafetyState
@@ -640,6 +757,8 @@ def _hardware(seconds: float) -> dict:
                                              hw.input_sender_age_s if f.info is not None else math.nan,
                                              hw.read_utimes[1])))
     session.on_frame(lambda f: states.append(f.safety.state))
+    decided: list[float] = []  # when the server decided a fault (wall clock)
+    kills: list[tuple[float, float, float]] = []
     session.start()
     app.start()
     try:
@@ -649,18 +768,29 @@ def _hardware(seconds: float) -> dict:
             browser = subprocess.Popen([shutil.which("chromium") or "/usr/bin/chromium", *CHROMIUM_FLAGS,
                                         f"--user-data-dir={profile}", "--remote-debugging-port=0", app.url],
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            pw = sync_playwright().start()
             try:
                 if not _until(lambda: len(app.server.get_clients()) == 1, 60):
                     raise RuntimeError("the browser never opened the page")
                 if not _until(lambda: session.frame.safety.link_ok, 30):
                     raise RuntimeError("the sim-server never answered")
                 time.sleep(3.0)  # the page has the scene
+                page = _cdp_page(pw, Path(profile))
+                page.evaluate(PAGE_PROBE)
                 holds0, skipped0 = session.frame.safety.holds, hw.skipped
                 ticks.clear()
                 states.clear()
+                drawn0, t0 = page.evaluate("window.__drawn"), time.perf_counter()
                 grasps = repeated_grasps(session, seconds)
+                page_hz = (page.evaluate("window.__drawn") - drawn0) / (time.perf_counter() - t0)
                 holds, skipped = session.frame.safety.holds - holds0, hw.skipped - skipped0
+                grasp_ticks, grasp_states = list(ticks), list(states)
+                session.on_frame(lambda f: decided.append(time.time()) if f.safety.state is SafetyState.FAULT
+                                 and not decided else None)
+                for _ in range(3):
+                    server = _fault_seen(server, session, page, decided, kills)
             finally:
+                pw.stop()
                 browser.terminate()
                 browser.wait(timeout=10)
     finally:
@@ -668,10 +798,10 @@ def _hardware(seconds: float) -> dict:
         session.close()
         server.terminate()
         server.wait(timeout=10)
-    t, age, sender, sample = (np.array(x) for x in zip(*ticks))
+    t, age, sender, sample = (np.array(x) for x in zip(*grasp_ticks))
     period = np.diff(t) * 1e3
     new_sample = on_new_samples(sample)
-    faults = sum(b is SafetyState.FAULT and a is not SafetyState.FAULT for a, b in zip(states, states[1:]))
+    faults = sum(b is SafetyState.FAULT and a is not SafetyState.FAULT for a, b in zip(grasp_states, grasp_states[1:]))
 
     def stats(x: np.ndarray) -> dict[str, float]:
         x = x[np.isfinite(x)]
@@ -680,7 +810,8 @@ def _hardware(seconds: float) -> dict:
     return {"control_period_ms": stats(period), "input_age_ms_sensed": stats(age * 1e3),
             "input_age_ms_true": stats(sender * 1e3), "ticks_on_a_new_sample_pct": float(100 * new_sample.mean()),
             "samples_skipped": skipped, "hold_ticks": holds, "faults": faults,
-            "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds}
+            "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds, "page_frames_hz": page_hz,
+            **_kill_figures(kills), "load": _load()}
 
 
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {

@@ -383,7 +383,7 @@ class App:
     bridge: BridgeSettings = BridgeSettings()
     """The LCM bridge (with --backend lcm)."""
     view: ViewSettings = ViewSettings()
-    """How the page is drawn (for a browser that renders on its CPU: --view.no-shadows --view.no-environment-light --view.no-fine-meshes)."""
+    """How the page is drawn (on a GPU: --view.shadows --view.environment-light for the full look)."""
 
     def run(self) -> int:
         from reflexviz.app.server import serve

@@ -124,16 +124,18 @@ class BridgeSettings:
 @dataclass(frozen=True)
 class ViewSettings:
     """How the app's page is drawn: how often while something moves and while nothing does, and
-    what a browser that renders on its CPU draws faster without."""
+    what a browser that renders on its CPU draws faster without. The environment map's light and
+    the shadows are off by default: in a CPU-rendered page (SwiftShader) each frame took seconds
+    with them beside other work, and a fault reached the screen seconds late."""
 
     moving_hz: float = _p(30.0, 1.0, 60.0, "Hz", "View rate, moving",
                           "scene and banner updates per second while a body moves or the shown state changes")
     still_hz: float = _p(2.0, 0.2, 30.0, "Hz", "View rate, still",
                          "updates per second while no body moves (readouts, the overlays' sensor noise)")
-    shadows: bool = True
-    """Shadows on the table (a CPU-rendered browser draws faster without)."""
-    environment_light: bool = True
-    """The environment map's light (without it, an ambient light; a CPU-rendered browser draws faster)."""
+    shadows: bool = False
+    """Shadows on the table (a browser on a GPU draws them at no cost)."""
+    environment_light: bool = False
+    """The environment map's light rather than an ambient one (a browser on a GPU draws it at no cost)."""
     fine_meshes: bool = True
     """Fine spheres, capsules and cylinders (coarse ones have a quarter of the triangles)."""
 

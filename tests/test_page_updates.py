@@ -94,7 +94,7 @@ def test_the_live_plots_are_drawn_again_at_most_every_plot_period(touching):
     later(PLOT_PERIOD_S)
     assert plotted()
     later(2 * PLOT_PERIOD_S)
-    assert not plotted()  # no new tick (a paused session): nothing new to draw
+    assert not plotted()  # no tick recorded (paused, or a robot's held ticks): nothing new to draw
 
 
 def test_the_view_rate_draws_a_change_at_once_and_a_still_scene_at_the_still_rate():

@@ -594,7 +594,7 @@ class App:
         shown = (id(replayed), tuple(m for m, _, _ in ghosts))
         live = replayed is None
         now = time.perf_counter()
-        moving = (self.session.frame.tick if live else self.timeline.cursor)
+        moving = self.session.history.recorded if live else self.timeline.cursor
         if self._plotted is not None and self._plotted[0] == shown and (
                 self._plotted[1] == moving or now - self._plotted_at < PLOT_PERIOD_S):
             return  # nothing new (paused), or drawn a moment ago

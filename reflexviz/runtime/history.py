@@ -71,6 +71,11 @@ class History:
             self._data[:, self._n % self._data.shape[1]] = row
             self._n += 1
 
+    @property
+    def recorded(self) -> int:
+        """Ticks recorded so far (held ticks, with no observation, are not)."""
+        return self._n
+
     def series(self) -> PlotSeries:
         """A copy of the kept ticks, oldest first."""
         with self._lock:
