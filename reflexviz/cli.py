@@ -23,14 +23,14 @@ import tyro
 
 from reflexviz.backends.objects import DEFAULT_OBJECT, SPEC_HELP
 from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, EpisodeParams, Method, Preset, SensorParams,
-                              validated)
+                              ViewSettings, validated)
 
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
 SceneArg = Annotated[Path | None, tyro.conf.arg(
     help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
 PresetArg = Annotated[Path | None, tyro.conf.arg(
     help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
-SECTIONS = ("controller", "sensor", "bridge", "episode")  # a verb's typed parameters, by field name
+SECTIONS = ("controller", "sensor", "bridge", "episode", "view")  # a verb's typed parameters, by field name
 Shape = Literal["box", "cylinder", "ellipsoid"]
 SHAPES: tuple[Shape, ...] = ("box", "cylinder", "ellipsoid")
 
@@ -381,6 +381,8 @@ class App:
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
     bridge: BridgeSettings = BridgeSettings()
     """The LCM bridge (with --backend lcm)."""
+    view: ViewSettings = ViewSettings()
+    """How the page is drawn (on a GPU: --view.shadows --view.environment-light for the full look)."""
 
     def run(self) -> int:
         from reflexviz.app.server import serve
