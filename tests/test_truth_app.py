@@ -40,8 +40,14 @@ def test_the_live_app_draws_the_true_contacts_and_both_angles(grasped):
     np.testing.assert_allclose(overlay.markers[0].position, frame.truth.contacts[0], atol=1e-6)
     mean = app.overlays.mean_label
     assert mean.visible and " sensed · " in mean.text and mean.text.count("°") == 2
-    true = np.asarray(app.plots.angle.data[2], dtype=float)  # (t, sensed, true, …)
+    true = np.asarray(app.plots.angle.data[2], dtype=float)  # (t, sensed, true, averaged, threshold, lift below, …)
     assert np.isfinite(true).sum() > 100 and np.nanmax(true) > 10.0  # the true mean angle's curve
+    averaged, threshold, lift = (np.asarray(app.plots.angle.data[k], dtype=float) for k in (3, 4, 5))
+    judged = np.isfinite(averaged) & np.isfinite(lift)
+    assert judged.sum() > 20  # the stability decision's averaged angle while adjusting, and its line
+    assert np.all(lift[judged] < threshold[judged]) and np.all(lift[judged] > threshold[judged] - 5.0)
+    assert app.plots.last_labels[:6] == ("t_s", "mean_angle_deg_sensed", "mean_angle_deg_true",
+                                         "mean_angle_deg_averaged", "threshold_deg", "lift_below_deg")
     overlay.toggle.value = False
     app.render()
     assert not any(m.visible for m in overlay.markers) and not any(n.visible for n in overlay.normals)

@@ -30,6 +30,7 @@ QP_TOP = 250.0  # µs: the QP's solve time axis (a solve is tens of µs; slower 
 OFF = 1e9  # a value far off every axis: the cursor series sits there except at the cursor
 ANGLE_COLOUR = "#d63384"
 TRUE_COLOUR = "#00a8bc"  # the simulator's truth, as its overlay
+AVERAGED_COLOUR = "#6f42c1"  # the stability decision's averaged angle
 F_COLOUR = "#0d6efd"
 THRESHOLD_COLOUR = "#198754"
 QP_COLOUR = "#6f42c1"
@@ -71,7 +72,8 @@ class Plots:
         self.qdot_top = qdot_top
         self.angle = _chart(gui, "½(φ₁+φ₂) (deg), Fig. 11", [
             _dots("½(φ₁+φ₂) sensed", ANGLE_COLOUR), _dots("true", TRUE_COLOUR, 1.8),
-            _line("threshold", THRESHOLD_COLOUR, 1.5, [6, 4]),
+            _dots("averaged", AVERAGED_COLOUR, 2.2),
+            _line("threshold", THRESHOLD_COLOUR, 1.5, [6, 4]), _dots("lift below", THRESHOLD_COLOUR, 1.2),
             _dots("tuning", "#000000", 8.0), _line("now", CURSOR_COLOUR),
             *(_dots(m, _hex(rgb), 2.0) for m, rgb in ghost_colours.items())], {"y": {"range": (0.0, ANGLE_TOP)}})
         self.f = _chart(gui, "f = φ₁+φ₂ (deg), eq. 10", [
@@ -94,7 +96,8 @@ class Plots:
         stride = max(1, math.ceil(s.t.size / MAX_POINTS))
         t = s.t[::stride]
         mean, f, thr = s.mean_angle_deg[::stride], s.f_deg[::stride], s.threshold_deg[::stride]
-        true = s.true_mean_angle_deg[::stride]
+        true, averaged = s.true_mean_angle_deg[::stride], s.estimated_mean_angle_deg[::stride]
+        lift = np.where(np.isfinite(averaged), s.lift_below_deg[::stride], np.nan)  # the margin where it is judged
         qp, qdot = s.qp_us[::stride], s.qdot_max[::stride]
         now = np.full(t.size, -OFF)
         if cursor is not None:
@@ -106,12 +109,14 @@ class Plots:
         by_method = {m: np.interp(t, gt, gm, left=np.nan, right=np.nan) for m, gt, gm in ghosts}
         curves = [by_method.get(m, np.full(t.size, np.nan)) for m in self.methods]
         top = np.minimum  # past the axis: drawn at its top, not lost
-        self.angle.data = (t, top(mean, ANGLE_TOP), top(true, ANGLE_TOP), top(thr, ANGLE_TOP), tuning, now,
+        self.angle.data = (t, top(mean, ANGLE_TOP), top(true, ANGLE_TOP), top(averaged, ANGLE_TOP),
+                           top(thr, ANGLE_TOP), top(lift, ANGLE_TOP), tuning, now,
                            *(top(c, ANGLE_TOP) for c in curves))
         self.f.data = (t, top(f, F_TOP), top(2 * thr, F_TOP), now)
         self.qp.data = (t, top(qp, QP_TOP), top(qdot, self.qdot_top), now)
-        self.last = (t, mean, true, thr, f, qp, qdot, *by_method.values())
-        self.last_labels = ("t_s", "mean_angle_deg_sensed", "mean_angle_deg_true", "threshold_deg", "f_deg",
+        self.last = (t, mean, true, averaged, thr, lift, f, qp, qdot, *by_method.values())
+        self.last_labels = ("t_s", "mean_angle_deg_sensed", "mean_angle_deg_true", "mean_angle_deg_averaged",
+                            "threshold_deg", "lift_below_deg", "f_deg",
                             "qp_solve_us", "qdot_max_rad_s",
                             *(f"{m}_mean_angle_deg" for m in by_method))
 

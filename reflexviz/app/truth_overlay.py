@@ -34,12 +34,18 @@ def angle_known(frame: Frame) -> bool:
 
 
 def angle_text(frame: Frame) -> str:
-    """½(φ₁+φ₂) sensed and true side by side, for its label ("–" where not every tip touches)."""
+    """½(φ₁+φ₂) sensed (one sample), averaged (the stability decision's, when it averages) and
+    true side by side, for its label ("–" where not every tip touches)."""
     sensed = f"{math.degrees(frame.info.mean_angle):.1f}°" if _sensed_angle(frame) else "–"
+    text = f"½(φ₁+φ₂) = {sensed} sensed"
+    if frame.info is not None and frame.info.estimated_angles is not None:
+        averaged = frame.info.estimated_mean_angle
+        text += f" · {math.degrees(averaged):.1f}° averaged" if _sensed_angle(frame) and math.isfinite(averaged) \
+            else " · – averaged"
     if frame.truth is None:
-        return f"½(φ₁+φ₂) = {sensed} sensed"
+        return text
     true = f"{math.degrees(frame.truth.mean_angle):.1f}°" if _true_angle(frame) else "–"
-    return f"½(φ₁+φ₂) = {sensed} sensed · {true} true"
+    return f"{text} · {true} true"
 
 
 class TruthOverlay:
