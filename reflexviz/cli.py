@@ -645,8 +645,14 @@ def parse(args: list[str]):
 
 
 def main(argv: list[str] | None = None) -> int:
+    args = list(sys.argv[1:] if argv is None else argv)
+    if args in (["--version"], ["-V"]):  # before any verb is parsed (or imported)
+        from reflexviz import __version__
+
+        print(f"reflexviz {__version__}")
+        return 0
     try:
-        return parse(list(sys.argv[1:] if argv is None else argv)).run()
+        return parse(args).run()
     except BadInput as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

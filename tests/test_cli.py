@@ -192,3 +192,11 @@ def test_results_print_rounded_and_json_keeps_full_values(capsys, tmp_path):
     result = json.loads(capsys.readouterr().out)
     assert f"{result['time_to_stable_s']:.3f}" == lines["time_to_stable_s"]
     assert len(repr(result["object_rise_m"])) > 8  # not rounded
+
+
+@pytest.mark.parametrize("flag", ["--version", "-V"])
+def test_the_version_is_printed_and_exits_0(flag):
+    from importlib.metadata import version
+
+    run = subprocess.run([sys.executable, "-m", "reflexviz.cli", flag], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and run.stdout.strip() == f"reflexviz {version('reflexviz')}", (run.stdout, run.stderr)
