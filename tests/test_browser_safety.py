@@ -154,3 +154,47 @@ def test_estop_banner_refuses_motion_until_a_re_arm(robot_page):
     page.keyboard.press("e")  # the E hotkey stops it
     attribute(page, "#reflexviz-mode", "safety", "e-stopped")
     assert wait(lambda: session.frame.phase is Phase.IDLE)
+
+
+FAULT_SEEN_S = 2.0  # the server's fault decision → the banner's FAULT painted, the hand moving (old page: 3.2–4.3 s)
+
+
+def test_a_robot_lost_mid_reach_is_shown_faulted_on_the_page_soon_after_the_server_decides(robot_page):
+    """The page is cheap enough that a fault reaches its screen at once: the sim-server killed
+    while the armed hand reaches (the page drawing it), the banner's FAULT is painted within
+    FAULT_SEEN_S of the server's decision, in the viewport (timed in the page, on the wall clock
+    the server shares). Load average 7–8: 0.2–1.2 s; the page before issue 23, 3.2–4.3 s (this test
+    failed on it at 4.26 s)."""
+    import time
+
+    import numpy as np
+
+    from reflexviz.bench import PAGE_PROBE, STAND_IN_TARGET, _seen
+
+    app, session, page, robot = robot_page
+    if robot.process is None or robot.process.poll() is not None:
+        robot.start()
+    attribute(page, "#reflexviz-link", "link", "up", timeout_ms=60_000)
+    click(page, "Arm")
+    attribute(page, "#reflexviz-safety", "state", "armed")
+    page.evaluate(PAGE_PROBE)
+    session.reach(target=np.array(STAND_IN_TARGET))
+    assert wait(lambda: session.frame.phase is Phase.REACHING)
+    tick = session.frame.tick
+    assert wait(lambda: session.frame.tick > tick + 100)  # half a second on the way: the page draws the hand moving
+    page.evaluate("window.__watch('safety', 'fault')")
+    decided: list[float] = []
+    session.on_frame(lambda f: decided.append(time.time())
+                     if f.safety.state is SafetyState.FAULT and not decided else None)
+    robot.kill()
+    seen = _seen(page, 30.0)
+    assert decided and seen is not None, "the fault never reached the page"
+    shown = f"in the DOM {seen[0] - decided[0]:.2f} s, painted {seen[1] - decided[0]:.2f} s after the decision " \
+            f"(load average {os.getloadavg()[0]:.1f})"
+    print(shown)
+    assert seen[1] - decided[0] <= FAULT_SEEN_S, shown
+    banner = page.locator("#reflexviz-mode")
+    assert "FAULT" in banner.inner_text()
+    box, viewport = banner.bounding_box(), page.viewport_size
+    assert box is not None and box["x"] >= 0 and box["y"] >= 0 and \
+        box["x"] + box["width"] <= viewport["width"] and box["y"] + box["height"] <= viewport["height"]
