@@ -678,6 +678,9 @@ def repeated_grasps(session, seconds: float, target=STAND_IN_TARGET) -> list[boo
     return results
 
 
+KILLS = 3  # times the hw row kills its sim-server to time the fault on the page
+
+
 def _cdp_page(pw, profile):
     """The page of a Chromium started with --remote-debugging-port=0 on ``profile``, through CDP."""
     port_file = profile / "DevToolsActivePort"
@@ -712,11 +715,11 @@ def _fault_seen(server, session, page, decided: list[float], kills: list[tuple[f
     return restarted
 
 
-def _kill_figures(kills: list[tuple[float, float, float]]) -> dict:
+def _kill_figures(kills: list[tuple[float, float, float]], tries: int) -> dict:
     if not kills:
-        return {"fault_seen": "never"}
+        return {"kills_timed": f"0/{tries}"}
     k = np.array(kills) * 1e3
-    return {f"kill_to_fault_decision_ms": {"median": float(np.median(k[:, 0])), "max": float(np.max(k[:, 0]))},
+    return {"kills_timed": f"{len(kills)}/{tries}", "kill_to_fault_decision_ms": {"median": float(np.median(k[:, 0])), "max": float(np.max(k[:, 0]))},
             "fault_decision_to_dom_ms": {"median": float(np.median(k[:, 1])), "max": float(np.max(k[:, 1]))},
             "fault_decision_to_painted_ms": {"median": float(np.median(k[:, 2])), "max": float(np.max(k[:, 2]))}}
 
@@ -727,8 +730,8 @@ def _hardware(seconds: float) -> dict:
     ``seconds``: the control thread's period, the input age at each tick (sensed: since arrival,
     on the receiving side's clock; true: since the sim-server stamped it, on the same host's
     clock), the share of ticks that read a sample no tick had read, the samples no tick read, the
-    ticks held and the faults, the page's 3D frames per second; then, three times, the sim-server
-    killed while armed and still: kill → the server's fault decision, and decision → the banner's
+    ticks held and the faults, the page's 3D frames per second; then, ``KILLS`` times, the sim-server
+    killed while armed and still (those timed: a kill whose robot did not come home and arm is not): kill → the server's fault decision, and decision → the banner's
     FAULT in the page's DOM and painted (median / max)."""
     import os
     import shutil
@@ -787,7 +790,7 @@ def _hardware(seconds: float) -> dict:
                 grasp_ticks, grasp_states = list(ticks), list(states)
                 session.on_frame(lambda f: decided.append(time.time()) if f.safety.state is SafetyState.FAULT
                                  and not decided else None)
-                for _ in range(3):
+                for _ in range(KILLS):
                     server = _fault_seen(server, session, page, decided, kills)
             finally:
                 pw.stop()
@@ -811,7 +814,7 @@ def _hardware(seconds: float) -> dict:
             "input_age_ms_true": stats(sender * 1e3), "ticks_on_a_new_sample_pct": float(100 * new_sample.mean()),
             "samples_skipped": skipped, "hold_ticks": holds, "faults": faults,
             "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds, "page_frames_hz": page_hz,
-            **_kill_figures(kills), "load": _load()}
+            **_kill_figures(kills, KILLS), "load": _load()}
 
 
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
@@ -819,9 +822,11 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "control": ("control step per phase, its tail beside the machine's, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
     "mink": ("the full step beside mink + DAQP's IK alone, per tick, one run (µs; ratio; q̇ gap rad/s)", _mink),
     "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
-    "app": ("web app with one browser (render Hz, real-time factor, click → mode ms)", _app),
+    "app": ("web app with one browser (server draws Hz, real-time factor; page frames/s and KiB/s moving / still; "
+            "click → mode in the DOM, painted ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
-    "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; new-sample ticks, skipped; holds, faults)",
+    "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; new-sample ticks, skipped; holds, "
+           "faults; page frames/s; sim-server killed: kill → fault decision → DOM, painted ms)",
            lambda: _hardware(60.0)),
     "hw_5min": ("the same for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
