@@ -15,7 +15,7 @@ import viser
 
 from reflexviz.config import ViewSettings
 
-AMBIENT = 1.0  # the ambient light's intensity while the environment map is off
+AMBIENT = 3.0  # the ambient light's intensity while the environment map is off: the table about as light as with the map
 ENVIRONMENT = "city"  # viser's preset of the map its page shows by default
 
 
