@@ -38,7 +38,7 @@ from reflexviz.robot.model import Kinematics, RobotModel
 
 LIFT_HEIGHT = 0.10
 LIFT_SPEED = 0.05
-GRIP_READY = 0.9  # the lift goes at full speed once the weakest finger holds this share of the grip force
+GRIP_READY = 0.9  # the lift goes at full speed once the fingers' mean force is this share of the grip force
 REACH_TOLERANCE = 0.004
 PRESHAPE_TOLERANCE = 0.05  # rad: a reach arrives with every finger joint this near its home angle
 SHAPE_HELD = 1e-3  # rad: a hand this near its home shape is held still in it (a reach from home is as it was)
@@ -151,7 +151,9 @@ class ControllerState:
     lost_since: float = math.nan
     """While lifting or holding: when a finger's sensed contact was lost (NaN: every finger touches)."""
     gripped: bool = False
-    """Every finger has held half the grip force since the lift began: the lift rises from then on
+    """Every finger in sensed contact with half the grip force on their mean, since the lift
+    began (the squeeze regulates the mean; the object's weight and the table share it unevenly,
+    6.8 N against 1.2 N on a resting ellipsoid): the lift rises from then on
     and a sensed contact lost past the debounce is a drop (before it, the grip is still building,
     near the sensor's force floor, and the squeeze carries on along the retained normals)."""
     watched: Phase | None = None
@@ -372,7 +374,7 @@ class ReflexController:
         if s.phase is Phase.LIFTING or s.phase is Phase.HOLDING:
             if sensed.every:
                 s.lost_since = math.nan
-                s.gripped = s.gripped or min(sensed.force.tolist()) >= 0.5 * p.grip_force
+                s.gripped = s.gripped or math.fsum(sensed.force.tolist()) >= 0.5 * p.grip_force * self.robot.num_fingers
             elif s.gripped:
                 s.lost_since = s.lost_since if math.isfinite(s.lost_since) else now
                 if now - s.lost_since >= p.contact_debounce_ms / 1000.0 - 1e-9:
@@ -528,15 +530,16 @@ class ReflexController:
         then never settles — one finger presses on while the other eases off, and the hand walks
         the object sideways (0.05 mm/s on the box).
 
-        The lift waits for the grip: its speed ramps from 0 at half the grip force on the
-        weakest finger to the full speed at GRIP_READY of it (lifting at once from a contact
-        just past the sensor's force floor let the grip sag under it for 60 ms, below the floor)."""
+        The lift waits for the grip that the squeeze regulates, the fingers' mean force: its
+        speed ramps from 0 at half the grip force to the full speed at GRIP_READY of it (lifting
+        at once from a contact just past the sensor's force floor let the grip sag under it for
+        60 ms, below the floor)."""
         p, s = self.params, self.state
         touched = s.squeeze.any(axis=1)
         mean = math.fsum(force[touched].tolist()) / int(touched.sum()) if touched.any() else 0.0
         gain = min(max((p.grip_force - mean) * (p.closing_speed / p.grip_force), -p.closing_speed), p.closing_speed)
         v = gain * s.squeeze
         if s.phase is Phase.LIFTING:
-            ready = (min(force.tolist()) / p.grip_force - 0.5) / (GRIP_READY - 0.5)
+            ready = (mean / p.grip_force - 0.5) / (GRIP_READY - 0.5)
             v[:, 2] += LIFT_SPEED * min(max(ready, 0.0), 1.0)
         return v
