@@ -530,6 +530,10 @@ class ReflexController:
         then never settles — one finger presses on while the other eases off, and the hand walks
         the object sideways (0.05 mm/s on the box).
 
+        A finger under half the grip force also presses in on its own, at up to V_c (one squeeze
+        on the mean alone let a yawed box's grip settle at 1.0 N against 6.2 N, the weaker finger
+        at the sensor's force floor: its contact came and went, and the grasp read as dropped).
+
         The lift waits for the grip that the squeeze regulates, the fingers' mean force: its
         speed ramps from 0 at half the grip force to the full speed at GRIP_READY of it (lifting
         at once from a contact just past the sensor's force floor let the grip sag under it for
@@ -538,7 +542,9 @@ class ReflexController:
         touched = s.squeeze.any(axis=1)
         mean = math.fsum(force[touched].tolist()) / int(touched.sum()) if touched.any() else 0.0
         gain = min(max((p.grip_force - mean) * (p.closing_speed / p.grip_force), -p.closing_speed), p.closing_speed)
-        v = gain * s.squeeze
+        weak = np.minimum(np.maximum((0.5 * p.grip_force - force) * (2.0 * p.closing_speed / p.grip_force), 0.0),
+                          p.closing_speed)
+        v = (gain + weak)[:, None] * s.squeeze
         if s.phase is Phase.LIFTING:
             ready = (mean / p.grip_force - 0.5) / (GRIP_READY - 0.5)
             v[:, 2] += LIFT_SPEED * min(max(ready, 0.0), 1.0)
