@@ -121,6 +121,15 @@ def _project(camera, points: np.ndarray, box: dict) -> np.ndarray:
     return np.stack([box["x"] + (x + 1) / 2 * box["width"], box["y"] + (1 - y) / 2 * box["height"]], axis=1)
 
 
+def reset(session) -> None:
+    """Set-up: the robot home, the object back, the clock restarted — by the session's own request,
+    waited for in its journal (the page's Reset button is tested on its own: a click on a page busy
+    drawing in software can take seconds to land, and a wait for "idle at t < 1 s" then missed
+    the one second in which it held)."""
+    seq = session.reset()
+    assert wait(lambda: any(a.seq == seq for a in session.journal) and session.frame.phase is Phase.IDLE, 30)
+
+
 @pytest.fixture(scope="module")
 def pw():
     with playwright.sync_playwright() as p:  # one per module: the sync API allows only one at a time
@@ -225,8 +234,7 @@ def test_a_close_on_nothing_is_told_in_the_banner_inside_the_viewport(live):
     """From home the fingers close on air: the banner comes back to IDLE saying so (it used to
     stay CLOSING with no message), and the next motion clears it."""
     app, session, page, _ = live
-    reset = session.reset()  # set-up: the robot home (the page's Reset is tested elsewhere)
-    assert wait(lambda: any(a.seq == reset for a in session.journal) and session.frame.phase is Phase.IDLE, 30)
+    reset(session)
     page.get_by_role("button", name="Reflexive grasp").click()
     told = ("(() => { const b = document.querySelector('#reflexviz-mode');"
             " return b.dataset.mode === 'idle' && b.innerText.includes('closed on nothing'); })()")
@@ -335,9 +343,7 @@ def test_the_finger_labels_and_the_mean_angle_tell_one_tick_while_a_grasp_runs(l
     adjusts, lifts and holds (not paused): the labels' mean is the shown mean, to its printed
     rounding. With a noisy sensor φ moves by degrees from tick to tick, so two ticks apart show."""
     app, session, page, errors = live
-    page.get_by_role("button", name="Reset", exact=True).click()
-    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0, 30), (  # a busy page is slow
-        session.frame.phase, session.frame.time, app.message.content)
+    reset(session)
     errors.clear()
     page.get_by_role("button", name="Reach + grasp").click()
     assert wait(lambda: session.frame.info is not None and session.frame.info.in_contact.all(), 30), session.frame.phase
@@ -369,8 +375,7 @@ def test_pages_opened_during_a_grasp_draw_it_with_no_console_error(live):
     just changed reached a new page as points without their colours: "Invalid batched_colors
     length", and drew nothing)."""
     app, session, page, errors = live
-    page.get_by_role("button", name="Reset", exact=True).click()
-    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0, 30)
+    reset(session)
     page.get_by_role("button", name="Reach + grasp").click()
     assert wait(lambda: session.frame.info is not None and session.frame.info.in_contact.any(), 30), session.frame.phase
     phases = []

@@ -71,17 +71,19 @@ def test_the_target_starts_at_the_object_place_and_an_unreachable_one_is_refused
     np.testing.assert_allclose(app.reach_target.value, [0.5, 0.0, 0.05])
 
 
-def test_three_reach_and_grasp_release_cycles_each_reach_holding(page_on_robot):
+def test_three_reach_and_grasp_release_home_cycles_each_reach_holding(page_on_robot):
     app, session, page = page_on_robot
     click(page, "Arm")
     attribute(page, "#reflexviz-safety", "state", "armed")
-    mcr = session.robot.finger_joints[[0, 4]]  # each finger's spread joint
+    fingers, home = session.robot.finger_joints, session.robot.spec.home
     for cycle in range(3):
         click(page, "Reach + grasp")
         attribute(page, "#reflexviz-mode", "mode", "holding", timeout_ms=60_000)
         click(page, "Release")
-        attribute(page, "#reflexviz-mode", "mode", "releasing")
-        # Left open as a user's reading leaves them: the spread joints at their limits.
-        assert wait(lambda: np.isclose(np.abs(session.frame.q[mcr]), 1.0, atol=0.01).all(), timeout=30), \
-            (cycle, session.frame.q[mcr])
+        attribute(page, "#reflexviz-mode", "mode", "idle", timeout_ms=60_000)  # opened to the home posture
+        assert np.abs(session.frame.q[fingers] - home[fingers]).max() < 0.02, (cycle, session.frame.q[fingers])
+        click(page, "Home")
+        attribute(page, "#reflexviz-mode", "mode", "homing", timeout_ms=60_000)
+        attribute(page, "#reflexviz-mode", "mode", "idle", timeout_ms=60_000)
+        assert np.abs(session.frame.q - home).max() < 0.05, (cycle, session.frame.q - home)
     assert session.frame.safety.malformed == 0

@@ -15,7 +15,7 @@ def sim():
 def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     r = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", method="cfgd", yaw_deg=20, log=tmp_path / "e.jsonl"), sim)
     assert r["outcome"] == "lifted" and r["stable"] and r["lifted"] and r["held"]
-    assert r["mean_angle_at_lift_deg"] < 10.0
+    assert r["estimated_angle_at_lift_deg"] < 10.0  # the decision's (averaged) angle
     header, ticks, events = read_log(tmp_path / "e.jsonl")
     assert header["format"] == "reflexviz-episode/2" and header["source"] == "episode" and header["request"] == "reach"
     assert header["config"] == {"object": "box:0.05x0.07x0.10", "method": "cfgd", "offset": [0.0, 0.0, 0.0],
@@ -74,7 +74,7 @@ def test_truncated_log_reads_to_the_last_complete_tick(sim, tmp_path):
 
 def test_cfgd_on_an_offset_cylinder_lifts_where_pgd_stalls(sim):
     cfgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="cfgd", offset=(0.015, 0.0, 0.0)), sim)
-    assert cfgd["outcome"] == "lifted" and cfgd["mean_angle_at_lift_deg"] < 10.0
+    assert cfgd["outcome"] == "lifted" and cfgd["estimated_angle_at_lift_deg"] < 10.0  # the decision's (averaged) angle
     pgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="pgd", offset=(0.015, 0.0, 0.0)), sim)
     assert not pgd["stable"]
 

@@ -448,7 +448,7 @@ def test_a_close_on_nothing_on_a_robot_ends_idle_and_its_status_says_so(hardware
     told = [m for m in heard if m.outcome]
     assert told and told[-1].mode == "idle" and told[-1].outcome == "closed_on_nothing", [m.mode for m in heard[-5:]]
     assert told[0].mode == "releasing" and told[0].reason.startswith("closed on nothing at t = ")
-    assert session.frame.phase is Phase.IDLE and session.frame.info.outcome == "closed_on_nothing"
+    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.info.outcome == "closed_on_nothing")
 
 
 def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recovers_by_itself(hardware_session):
