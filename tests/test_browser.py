@@ -126,6 +126,7 @@ def reset(session) -> None:
     waited for in its journal (the page's Reset button is tested on its own: a click on a page busy
     drawing in software can take seconds to land, and a wait for "idle at t < 1 s" then missed
     the one second in which it held)."""
+    session.set_paused(False)  # a test that failed while paused must not hold the next one's reset
     seq = session.reset()
     assert wait(lambda: any(a.seq == seq for a in session.journal) and session.frame.phase is Phase.IDLE, 30)
 
@@ -317,7 +318,9 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     toggles = app.overlay_toggles
     shown = {"contacts": CONTACT, "normals": NORMAL,
              "angle arcs": angle_colour(float(info.angles[0]), math.radians(session.params.stable_threshold_deg))}
+    truth = app.truth_overlay.toggle  # the true contacts' markers: a cyan near the sensed ones', off in both shots
     try:
+        truth.value = False
         for t in toggles.values():
             t.value = False
         time.sleep(1.5)
@@ -327,6 +330,7 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
         time.sleep(1.5)
         on = _image(page.screenshot(clip=clip))
     finally:
+        truth.value = True
         for t in toggles.values():
             t.value = True
     for name, colour in shown.items():
