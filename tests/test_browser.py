@@ -318,9 +318,7 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     toggles = app.overlay_toggles
     shown = {"contacts": CONTACT, "normals": NORMAL,
              "angle arcs": angle_colour(float(info.angles[0]), math.radians(session.params.stable_threshold_deg))}
-    truth = app.truth_overlay.toggle  # the true contacts' markers: a cyan near the sensed ones', off in both shots
     try:
-        truth.value = False
         for t in toggles.values():
             t.value = False
         time.sleep(1.5)
@@ -330,7 +328,6 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
         time.sleep(1.5)
         on = _image(page.screenshot(clip=clip))
     finally:
-        truth.value = True
         for t in toggles.values():
             t.value = True
     for name, colour in shown.items():

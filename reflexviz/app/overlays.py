@@ -285,15 +285,15 @@ class Overlays:
     def _arrow(handle, start: np.ndarray, end: np.ndarray, show: bool) -> None:
         """One arrow from ``start`` to ``end``, or hidden (its colour is the one it was made with)."""
         handle.visible = bool(show)
-        if handle.visible:
-            assign(handle, "points", np.stack([start, end])[None])
+        if handle.visible:  # arrows always sent whole, with their colours (a page got them apart: see _arrows)
+            handle.points = np.stack([start, end])[None]
 
     @staticmethod
     def _arrows(handle, points: np.ndarray | None, rgb: tuple[int, int, int]) -> None:
         """Show arrows (k, 2, 3), or hide them (None)."""
         handle.visible = points is not None
-        if points is not None:
-            assign(handle, "points", points)
+        if points is not None:  # points and colours together, every time: with the points skipped when
+            handle.points = points  # unchanged, a page opened mid-grasp logged "Invalid batched_colors length"
             handle.colors = arrow_colours(points, rgb)
 
     def _caps(self, frame: Frame, info, delta: float) -> None:
