@@ -325,14 +325,18 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
         off = _image(page.screenshot(clip=clip))
         for name in shown:
             toggles[name].value = True
-        time.sleep(1.5)
-        on = _image(page.screenshot(clip=clip))
+        end = time.monotonic() + 20.0  # until the page has drawn them (a paused page redraws at the still rate)
+        while True:
+            on = _image(page.screenshot(clip=clip))
+            gained = {name: _drawn(on, off, colour) for name, colour in shown.items()}
+            if all(g > 25 for g in gained.values()) or time.monotonic() > end:
+                break
+            time.sleep(0.5)
     finally:
         for t in toggles.values():
             t.value = True
-    for name, colour in shown.items():
-        gained = _drawn(on, off, colour)
-        assert gained > 25, f"{name}: {gained} pixels of its colour around the fingertips"
+    for name, g in gained.items():
+        assert g > 25, f"{name}: {g} pixels of its colour around the fingertips"
     page.get_by_label("Pause").uncheck()
     assert wait(lambda: session.frame.phase in (Phase.LIFTING, Phase.HOLDING), 30)
     assert errors == [], errors
