@@ -316,6 +316,9 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     lo, hi = np.maximum(tips.min(axis=0) - 70, corner), np.minimum(tips.max(axis=0) + 70, corner + size)
     clip = {"x": lo[0], "y": lo[1], "width": hi[0] - lo[0], "height": hi[1] - lo[1]}
     toggles = app.overlay_toggles
+    # Pixels each must turn toward its colour: an arc is a thin line φ_i × its radius long, so a
+    # grasp paused near antipodal draws a short one.
+    least = {"contacts": 25, "normals": 25, "angle arcs": 10}
     shown = {"contacts": CONTACT, "normals": NORMAL,
              "angle arcs": angle_colour(float(info.angles[0]), math.radians(session.params.stable_threshold_deg))}
     try:
@@ -329,14 +332,14 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
         while True:
             on = _image(page.screenshot(clip=clip))
             gained = {name: _drawn(on, off, colour) for name, colour in shown.items()}
-            if all(g > 25 for g in gained.values()) or time.monotonic() > end:
+            if all(g > least[name] for name, g in gained.items()) or time.monotonic() > end:
                 break
             time.sleep(0.5)
     finally:
         for t in toggles.values():
             t.value = True
     for name, g in gained.items():
-        assert g > 25, f"{name}: {g} pixels of its colour around the fingertips"
+        assert g > least[name], f"{name}: {g} pixels of its colour around the fingertips"
     page.get_by_label("Pause").uncheck()
     assert wait(lambda: session.frame.phase in (Phase.LIFTING, Phase.HOLDING), 30)
     assert errors == [], errors
