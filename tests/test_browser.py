@@ -317,8 +317,9 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     clip = {"x": lo[0], "y": lo[1], "width": hi[0] - lo[0], "height": hi[1] - lo[1]}
     toggles = app.overlay_toggles
     # Pixels each must turn toward its colour: an arc is a thin line φ_i × its radius long, so a
-    # grasp paused near antipodal draws a short one.
-    least = {"contacts": 25, "normals": 25, "angle arcs": 10}
+    # grasp paused near antipodal draws a short one; a normal is a 3 cm arrow, shaded, short where
+    # it points toward the camera (18 to 63 pixels seen); 0 is what an overlay not drawn gives.
+    least = {"contacts": 25, "normals": 10, "angle arcs": 10}
     shown = {"contacts": CONTACT, "normals": NORMAL,
              "angle arcs": angle_colour(float(info.angles[0]), math.radians(session.params.stable_threshold_deg))}
     try:
