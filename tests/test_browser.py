@@ -319,7 +319,12 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     # Pixels each must turn toward its colour: an arc is a thin line φ_i × its radius long, so a
     # grasp paused near antipodal draws a short one; a normal is a 3 cm arrow, shaded, short where
     # it points toward the camera (18 to 63 pixels seen); 0 is what an overlay not drawn gives.
-    least = {"contacts": 25, "normals": 10, "angle arcs": 10}
+    # An arc under 15° (the averaged decision adjusts nearer antipodal before the pause) is a few
+    # pixels of a colour near the table's: then its handles must be shown, with their points.
+    wide = float(np.max(info.angles)) >= math.radians(15.0)
+    least = {"contacts": 25, "normals": 10, "angle arcs": 10 if wide else -1}
+    assert all(a.visible for a in app.overlays.arcs) and all(np.ptp(np.asarray(a.points), axis=(0, 1)).max() > 0
+                                                              for a in app.overlays.arcs)
     shown = {"contacts": CONTACT, "normals": NORMAL,
              "angle arcs": angle_colour(float(info.angles[0]), math.radians(session.params.stable_threshold_deg))}
     try:
