@@ -409,20 +409,31 @@ def _mink() -> dict:
     return out
 
 
-def _episode_speed() -> dict[str, float]:
-    """Sim time over wall time for one CFGD episode per shape, in this process."""
+def _episode_speed() -> dict:
+    """One CFGD episode per shape in this process: sim time over wall time, and where the wall time
+    went, measured in the same run (the loop's and the backend's own timers): MuJoCo's mj_step,
+    the rest of the physics period (position targets), the tactile emulation and encoders, the
+    controller's step, the observers (truth, measures) and the rest (the episode's own loop)."""
     from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
     sim = Simulation.for_scene(None)
     run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim)  # warm up
     sim_s = wall_s = 0.0
+    parts = dict.fromkeys(("mujoco_step", "advance", "observe", "control", "observers"), 0.0)
     for cfg in (EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20),
                 EpisodeConfig(object="cylinder:0.03x0.12", offset=(0.015, 0.0, 0.0)),
                 EpisodeConfig(object="ellipsoid:0.03x0.04x0.03", offset=(0.0, 0.0, 0.015))):
         r = run_episode(cfg, sim)
         sim_s += r["sim_time_s"]
         wall_s += r["wall_time_s"]
-    return {"realtime_factor": sim_s / wall_s, "sim_time_s": sim_s, "target": 10.0}
+        for k in parts:
+            parts[k] += r["tick_times_s"][k]
+    parts["advance"] -= parts["mujoco_step"]  # the period's own work beside mj_step
+    shares = {k: v / wall_s for k, v in parts.items()}
+    shares["rest"] = 1.0 - sum(shares.values())
+    return {"realtime_factor": sim_s / wall_s, "sim_time_s": sim_s, "wall_time_s": wall_s,
+            "wall_over_mujoco_step": wall_s / parts["mujoco_step"], "shares": shares, "load": _load(),
+            "target": "wall ≤ 1.5 × mj_step"}
 
 
 def _hold() -> dict[str, dict[str, float]]:
@@ -846,7 +857,7 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step per phase, its tail beside the machine's, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
     "mink": ("the full step beside mink + DAQP's IK alone, per tick, one run (µs; ratio; q̇ gap rad/s)", _mink),
-    "episode": ("headless episode speed (× real time; target ≥ 10)", _episode_speed),
+    "episode": ("headless episode: × real time, wall time over MuJoCo's mj_step alone, and its shares in mj_step / physics period / sensing / control step / observers / the rest", _episode_speed),
     "app": ("web app with one browser (server draws Hz, real-time factor; page frames/s and KiB/s moving / still; "
             "click → mode in the DOM, painted ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),

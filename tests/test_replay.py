@@ -165,7 +165,7 @@ def test_live_compare_shows_the_other_methods_as_ghosts(tmp_path):
     app = App(session, port=8810, presets_dir=tmp_path / "presets")
     try:
         thread = app.timeline.start_compare(np.zeros(3))
-        thread.join(timeout=60)
+        thread.join(timeout=900)  # two simulated episodes: minutes on a loaded 2-core machine
         assert [g.rec.method for g in app.timeline.live_ghosts] == ["vanilla", "pgd"], app.message.content
         for _ in range(60):
             session.tick()

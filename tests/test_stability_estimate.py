@@ -7,9 +7,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
-from reflexviz.grasp import stability_angles, stability_gradients
-from reflexviz.grasp.estimate import ContactAverage, confidence_z, stability_bound
+from reflexviz.grasp import stability_angles
+from reflexviz.grasp.estimate import AngleAverage, student_t
 
 RADIUS = 0.01
 CENTRES = np.array([[0.0, -0.03, 0.0], [0.0, 0.03, 0.0]])  # two tips 6 cm apart, frames aligned with the world
@@ -24,79 +25,86 @@ def noisy(rng: np.random.Generator, d: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p, axis=1, keepdims=True)
 
 
-def contacts(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return CENTRES + RADIUS * d, d
+def angles(d: np.ndarray) -> np.ndarray:
+    """φ_j (eq. 10) of contacts in directions ``d`` from the tip centres."""
+    return stability_angles(CENTRES + RADIUS * d, d)
 
 
-def f_of(d: np.ndarray) -> float:
-    return float(stability_angles(*contacts(d)).sum())
-
-
-def averaged(rng: np.random.Generator, samples: int) -> ContactAverage:
-    avg = ContactAverage.empty(2)
+def averaged(rng: np.random.Generator, samples: int, truth: np.ndarray = TRUE) -> AngleAverage:
+    avg = AngleAverage.empty(2)
     for k in range(samples):
-        avg = avg.update(noisy(rng, TRUE), k * PERIOD, TAU)
+        avg = avg.update(angles(noisy(rng, truth)), k * PERIOD, TAU)
     return avg
 
 
 def test_the_noise_estimate_and_the_averages_variance_follow_the_sensor_model():
+    """The noise estimate is one sample's variance of f; the average's spread over independent
+    runs is w2 times it, w2 at its steady state α / (2 − α)."""
     rng = np.random.default_rng(0)
-    runs = [averaged(rng, 100) for _ in range(200)]
-    noise = np.array([r.noise for r in runs])
-    np.testing.assert_allclose(np.median(noise, axis=0), SIGMA ** 2, rtol=0.12)  # per axis, rad²
+    f_samples = np.array([angles(noisy(rng, TRUE)).sum() for _ in range(2000)])
+    runs = [averaged(rng, 60) for _ in range(200)]
+    np.testing.assert_allclose(np.median([r.noise for r in runs]), np.var(f_samples), rtol=0.15)
     alpha = 1 - math.exp(-PERIOD / TAU)
-    np.testing.assert_allclose(runs[0].w2, alpha / (2 - alpha), rtol=1e-3)  # the steady state
-    spread = np.array([r.direction for r in runs]) - TRUE  # (runs, m, 3)
-    per_axis = np.mean(np.sum(spread ** 2, axis=2), axis=0) / 2  # two tangent axes
-    np.testing.assert_allclose(per_axis, runs[0].w2 * SIGMA ** 2, rtol=0.2)
+    assert runs[0].w2 == pytest.approx(alpha / (2 - alpha), rel=1e-3)
+    assert np.var([r.f for r in runs]) == pytest.approx(runs[0].w2 * np.var(f_samples), rel=0.25)
 
 
 def test_the_bound_holds_at_its_confidence_where_one_sample_does_not():
-    """f̂ + z σ_f stays above the true f in at least the confidence asked for, over independent
-    runs; the paper's rule, one noisy sample's f, spreads over several σ_f: more than 5 % of the
-    samples lie below f − z σ_f, where the bound lies in under 5 % of the runs."""
+    """f̄ + t σ_f̄ stays above the true f in at least the confidence asked for over independent
+    runs, and above the samples' own mean — the noise reads each φ_j high, E|v + e| > |v| — in
+    all but a little more than 1 − confidence (t assumes normal samples; f's are skewed, +0.2);
+    one noisy sample's f, the paper's rule, lies below the true f in more than 5 % of the draws."""
     rng = np.random.default_rng(1)
-    f_true = f_of(TRUE)
-    z = confidence_z(0.95)
-    held, spreads, estimates = 0, [], []
-    for _ in range(300):
-        avg = averaged(rng, 40)
-        c, n = contacts(avg.direction)
-        f_hat = float(stability_angles(c, n).sum())
-        sigma = stability_bound(stability_gradients(c, n), n, avg, np.full(2, RADIUS))
-        held += f_true <= f_hat + z * sigma
-        spreads.append(sigma)
-        estimates.append(f_hat)
-    assert held / 300 >= 0.95, held
-    sigma = float(np.median(spreads))
-    assert np.std(estimates) <= sigma <= 3 * np.std(estimates), (np.std(estimates), sigma)  # cautious, not wild
-    raw = np.array([f_of(noisy(rng, TRUE)) for _ in range(300)])
-    assert np.std(raw) > 2 * sigma and np.mean(raw < f_true - z * sigma) > 0.05
+    f_true = float(angles(TRUE).sum())
+    f_mean = float(np.mean([angles(noisy(rng, TRUE)).sum() for _ in range(2000)]))
+    runs = [averaged(rng, 40) for _ in range(400)]
+    upper = np.array([r.f + r.bound(0.95) for r in runs])
+    assert np.mean(f_true <= upper) >= 0.95 and np.mean(f_mean <= upper) >= 0.92, \
+        (np.mean(f_true <= upper), np.mean(f_mean <= upper))
+    raw = np.array([angles(noisy(rng, TRUE)).sum() for _ in range(400)])
+    assert np.mean(raw < f_true) > 0.05
+
+
+def test_a_falling_f_is_read_late_never_early():
+    """While the adjustment descends f, the average lags above it: the bound passes the threshold
+    after the true f does, not before (the contacts' average in the tip frame read low here)."""
+    rng = np.random.default_rng(4)
+    avg, early = AngleAverage.empty(2), 0
+    for k in range(200):  # the contacts turn toward the chord: f falls from about 24° to 5°
+        s = 1.0 - k / 250
+        truth = np.array([[0.45 * s, 1.0, 0.05], [0.05, -1.0, -0.08 * s]])
+        truth /= np.linalg.norm(truth, axis=1, keepdims=True)
+        avg = avg.update(angles(noisy(rng, truth)), k * PERIOD, TAU)
+        if avg.warm(k * PERIOD, TAU):
+            early += avg.f + avg.bound(0.95) < angles(truth).sum()
+    assert early <= 4, early
 
 
 def test_a_loss_within_the_hold_keeps_the_average_and_a_longer_one_restarts_it():
     rng = np.random.default_rng(2)
     avg = averaged(rng, 20)
-    lost = noisy(rng, TRUE)
+    lost = angles(noisy(rng, TRUE))
     lost[1] = np.nan
     t = 20 * PERIOD
     kept = avg.update(lost, t, TAU, hold=0.05)
-    assert kept.count[1] == avg.count[1] and np.array_equal(kept.direction[1], avg.direction[1])
+    assert kept.count == avg.count and np.array_equal(kept.angles, avg.angles)
     assert kept.warm(t, TAU) == avg.warm(t, TAU)
     later = kept.update(lost, t + 0.06, TAU, hold=0.05)  # 60 ms without that finger
-    assert later.count[1] == 0 and np.isnan(later.direction[1]).all() and not later.warm(t + 0.06, TAU)
-    assert later.count[0] == avg.count[0] + 2
+    assert later.count == 0 and np.isnan(later.angles).all() and not later.warm(t + 0.06, TAU)
+    again = later.update(angles(TRUE), t + 0.065, TAU, hold=0.05)
+    assert again.count == 1 and again.since == t + 0.065 and np.array_equal(again.angles, angles(TRUE))
 
 
 def test_the_average_is_warm_after_one_window_of_contact():
     rng = np.random.default_rng(3)
-    avg = ContactAverage.empty(2)
+    avg = AngleAverage.empty(2)
     for k in range(int(TAU / PERIOD) + 1):
         assert not avg.warm(k * PERIOD, TAU) or k * PERIOD >= TAU
-        avg = avg.update(noisy(rng, TRUE), k * PERIOD, TAU)
+        avg = avg.update(angles(noisy(rng, TRUE)), k * PERIOD, TAU)
     assert avg.warm(TAU, TAU)
 
 
-@pytest.mark.parametrize("confidence, z", [(0.5, 0.0), (0.95, 1.6449), (0.99, 2.3263)])
-def test_the_confidence_is_a_normal_quantile(confidence, z):
-    assert confidence_z(confidence) == pytest.approx(z, abs=1e-4)
+@pytest.mark.parametrize("confidence", [0.9, 0.95, 0.99])
+@pytest.mark.parametrize("dof", [5, 9, 19, 100])
+def test_the_margins_quantile_is_students(confidence, dof):
+    assert student_t(confidence, dof) == pytest.approx(stats.t.ppf(confidence, dof), rel=0.02)

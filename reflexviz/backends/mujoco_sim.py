@@ -3,6 +3,7 @@ the sensor rate, all in simulated time and deterministic for a seed."""
 
 from __future__ import annotations
 
+import time
 from collections import deque
 
 import mujoco
@@ -10,7 +11,7 @@ import numpy as np
 
 from reflexviz.backends.base import Display, ObjectPose
 from reflexviz.backends.objects import ObjectSpec
-from reflexviz.backends.sensor import TactileEmulator, tip_contact
+from reflexviz.backends.sensor import TactileEmulator, tip_contacts
 from reflexviz.backends.truth import ContactTruth, contact_truth
 from reflexviz.config import SensorParams
 from reflexviz.control.signals import Command, Observation, TactileReading
@@ -128,6 +129,8 @@ class MujocoSim:
         self.qdot_des = np.zeros(self.robot.nv)
         self._pull: np.ndarray | None = None
         self._before_last_step = np.empty(mujoco.mj_stateSize(self.model, STATE))
+        self.stepping_s = 0.0
+        """Wall time spent in MuJoCo's own mj_step, summed (a bench figure: the episode's floor)."""
         self._stepped = False  # derived data (contacts, site poses) are those of the last mj_step, not of a forward pass
         if self.object is not None:
             self._teleport(self.start_pose)
@@ -225,8 +228,8 @@ class MujocoSim:
         d = self.data
         q = d.qpos[self.qpos_adr].copy()
         readings = []
-        for i, (g, s) in enumerate(zip(self.tip_geoms, self.tip_sites)):
-            force, point = tip_contact(self.model, d, g, self.robot_geoms)
+        contacts = tip_contacts(self.model, d, self.tip_geoms, self.robot_geoms)
+        for i, (s, (force, point)) in enumerate(zip(self.tip_sites, contacts)):
             R = d.site_xmat[s].reshape(3, 3)
             readings.append(self.sensor.reading(self.time, force, point, d.site_xpos[s], R, self.robot.tip_radii[i]))
         tactile = self.sensor.sample(self.time, tuple(readings))
@@ -257,7 +260,7 @@ class MujocoSim:
         step = self.qdot_des * m.opt.timestep
         q_min, q_max, windup = self.robot.q_min, self.robot.q_max, self.windup
         target, bound = self.target, np.empty_like(self.target)
-        qpos, adr, ctrl, act = d.qpos, self.qpos_adr, d.ctrl, self.act
+        qpos, adr, ctrl, act, clock = d.qpos, self.qpos_adr, d.ctrl, self.act, time.perf_counter
         for _ in range(self.substeps):
             q = qpos[adr]  # a view when the robot's joints are consecutive (read before the step only)
             target += step
@@ -268,5 +271,7 @@ class MujocoSim:
             ctrl[act] = target
             if _ == self.substeps - 1:
                 mujoco.mj_getState(m, d, self._before_last_step, STATE)
+            t0 = clock()
             mujoco.mj_step(m, d)
+            self.stepping_s += clock() - t0
         self._stepped = True

@@ -35,27 +35,36 @@ def contact_probability(force: float, min_force: float) -> float:
     return 0.0 if e > 700 else 1.0 / (1.0 + math.exp(e))
 
 
-def tip_contact(m: mujoco.MjModel, d: mujoco.MjData, tip_geom: int, is_robot: np.ndarray) -> tuple[float, np.ndarray]:
-    """Total normal force on a tip geom from non-robot geoms and its force-weighted contact point.
-    ``is_robot``: (ngeom,) bool, the geoms whose contacts with the tip do not count."""
-    total, point = 0.0, np.zeros(3)
+def tip_contacts(m: mujoco.MjModel, d: mujoco.MjData, tip_geoms: list[int], is_robot: np.ndarray
+                 ) -> list[tuple[float, np.ndarray]]:
+    """Each tip geom's total normal force from non-robot geoms and its force-weighted contact point
+    (NaN without one), in one pass over the contacts. ``is_robot``: (ngeom,) bool, the geoms whose
+    contacts with a tip do not count."""
+    row = {g: i for i, g in enumerate(tip_geoms)}
+    sums = [[0.0, 0.0, 0.0, 0.0] for _ in tip_geoms]  # Σ f·p (x, y, z) and Σ f per tip
     wrench = np.zeros(6)
-    contacts = d.contact
-    for k in range(d.ncon):  # a Python loop: a grasp has a handful of contacts, fewer than numpy's overhead
-        g1, g2 = contacts.geom1[k], contacts.geom2[k]
-        if g1 == tip_geom:
-            other = g2
-        elif g2 == tip_geom:
-            other = g1
+    c = d.contact
+    # Plain floats: every field access on the contacts builds an array, and a grasp has a handful
+    # of contacts, fewer than numpy's overhead is worth.
+    first, second, pos = c.geom1.tolist(), c.geom2.tolist(), None
+    for k in range(d.ncon):
+        g1, g2 = first[k], second[k]
+        if g1 in row and not is_robot[g2]:
+            acc = sums[row[g1]]
+        elif g2 in row and not is_robot[g1]:
+            acc = sums[row[g2]]
         else:
             continue
-        if is_robot[other]:
-            continue
+        if pos is None:
+            pos = c.pos.tolist()
         mujoco.mj_contactForce(m, d, k, wrench)
-        fn = abs(wrench[0])
-        total += fn
-        point += fn * contacts.pos[k]
-    return total, (point / total if total > 0 else np.full(3, np.nan))
+        fn = abs(float(wrench[0]))
+        p = pos[k]
+        acc[3] += fn
+        acc[0] += fn * p[0]
+        acc[1] += fn * p[1]
+        acc[2] += fn * p[2]
+    return [(f, np.array([x / f, y / f, z / f]) if f > 0 else np.full(3, np.nan)) for x, y, z, f in sums]
 
 
 class TactileEmulator:

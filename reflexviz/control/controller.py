@@ -32,7 +32,7 @@ from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.control import kernels
 from reflexviz.grasp import Phase, ReflexState, angles_and_gradients_from_directions, closing_field, orientation_field
-from reflexviz.grasp.estimate import ContactAverage, confidence_z, stability_bound
+from reflexviz.grasp.estimate import AngleAverage
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
@@ -146,8 +146,8 @@ class ControllerState:
     """How the last motion ended when not as asked (one of ``OUTCOMES``), "" otherwise."""
     contact_directions: np.ndarray | None = None
     """Each finger's last sensed contact direction in its tip frame (held through a debounced loss)."""
-    average: ContactAverage | None = None
-    """The contacts averaged in each tip's frame for the stability decision (grasp.estimate)."""
+    average: AngleAverage | None = None
+    """The angles averaged over time for the stability decision (grasp.estimate)."""
     lost_since: float = math.nan
     """While lifting or holding: when a finger's sensed contact was lost (NaN: every finger touches)."""
     gripped: bool = False
@@ -196,7 +196,7 @@ class ReflexController:
     # Requests ---------------------------------------------------------------------------------
     def _start_grasp(self) -> None:
         self.state.reflex = ReflexState.initial(self.robot.num_fingers)
-        self.state.average = ContactAverage.empty(self.robot.num_fingers)
+        self.state.average = AngleAverage.empty(self.robot.num_fingers)
         self.state.contact_directions = np.full((self.robot.num_fingers, 3), np.nan)
         self.state.palm_target = None
         self.state.phase = Phase.CLOSING
@@ -359,7 +359,7 @@ class ReflexController:
             threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
             f = math.fsum(sensed.angles.tolist()) if sensed.every else math.nan
             if p.stability_window_ms > 0 and p.method != "vanilla":  # vanilla lifts on contact, judging nothing
-                estimate = self._averaged(kin, sensed, now)
+                estimate = self._averaged(sensed, now)
                 if sensed.every:  # the decision's f: the averaged f's upper bound (inf until the average is warm)
                     f = math.fsum(estimate[0].tolist()) + self.robot.num_fingers * estimate[1] \
                         if math.isfinite(estimate[1]) else math.inf
@@ -401,21 +401,18 @@ class ReflexController:
             s.watched = None
         return estimate
 
-    def _averaged(self, kin: Kinematics, sensed: Sensed, now: float) -> tuple[np.ndarray, float]:
-        """The stability decision's view of a sample (grasp.estimate): each finger's contact
-        direction averaged in its tip frame over the window τ, the angles φ̂_j at the averaged
-        contacts (NaN unless every finger touches) and the margin z σ_f / m on the mean angle
-        (NaN until every finger's average is warm)."""
+    def _averaged(self, sensed: Sensed, now: float) -> tuple[np.ndarray, float]:
+        """The stability decision's view of a sample (grasp.estimate): the angles φ̄_j averaged
+        over the window τ (NaN unless every finger touches) and the margin t σ_f̄ / m on the mean
+        angle (NaN until the average is warm)."""
         p, s, m = self.params, self.state, self.robot.num_fingers
         tau = p.stability_window_ms / 1000.0
-        s.average = s.average.update(sensed.directions, now, tau, p.contact_debounce_ms / 1000.0)
+        s.average = s.average.update(sensed.angles, now, tau, p.contact_debounce_ms / 1000.0)
         if not sensed.every:
             return self._no_angles, math.nan
-        touch, _, n, c = kernels.tip_contacts(s.average.direction, self._touching, kin.R, kin.x, self.robot.tip_radii)
-        phi, G = kernels.antipodal_angles(c, n, True)
         if not s.average.warm(now, tau):
-            return phi, math.nan
-        return phi, confidence_z(p.stability_confidence) * stability_bound(G, n, s.average, self.robot.tip_radii) / m
+            return s.average.angles, math.nan
+        return s.average.angles, s.average.bound(p.stability_confidence) / m
 
     def _watch(self, now: float) -> Progress:
         """The stall test of the current phase's motion, restarted when the phase has changed."""

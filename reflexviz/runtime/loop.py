@@ -10,8 +10,9 @@ velocity without stepping the controller: the robot holds still, the controller 
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
@@ -49,6 +50,23 @@ class Tick:
 Observer = Callable[[Tick], None]
 
 
+@dataclass
+class TickTimes:
+    """Where the loop's wall time went, summed over its ticks (s): reading the backend
+    (``observe``: the encoders and the tactile sensors, emulated in simulation), the
+    controller's step (``control``), the observers (``observers``: truth, measures, logs) and
+    the backend's period (``advance``: in simulation the physics steps)."""
+
+    ticks: int = 0
+    observe: float = 0.0
+    control: float = 0.0
+    observers: float = 0.0
+    advance: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
 class Loop:
     """Owns the order of one control period over one backend and one controller."""
 
@@ -56,14 +74,17 @@ class Loop:
         self.backend, self.controller = backend, controller
         self.observers: list[Observer] = list(observers)
         self.ticks = 0
+        self.times = TickTimes()
         self._waiting: list[Request] = []  # requests made while there was no observation
         self._still = np.zeros(controller.robot.nv)
 
     def tick(self, requests: Sequence[Request] = ()) -> Tick:
         """One period. ``requests`` reach the controller inside its step, in order; with no
         observation they wait for the next tick that has one, and the robot holds still."""
-        backend, controller = self.backend, self.controller
+        backend, controller, times, clock = self.backend, self.controller, self.times, time.perf_counter
+        t0 = clock()
         obs = backend.observe()
+        t1 = clock()
         if self._waiting:
             requests, self._waiting = [*self._waiting, *requests], []
         if obs is None:
@@ -80,10 +101,18 @@ class Loop:
                 info = StepInfo.empty(Phase.FAULT, controller.robot.num_fingers, reason=reason)
             backend.apply(command)
             tick = Tick(self.ticks, obs, command, info)
+        t2 = clock()
         for observe in self.observers:
             observe(tick)
+        t3 = clock()
         backend.advance()
+        t4 = clock()
         self.ticks += 1
+        times.ticks += 1
+        times.observe += t1 - t0
+        times.control += t2 - t1
+        times.observers += t3 - t2
+        times.advance += t4 - t3
         return tick
 
     def run(self, until: Callable[[Tick], bool], duration_s: float) -> Tick | None:

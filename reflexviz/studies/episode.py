@@ -220,6 +220,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         "steps": outcome.steps,
         "sim_time_s": backend.time,
         "wall_time_s": time.perf_counter() - t_wall,
+        "tick_times_s": {**loop.times.as_dict(), "mujoco_step": backend.stepping_s},
         "seed": cfg.seed,
     }
     if log:
