@@ -294,6 +294,8 @@ class Sweep(Engines):
     progress: bool = True
     """Show a progress bar on stderr (trials done, rate, time to go)."""
     scene: SceneArg = None
+    decisions: tuple[Literal["averaged", "paper"], ...] = ()
+    """Run every PGD and CFGD trial under each of these stability decisions, side by side: averaged (at --controller.stability-window-ms) and paper (the window 0). Default: the one the window sets."""
 
     def spec(self):
         from reflexviz.studies.sweep import BUILTIN, SweepSpec
@@ -311,7 +313,8 @@ class Sweep(Engines):
             raise BadInput(f"--values: give at least one value of {param}")
         try:
             return SweepSpec(param, values, self.trials, self.seed, self.shapes, self.methods, self.sizes,
-                             self.controller, self.sensor, self.episode, str(self.scene) if self.scene else None)
+                             self.controller, self.sensor, self.episode, str(self.scene) if self.scene else None,
+                             self.decisions)
         except ValueError as e:
             raise BadInput(str(e)) from None
 
@@ -345,7 +348,8 @@ class Sweep(Engines):
         wall = time.perf_counter() - t0
         ran = len(journal.records) - before
         config = {**spec.identity(), "values": list(spec.values), "trials": spec.trials, "shapes": list(spec.shapes),
-                  "sizes": list(spec.sizes), "methods": list(spec.methods), "label": spec.label,
+                  "sizes": list(spec.sizes), "methods": list(spec.methods), "decisions": list(spec.decisions),
+                  "label": spec.label,
                   "executor": engine.name, "workers": engine.workers, "trials_run": ran, "wall_time_s": wall,
                   "trials_per_s": ran / wall if wall > 0 else None}
         paths = write_results(out, config, records, spec.label)

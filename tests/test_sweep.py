@@ -13,11 +13,11 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from reflexviz.cli import main, parse
-from reflexviz.config import EpisodeParams
+from reflexviz.config import ControllerParams, EpisodeParams
 from reflexviz.studies.curves import summarise, wilson
 from reflexviz.studies.journal import Journal, read_journal
 from reflexviz.studies.engines import FuturesEngine
-from reflexviz.studies.sweep import BUILTIN, SweepSpec, run_sweep
+from reflexviz.studies.sweep import BUILTIN, SweepSpec, key, run_sweep
 
 TINY = ["--shapes", "ellipsoid", "--sizes", "1", "--methods", "vanilla", "cfgd", "--trials", "1", "--no-progress"]
 
@@ -61,6 +61,28 @@ def test_every_value_and_method_meets_the_same_perturbations():
         assert t.seed == b.seed
     mass = SweepSpec("episode.mass", (0.6,), episode=EpisodeParams(friction=0.5)).todo()
     assert {(t.episode.mass, t.episode.friction) for _, t in mass} == {(0.6, 0.5)}
+
+
+def test_the_decisions_run_side_by_side_on_the_same_trials_and_vanilla_once():
+    spec = SweepSpec("sensor.noise_m", (0.0, 0.005), trials=1, sizes=(1,), decisions=("averaged", "paper"))
+    todo = spec.todo()
+    windows = {(t.method, t.controller.stability_window_ms) for _, t in todo}
+    assert windows == {("vanilla", 50.0), ("pgd", 50.0), ("cfgd", 50.0), ("pgd", 0.0), ("cfgd", 0.0)}
+    assert len(todo) == 2 * 3 * 5 and len({key(v, t) for v, t in todo}) == len(todo)
+    starts = {(t.shape, t.trial, t.method): set() for _, t in todo}
+    for _, t in todo:
+        starts[(t.shape, t.trial, t.method)].add((t.offset, t.yaw_deg, t.seed))
+    assert all(len(s) == 1 for s in starts.values())
+    assert SweepSpec("sensor.noise_m", (0.0,)).decisions == ("averaged",)
+    assert SweepSpec("sensor.noise_m", (0.0,), controller=ControllerParams(stability_window_ms=0)).decisions == ("paper",)
+    with pytest.raises(ValueError, match="decisions are averaged, paper; got mine"):
+        SweepSpec("sensor.noise_m", (0.0,), decisions=("mine",))
+    records = [{**_record(0.0, "cfgd", True, 9.0, true_angle_at_lift_deg=a), "decision": d}
+               for d, a in (("averaged", 6.0), ("averaged", 8.0), ("averaged", 10.0), ("paper", 12.0))]
+    rows = {r["decision"]: r for r in summarise(records)}
+    assert (rows["averaged"]["angle_q25_deg"], rows["averaged"]["median_angle_at_lift_deg"],
+            rows["averaged"]["angle_q75_deg"]) == (7.0, 8.0, 9.0)
+    assert rows["paper"]["trials"] == 1 and rows["paper"]["median_angle_at_lift_deg"] == 12.0
 
 
 def test_wilson_interval():

@@ -60,24 +60,28 @@ def _kind(records: list[dict], keys: dict[str, str]) -> str:
 
 
 def summarise(records: list[dict]) -> list[dict]:
-    """One row per (value, method, shape), in the order of values, then methods, then shapes."""
+    """One row per (value, method, decision, shape), in the order of values, then methods, then
+    decisions (the averaged one first), then shapes."""
     ran = [r for r in records if "error" not in r]
     angle_kind, time_kind = _kind(ran, ANGLE), _kind(ran, TIME)
     cells: dict[tuple, list[dict]] = {}
     for r in records:
-        cells.setdefault((r["value"], r["method"], r["shape"]), []).append(r)
-    order = {m: i for i, m in enumerate(METHODS)} | {s: i for i, s in enumerate(SHAPES)}
+        cells.setdefault((r["value"], r["method"], r.get("decision", "averaged"), r["shape"]), []).append(r)
+    order = {m: i for i, m in enumerate(METHODS)} | {s: i for i, s in enumerate(SHAPES)} | {"averaged": 0, "paper": 1}
     rows = []
-    for (value, method, shape), every in sorted(cells.items(), key=lambda c: (c[0][0], order[c[0][1]], order[c[0][2]])):
+    for (value, method, decision, shape), every in sorted(
+            cells.items(), key=lambda c: (c[0][0], order[c[0][1]], order[c[0][2]], order[c[0][3]])):
         rs = [r for r in every if "error" not in r]
         k = sum(map(succeeded, rs))
         low, high = wilson(k, len(rs))
         angles = [r[ANGLE[angle_kind]] for r in rs if r.get(ANGLE[angle_kind]) is not None]
         times = [r[TIME[time_kind]] for r in rs if r["stable"] and r.get(TIME[time_kind]) is not None]
+        q25, q50, q75 = (float(v) for v in np.percentile(angles, (25, 50, 75))) if angles else (None,) * 3
         rows.append({
-            "value": value, "method": method, "shape": shape, "trials": len(rs), "errors": len(every) - len(rs),
+            "value": value, "method": method, "decision": decision, "shape": shape, "trials": len(rs),
+            "errors": len(every) - len(rs),
             "successes": k, "success_rate": k / len(rs) if rs else None, "success_low": low, "success_high": high,
-            "median_angle_at_lift_deg": float(np.median(angles)) if angles else None, "angle_kind": angle_kind,
+            "median_angle_at_lift_deg": q50, "angle_q25_deg": q25, "angle_q75_deg": q75, "angle_kind": angle_kind,
             "median_adjust_time_s": float(np.median(times)) if times else None, "time_kind": time_kind,
             "failures": failures(rs),
         })
@@ -87,7 +91,7 @@ def summarise(records: list[dict]) -> list[dict]:
 def format_table(rows: list[dict], param: str) -> str:
     angle = f"angle at lift ({rows[0]['angle_kind']})" if rows else "angle at lift"
     time = "adjust time" if rows and rows[0]["time_kind"] == "adjustment" else "t stable (from start)"
-    head = (f"{param:>18s} {'method':8s} {'shape':10s} {'n':>3s} {'success':>8s} {'95 % interval':>14s} {angle:>22s} "
+    head = (f"{param:>18s} {'method':8s} {'decision':9s} {'shape':10s} {'n':>3s} {'success':>8s} {'95 % interval':>14s} {angle:>22s} "
             f"{time:>22s}  not lifted")
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -96,7 +100,7 @@ def format_table(rows: list[dict], param: str) -> str:
         a = "-" if r["median_angle_at_lift_deg"] is None else f"{r['median_angle_at_lift_deg']:.1f}°"
         t = "-" if r["median_adjust_time_s"] is None else f"{r['median_adjust_time_s']:.2f} s"
         errors = f"  ({r['errors']} could not run)" if r["errors"] else ""
-        lines.append(f"{r['value']:>18g} {r['method']:8s} {r['shape']:10s} {r['trials']:3d} {rate:>8s} {band:>14s} "
+        lines.append(f"{r['value']:>18g} {r['method']:8s} {r['decision']:9s} {r['shape']:10s} {r['trials']:3d} {rate:>8s} {band:>14s} "
                      f"{a:>22s} {t:>22s}  {r['failures']}{errors}".rstrip())
     return "\n".join(lines)
 
@@ -117,34 +121,50 @@ def write_results(out: Path, config: dict, records: list[dict], label: str) -> d
 
 
 def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
-    """Success rate against the parameter, one panel per shape, one line per method in its 95 % band.
-    The values sit evenly spaced (sweeps often double), each method's line a little aside so that
-    equal ones stay visible."""
+    """Per shape (a column each): the success rate against the parameter, one line per method
+    (and decision: the paper's rule dashed) in its 95 % band; under it, the angle at lift, its
+    median with the interquartile range as a band and the threshold's 10° dotted. The values sit
+    evenly spaced (sweeps often double), each line a little aside so that equal ones stay visible."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     shapes = [s for s in SHAPES if any(r["shape"] == s for r in rows)]
-    methods = [m for m in METHODS if any(r["method"] == m for r in rows)]
+    lines = sorted({(r["method"], r.get("decision", "averaged")) for r in rows},
+                   key=lambda md: (METHODS.index(md[0]), md[1] != "averaged"))
     values = sorted({r["value"] for r in rows})
     where = {v: i for i, v in enumerate(values)}
     markers = {"vanilla": "s", "pgd": "^", "cfgd": "o"}
-    fig, axes = plt.subplots(1, len(shapes), figsize=(4 * len(shapes), 3.4), sharey=True, squeeze=False)
-    for ax, shape in zip(axes[0], shapes):
-        for k, m in enumerate(methods):
-            cell = [r for r in rows if r["shape"] == shape and r["method"] == m and r["success_rate"] is not None]
-            x = [where[r["value"]] + 0.07 * (k - (len(methods) - 1) / 2) for r in cell]
-            ax.fill_between(x, [r["success_low"] for r in cell], [r["success_high"] for r in cell],
-                            color=COLOURS[m], alpha=0.12, lw=0)
-            ax.plot(x, [r["success_rate"] for r in cell], marker=markers[m], color=COLOURS[m], label=m, ms=5, lw=1.5)
+    kind = rows[0]["angle_kind"] if rows else "true"
+    fig, axes = plt.subplots(2, len(shapes), figsize=(4 * len(shapes), 6.4), sharey="row", sharex="col", squeeze=False)
+    for col, shape in enumerate(shapes):
+        top, bottom = axes[0][col], axes[1][col]
+        for k, (m, d) in enumerate(lines):
+            cell = [r for r in rows if r["shape"] == shape and r["method"] == m and r.get("decision", "averaged") == d
+                    and r["success_rate"] is not None]
+            x = [where[r["value"]] + 0.07 * (k - (len(lines) - 1) / 2) for r in cell]
+            style = dict(marker=markers[m], color=COLOURS[m], ms=5, lw=1.5, ls="--" if d == "paper" else "-",
+                         label=m if d == "averaged" else f"{m}, paper's rule")
+            top.fill_between(x, [r["success_low"] for r in cell], [r["success_high"] for r in cell],
+                             color=COLOURS[m], alpha=0.12 if d == "averaged" else 0.06, lw=0)
+            top.plot(x, [r["success_rate"] for r in cell], **style)
+            angled = [(xi, r) for xi, r in zip(x, cell) if r["median_angle_at_lift_deg"] is not None]
+            if angled:
+                xa = [xi for xi, _ in angled]
+                bottom.fill_between(xa, [r["angle_q25_deg"] for _, r in angled], [r["angle_q75_deg"] for _, r in angled],
+                                    color=COLOURS[m], alpha=0.12 if d == "averaged" else 0.06, lw=0)
+                bottom.plot(xa, [r["median_angle_at_lift_deg"] for _, r in angled], **style)
         n = sorted({r["trials"] for r in rows if r["shape"] == shape})
-        ax.set_title(f"{shape} (n = {n[0] if n[0] == n[-1] else f'{n[0]}–{n[-1]}'} per point)", fontsize=10)
-        ax.set_xticks(range(len(values)), [f"{v:g}" for v in values])
-        ax.set_xlabel(label)
-        ax.set_ylim(-0.03, 1.03)
-        ax.grid(alpha=0.3)
+        top.set_title(f"{shape} (n = {n[0] if n[0] == n[-1] else f'{n[0]}–{n[-1]}'} per point)", fontsize=10)
+        top.set_ylim(-0.03, 1.03)
+        bottom.axhline(10.0, color="k", lw=0.8, ls=":")
+        bottom.set_xticks(range(len(values)), [f"{v:g}" for v in values])
+        bottom.set_xlabel(label)
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("success (lifted, held 2 s)")
+    axes[1][0].set_ylabel(f"½(φ₁+φ₂) at lift, {kind} (°)\nmedian, interquartile band")
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

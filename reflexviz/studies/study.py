@@ -121,7 +121,8 @@ def run_trial(trial: Trial) -> dict:
                         mass=trial.episode.mass, friction=trial.episode.friction)
     result = run_episode(cfg, _SIMS[trial.scene])
     row = {k: getattr(trial, k) for k in ROW}
-    return {**row, **{k: v for k, v in result.items() if k not in row}, "log": result.get("log")}
+    # The loop's timers are a bench figure (wall time, not the trial's): a record is its trial's.
+    return {**row, **{k: v for k, v in result.items() if k not in row and k != "tick_times_s"}, "log": result.get("log")}
 
 
 def failed_row(trial: Trial, failure: Failure) -> dict:

@@ -10,7 +10,7 @@ on any engine (:mod:`reflexviz.studies.engines`) and land in a :class:`Journal` 
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import TextIO
 
 from reflexviz.backends.objects import SHAPES
@@ -20,6 +20,14 @@ from reflexviz.studies.journal import Journal
 from reflexviz.studies.study import Trial, failed_row, progress_bar, run_trial, trials
 
 SECTIONS: dict[str, type] = {"controller": ControllerParams, "sensor": SensorParams, "episode": EpisodeParams}
+DECISIONS = ("averaged", "paper")
+"""The stability decisions a sweep can set side by side: the averaged one at the sweep's
+``controller.stability_window_ms`` (grasp.estimate), and the paper's rule (the window 0: the first
+sample with f under the threshold lifts)."""
+
+
+def decision_of(controller: ControllerParams) -> str:
+    return "paper" if controller.stability_window_ms == 0 else "averaged"
 
 
 @dataclass(frozen=True)
@@ -73,9 +81,17 @@ class SweepSpec:
     sensor: SensorParams = field(default_factory=SensorParams)
     episode: EpisodeParams = field(default_factory=EpisodeParams)
     scene: str | None = None
+    decisions: tuple[str, ...] = ()
+    """Each trial under each of these stability decisions (``DECISIONS``; none given: the one
+    ``controller.stability_window_ms`` sets); vanilla judges nothing and runs once."""
 
     def __post_init__(self):
         parameter(self.param)
+        object.__setattr__(self, "decisions", tuple(dict.fromkeys(self.decisions or (decision_of(self.controller),))))
+        if not self.decisions or not set(self.decisions) <= set(DECISIONS):
+            raise ValueError(f"decisions are {', '.join(DECISIONS)}; got {', '.join(self.decisions) or 'none'}")
+        if "averaged" in self.decisions and self.controller.stability_window_ms == 0:
+            raise ValueError("the averaged decision needs controller.stability_window_ms above 0")
         if not self.values:
             raise ValueError(f"give {self.param} at least one value")
         section, _, key = self.param.partition(".")
@@ -100,7 +116,8 @@ class SweepSpec:
         return params
 
     def identity(self) -> dict:
-        """What makes two runs the same sweep (values, shapes, methods, sizes and trials may grow on resume)."""
+        """What makes two runs the same sweep (values, shapes, methods, sizes, trials and decisions
+        may grow on resume)."""
         return {"param": self.param, "seed": self.seed, "scene": self.scene,
                 **{s: asdict(getattr(self, s)) for s in SECTIONS}}
 
@@ -108,15 +125,20 @@ class SweepSpec:
         out = []
         for v in self.values:
             p = self.at(v)
-            out += [(v, t) for t in trials(self.trials, self.seed, self.shapes, self.methods, self.scene, None,
-                                           p["controller"], p["sensor"], p["episode"], self.sizes)]
+            for d in self.decisions:
+                window = {"paper": 0.0}.get(d, p["controller"].stability_window_ms)
+                controller = replace(p["controller"], stability_window_ms=window)
+                methods = [m for m in self.methods if m != "vanilla" or d == self.decisions[0]]
+                out += [(v, t) for t in trials(self.trials, self.seed, self.shapes, methods, self.scene, None,
+                                               controller, p["sensor"], p["episode"], self.sizes)]
         return out
 
 
 def key(value: float, r) -> tuple:
     """A trial's identity in a sweep (from a Trial or from its record)."""
-    get = r.get if isinstance(r, dict) else lambda k: getattr(r, k)
-    return (float(value), get("shape"), get("size_index"), get("trial"), get("method"))
+    if isinstance(r, dict):
+        return (float(value), r["shape"], r["size_index"], r["trial"], r["method"], r.get("decision", "averaged"))
+    return (float(value), r.shape, r.size_index, r.trial, r.method, decision_of(r.controller))
 
 
 def run_sweep(spec: SweepSpec, engine: Engine, journal: Journal, progress: TextIO | None = sys.stderr) -> list[dict]:
@@ -129,7 +151,8 @@ def run_sweep(spec: SweepSpec, engine: Engine, journal: Journal, progress: TextI
     show = progress_bar(len(todo), len(todo) - len(left), progress) if progress else None
     for n, (i, r, attempts) in enumerate(run_all(engine, run_trial, [t for _, t in left]), len(todo) - len(left) + 1):
         v, t = left[i]
-        record = {"value": v, **(failed_row(t, r) if isinstance(r, Failure) else r), "attempts": attempts}
+        record = {"value": v, "decision": decision_of(t.controller),
+                  **(failed_row(t, r) if isinstance(r, Failure) else r), "attempts": attempts}
         done[key(v, t)] = journal.append(record)
         if show:
             show(n)
