@@ -42,11 +42,14 @@ def test_vanilla_lifts_the_rotated_box_with_a_larger_angle(sim):
     assert vanilla["mean_angle_at_lift_deg"] > 15.0
 
 
-def test_episodes_are_deterministic(sim):
+def test_episodes_are_deterministic_and_the_same_with_a_log(sim, tmp_path):
+    """A log reads the truth on every tick, an episode without one only in the phases its measures
+    use: the results are the same (but the wall times)."""
     a = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
-    b = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
-    for key in ("outcome", "steps", "mean_angle_at_lift_deg", "object_rise_m"):
-        assert a[key] == b[key]
+    b = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4, log=tmp_path / "b.jsonl"), sim)
+    timed = ("wall_time_s", "tick_times_s", "log")
+    assert {k: v for k, v in a.items() if k not in timed} == {k: v for k, v in b.items() if k not in timed}
+    assert a["true_angle_at_lift_deg"] is not None and a["tick_times_s"]["ticks"] == a["steps"]
 
 
 def test_missing_object_is_a_close_on_nothing_told_by_the_controller(sim):

@@ -20,7 +20,7 @@ from reflexviz.log import EpisodeLog, Request, header, tick_record
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.truth import TruthObserver
-from reflexviz.studies.measures import Measures
+from reflexviz.studies.measures import Measures, measured
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
@@ -178,7 +178,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         first = Grasp()
 
     outcome = Outcome(backend, float(start[2]))
-    truth = TruthObserver(backend.simulation)
+    truth = TruthObserver(backend.simulation, None if cfg.log else measured)  # a log records every tick
     measures = Measures(truth, backend.object_position, backend.control_period)
     loop = Loop(backend, controller, [truth, outcome, measures])
     log = EpisodeLog(cfg.log, header(
@@ -204,7 +204,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         requests = []
     rise = float(backend.object_position()[2] - start[2])
     lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
-    measured = measures.results()
+    results = measures.results()
     result = {
         "method": cfg.method,
         "object": cfg.object,
@@ -213,7 +213,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         "mean_angle_at_lift_deg": outcome.angle_at_lift,
         "estimated_angle_at_lift_deg": outcome.estimated_angle_at_lift,
         "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
-        **measured,
+        **results,
         "lifted": bool(lifted),
         "held": bool(outcome.held and lifted),
         "object_rise_m": rise,

@@ -22,6 +22,13 @@ from reflexviz.runtime.truth import TruthObserver
 
 _MODES = (Phase.CLOSING, Phase.ADJUSTING)
 TRUTH_WINDOW_S = 0.02
+MEASURED = frozenset((*_MODES, Phase.LIFTING, Phase.HOLDING))
+"""The phases whose true contacts the measures read (the reach, the release and the ends need none)."""
+
+
+def measured(tick: Tick) -> bool:
+    """A tick whose truth the measures use (the truth observer's ``when`` in an unlogged episode)."""
+    return tick.info is not None and tick.info.phase in MEASURED
 
 
 class Measures:
