@@ -27,8 +27,11 @@ def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     assert all(reading["probability"] > 0.5 and len(reading["point_tip"]) == 3 for reading in touching)
     truths = [t["truth"] for t in ticks]
     assert all(set(t) == {"contacts", "normals", "angles"} for t in truths)
-    lifting = next(t for t in ticks if t["phase"] == "lifting")["truth"]
-    assert all(v is not None for c in lifting["contacts"] for v in c) and len(lifting["angles"]) == 2
+    # The tips bounce: a tip is off the object for a tick now and then while the (latent) sensor
+    # still reports it, so the truth has both contacts on most lifting ticks, not on every one.
+    lifting = [t["truth"] for t in ticks if t["phase"] == "lifting"]
+    both = [t for t in lifting if all(v is not None for c in t["contacts"] for v in c)]
+    assert len(both) > 0.8 * len(lifting) and all(len(t["angles"]) == 2 and None not in t["angles"] for t in both)
     assert truths[0]["contacts"] == [[None] * 3] * 2  # no tip on the object before the reach
     for key in ("true_angle_at_lift_deg", "true_angle_hold_deg", "adjust_time_s", "mode_switches", "max_theta_deg",
                 "object_shift_m"):

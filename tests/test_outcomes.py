@@ -179,11 +179,12 @@ def test_the_phase_is_truthful_at_every_tick_of_a_hold():
 
 
 @pytest.mark.slow
-def test_the_phase_is_truthful_at_every_tick_of_three_minutes_held():
-    """Long enough that a hold that creeps (0.4 mm/s before the fingertip contacts were tuned)
-    drops the box: then the phase must say DROPPED, never HOLDING over an empty hand."""
+def test_the_phase_is_truthful_at_every_tick_of_a_minute_held():
+    """Long enough that a hold that creeps (0.4 mm/s before the fingertip contacts were tuned: the
+    box fell within 14–53 s) drops the box: then the phase must say DROPPED, never HOLDING over an
+    empty hand. (tests/test_hold.py holds ten minutes, on the truth alone.)"""
     with closing(Session.simulated(record_dir=None)) as s:
         s.reach()
         assert s.run_until(phase_is(Phase.HOLDING), 20)
-        holding, dropped = truthful(s, 180.0)
+        holding, dropped = truthful(s, 60.0)
         assert holding > 0

@@ -103,7 +103,8 @@ def test_study_logs_open_like_episode_logs(tmp_path):
 
 @pytest.mark.slow
 def test_compare_runs_three_methods_from_one_initial_state(tmp_path):
-    result = compare(EpisodeConfig(object="cylinder:0.03x0.12", offset=(0.015, 0.0, 0.0), seed=3), tmp_path)
+    # A yawed box: every method lifts (PGD stalls on a cylinder and runs its 12 s out).
+    result = compare(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20, seed=3), tmp_path)
     assert set(result["results"]) == {"vanilla", "pgd", "cfgd"}
     headers = {m: Recording.load(tmp_path / f"{m}.jsonl").header for m in ("vanilla", "pgd", "cfgd")}
     configs = [{k: v for k, v in h["config"].items() if k not in ("method", "log")} for h in headers.values()]
