@@ -104,7 +104,7 @@ class RobotSide:
 
     def __init__(self, s: BridgeSettings, q):
         self.s, self.q = s, np.asarray(q, dtype=float)
-        self.lc = lcm.LCM(URL)
+        self.lc = lcm.LCM(s.url)
         self.live = threading.Event()
         self._stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -174,13 +174,12 @@ def test_nothing_moves_until_armed_then_commands_are_clamped_and_estop_holds(bri
     assert wait(lambda: hw.status().link_ok)
     assert hw.status().state is SafetyState.DISARMED
     hw.apply(Command(0.0, np.full(15, 0.5)))
-    time.sleep(0.05)
-    lc.handle_timeout(10)
-    assert commands == [] and hw.published == 0  # disarmed: silent
+    assert hw.published == 0  # disarmed: silent
     hw.arm()
     wild = np.r_[np.full(7, 50.0), np.full(8, -50.0)]
     hw.apply(Command(0.0, wild))
     assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 1)
+    assert commands[0].seq == 0  # the first command this side published: nothing went out disarmed
     cmd = commands[0]
     vmax = robot.spec.velocity_limits
     assert np.all(np.abs(cmd.qdot_des) <= vmax + 1e-12) and hw.clamped == 1
@@ -189,46 +188,78 @@ def test_nothing_moves_until_armed_then_commands_are_clamped_and_estop_holds(bri
     assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 2)
     assert np.all(np.asarray(commands[1].qdot_des) == 0)
     hw.estop()
-    assert hw.status().state is SafetyState.ESTOPPED
-    hw.apply(Command(0.0, np.full(15, 0.5)))
-    assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) == 3)
-    assert np.all(np.asarray(commands[2].qdot_des) == 0) and np.allclose(commands[2].q_des, home)
-    assert [c.seq for c in commands] == [0, 1, 2]
+    assert hw.published == 3 and hw.status().state is SafetyState.ESTOPPED  # the zero command is out already
+    published = hw.published
+    hw.apply(Command(0.0, np.full(15, 0.5)))  # stopped: the control loop's commands are not sent
+    assert wait(lambda: (lc.handle_timeout(10) or True) and len(commands) >= 6)  # the gate's, every period
+    assert all(np.all(np.asarray(c.qdot_des) == 0) and np.allclose(c.q_des, home) for c in commands[2:])
+    seqs = [c.seq for c in commands]
+    assert seqs == list(range(len(seqs))) and hw.published >= published
 
 
-def test_stale_input_holds_still_and_lost_input_faults(bridge, robot, collision):
-    hw, lc, s, commands, side = bridge
-    side.live.set()
-    assert wait(lambda: hw.status().link_ok)
-    hw.arm()
-    loop = Loop(hw, ReflexController(robot, collision))
-    assert wait(lambda: loop.tick().observation is not None)
-    side.live.clear()
-    time.sleep(4 * hw.control_period)  # older than the hold age (2 periods), not the fault age
-    holds = hw.holds
-    tick = loop.tick()
-    assert tick.observation is None and hw.holds == holds + 1  # held, counted, not a fault
-    assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
-    held = hw.seq - 1
-    assert wait(lambda: (lc.handle_timeout(10) or True) and any(c.seq == held for c in commands))
-    assert np.all(np.asarray(commands[-1].qdot_des) == 0)  # the held tick commanded zero velocity
-    time.sleep(hw.fault_age_s)
-    assert hw.check_watchdog() is None  # a tick that came late: this side was not running, not watching
-    start = time.monotonic()
-    assert wait(lambda: hw.check_watchdog() is not None, every=hw.control_period)  # ticks on time, watching
-    assert time.monotonic() - start <= hw.fault_age_s
-    reason = hw.fault_reason
-    assert "ms old (limit 100 ms)" in reason
-    status = hw.status()
-    assert status.state is SafetyState.FAULT and not status.link_ok and status.reason == reason
-    assert "re-arm" in status.refusal()
-    with pytest.raises(ValueError, match="cannot arm"):
+class ManualClock:
+    """A monotonic clock that moves only when the test says (the backend's arrivals, ages and watchdog read it)."""
+
+    def __init__(self):
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, dt: float) -> None:
+        self.now += dt
+
+
+def test_stale_input_holds_still_and_lost_input_faults(robot, collision):
+    """On an injected clock: input older than the hold age holds a tick (counted, not a fault);
+    older than the fault age by the silence watched, the link is lost and the armed robot faults;
+    a tick that came late (this side was not running) does not count that time as watched."""
+    s, clock = settings(), ManualClock()
+    hw = HardwareBackend(robot.spec, robot, s, clock=clock)
+    lc = lcm.LCM(URL)
+    commands = []
+    lc.subscribe(s.channel(COMMAND), lambda _c, data: commands.append(joint_command_t.decode(data)))
+
+    def robot_speaks() -> None:
+        n = hw.received
+        lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
+        lc.publish(s.channel(TACTILE), tactile_msg().encode())
+        assert wait(lambda: hw.received == n + 2)
+
+    try:
+        robot_speaks()
         hw.arm()
-    side.live.set()  # the link recovers by itself; the fault waits for a re-arm
-    assert wait(lambda: hw.status().link_ok)
-    assert hw.status().state is SafetyState.FAULT
-    hw.arm()
-    assert hw.status().state is SafetyState.ARMED
+        loop = Loop(hw, ReflexController(robot, collision))
+        assert hw.check_watchdog() is None and loop.tick().observation is not None
+        clock.advance(4 * hw.control_period)  # older than the hold age (2 periods), not the fault age
+        holds = hw.holds
+        assert hw.check_watchdog() is None
+        tick = loop.tick()
+        assert tick.observation is None and hw.holds == holds + 1  # held, counted, not a fault
+        assert hw.status().state is SafetyState.ARMED
+        held = hw.seq - 1
+        assert wait(lambda: (lc.handle_timeout(10) or True) and any(c.seq == held for c in commands))
+        assert np.all(np.asarray(commands[-1].qdot_des) == 0)  # the held tick commanded zero velocity
+        clock.advance(hw.fault_age_s)
+        assert hw.check_watchdog() is None  # a tick that came late: this side was not running, not watching
+        watched = 0.0
+        while hw.check_watchdog() is None:  # ticks on time, watching
+            clock.advance(hw.control_period)
+            watched += hw.control_period
+            assert watched <= hw.fault_age_s + hw.control_period
+        reason = hw.fault_reason
+        assert "ms old (limit 100 ms)" in reason
+        status = hw.status()
+        assert status.state is SafetyState.FAULT and not status.link_ok and status.reason == reason
+        assert "re-arm" in status.refusal()
+        with pytest.raises(ValueError, match="cannot arm"):
+            hw.arm()
+        robot_speaks()  # the link recovers by itself; the fault waits for a re-arm
+        assert hw.status().link_ok and hw.status().state is SafetyState.FAULT
+        hw.arm()
+        assert hw.status().state is SafetyState.ARMED
+    finally:
+        hw.close()
 
 
 @contextmanager
@@ -236,7 +267,7 @@ def receive_thread_held_up(hw: HardwareBackend):
     """The backend's receive thread held up inside its first decode from here (it reads the robot
     model there) until the block ends: the robot's messages wait in LCM's queue meanwhile."""
     gate = threading.Event()
-    real = hw.robot
+    real = hw.transport.robot
 
     class HeldUp:
         def __getattr__(self, name):
@@ -244,12 +275,12 @@ def receive_thread_held_up(hw: HardwareBackend):
                 gate.wait()
             return getattr(real, name)
 
-    hw.robot = HeldUp()
+    hw.transport.robot = HeldUp()
     try:
         yield
     finally:
         gate.set()
-        hw.robot = real
+        hw.transport.robot = real
 
 
 def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, robot):
@@ -293,16 +324,21 @@ def test_a_stream_never_heard_is_no_link_while_messages_wait(bridge, robot):
     assert hw.status().state is SafetyState.DISARMED and math.isfinite(hw.status().tactile_age_s)
 
 
-def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(bridge, robot):
-    hw, lc, s, _, _ = bridge
-    lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
-    assert wait(lambda: hw.received == 1)
-    early = wall_utime() - 10_000_000  # a restarted robot whose clock runs 10 s behind
-    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=early).encode())
-    assert wait(lambda: hw.superseded == 1)  # within the fault age: a late message, not used
-    time.sleep(hw.fault_age_s + 0.02)
-    lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=early + 1).encode())
-    assert wait(lambda: hw.received == 2)
+def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(robot):
+    s, clock = settings(), ManualClock()
+    hw = HardwareBackend(robot.spec, robot, s, clock=clock)
+    lc = lcm.LCM(URL)
+    try:
+        lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
+        assert wait(lambda: hw.received == 1)
+        early = wall_utime() - 10_000_000  # a restarted robot whose clock runs 10 s behind
+        lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=early).encode())
+        assert wait(lambda: hw.superseded == 1)  # within the fault age: a late message, not used
+        clock.advance(hw.fault_age_s + 0.001)
+        lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=early + 1).encode())
+        assert wait(lambda: hw.received == 2)
+    finally:
+        hw.close()
 
 
 def test_each_tick_waits_for_a_new_tactile_sample_and_samples_never_read_are_counted(bridge, robot):

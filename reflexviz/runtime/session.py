@@ -1,12 +1,17 @@
 """A live session: one backend, one controller and a recorder, ticked by one :class:`Loop`
-on the session's own control thread at the tactile rate.
+on the session's own control thread (its :class:`~reflexviz.runtime.runner.Runner`) at the
+tactile rate. On a robot, ``reflexviz hw`` runs the session in a control process of its own
+(:mod:`reflexviz.runtime.control_process`), behind the same interface.
 
 Who owns what: the session owns the request queue, the loop and the episode log; the
 backend owns its physics (a simulation) or its safety (a robot link); the controller owns
 the control state. Views (the web app, a scenario script) never touch the backend or the
 controller: they call the request methods below — validated on the caller's thread, queued,
 and applied in order inside the next tick — and read :attr:`Session.frame`, an immutable
-snapshot replaced once per tick. Several views may watch one session.
+snapshot replaced once per tick by the tick alone (one writer; a pause shows in it at once, read
+through). Several views may watch one session. The safety actions (arm, disarm, e-stop) take a
+fast path: applied at once on the caller's thread (an e-stop's zero command is out before it
+returns), journalled, and followed by a queued Stop for the controller.
 """
 
 from __future__ import annotations
@@ -26,7 +31,6 @@ import numpy as np
 import pinocchio as pin
 
 from reflexviz._pacing import Deadline, OnSample
-from reflexviz._realtime import prioritise
 from reflexviz.backends.base import Backend, ObjectPose, Safety, SafetyStatus
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
@@ -43,6 +47,7 @@ from reflexviz.robot.workspace import ReachBound
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.recorder import Recorder
+from reflexviz.runtime.runner import Runner
 from reflexviz.runtime.truth import TruthObserver
 
 JOURNAL = 200  # applied requests remembered
@@ -121,8 +126,6 @@ class Session:
                  params: ControllerParams = ControllerParams(), seed: int = 0, record_dir: Path | None = Path("out/app"),
                  sensor: SensorParams | None = None, priority: int = 0):
         self.backend, self.robot = backend, robot
-        self.priority = priority  # of the control thread (SCHED_FIFO) while a real robot's period runs
-        self.scheduling = "not started"
         self.collision = collision or CollisionModel(robot)
         self.params = validated(params)
         self.seed = seed
@@ -132,8 +135,6 @@ class Session:
         self._lock = threading.Lock()  # guards _queue and the sequence counter
         self._seq = itertools.count(1)
         self._params_lock = threading.RLock()  # one read-modify-write of params at a time
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
         safety = backend.safety
         # A robot's sensor paces the loop (each tick on a fresh sample, no later than the hold age);
         # a simulation runs at real time, dropping a backlog rather than running fast.
@@ -141,15 +142,15 @@ class Session:
             OnSample(safety.wait_for_sample, min(1.5, safety.hold_age_s / backend.control_period))
         """The control thread's pacing (``Deadline.dropped``: periods dropped with a backlog; a
         robot's ticks that began without a new sample are counted by its backend's ``observe``)."""
-        self._paused = False
-        self._single_steps = 0
+        self.runner = Runner(self.tick, backend.control_period, self.pace, self._tick_failed,
+                             priority if backend.realtime else 0)
         self.recorder = Recorder(record_dir)
         self._message = ""
         self._listeners: list[Callable[[Frame], None]] = []
         self.journal: deque[Applied] = deque(maxlen=JOURNAL)
         self._rate: deque = deque(maxlen=200)
         self._restart()
-        self.frame = self._snapshot(None)
+        self._frame = self._snapshot(None)
 
     # Construction -------------------------------------------------------------------------------
     @staticmethod
@@ -340,16 +341,30 @@ class Session:
 
     def set_paused(self, paused: bool) -> None:
         """Hold (or resume) the control loop; the frame says so at once."""
-        self._paused = bool(paused)
-        self.frame = replace(self.frame, paused=self._paused, control_rate_hz=0.0, realtime_factor=0.0)
+        self.runner.paused = paused
 
     @property
     def paused(self) -> bool:
-        return self._paused
+        return self.runner.paused
 
     def step_once(self) -> None:
         """One control tick while paused."""
-        self._single_steps += 1
+        self.runner.step_once()
+
+    @property
+    def scheduling(self) -> str:
+        """What the control thread got (SCHED_FIFO, a nice value, or normal scheduling)."""
+        return self.runner.scheduling
+
+    @property
+    def frame(self) -> Frame:
+        """The latest tick's snapshot, as paused or running as the loop is now (the tick is its
+        one writer; a pause asked since it was taken is read through, so a view shows it at once)."""
+        frame = self._frame
+        if frame.paused != self.runner.paused:
+            rates = dict(control_rate_hz=0.0, realtime_factor=0.0) if self.runner.paused else {}
+            return replace(frame, paused=self.runner.paused, **rates)
+        return frame
 
     def set_params(self, params: ControllerParams) -> int:
         """New controller parameters (``params`` is what was asked last; the controller takes it at its next tick)."""
@@ -439,24 +454,37 @@ class Session:
         return sim
 
     # Safety (a robot link) ---------------------------------------------------------------------
-    def arm(self) -> None:
+    def _safety_action(self, what: str, act: Callable[[], None] | None) -> int:
+        """The fast path: ``act`` now, on the caller's thread, journalled under its queue number;
+        then a Stop queued for the controller (from fault to idle; a grasp does not carry on unseen)."""
+        with self._lock:
+            seq = next(self._seq)
+        try:
+            if act is not None:
+                act()
+        except ValueError as e:
+            self.journal.append(Applied(seq, self.loop.ticks, what, str(e)))
+            raise
+        self.journal.append(Applied(seq, self.loop.ticks, what))
+        self._put(Stop())
+        return seq
+
+    def arm(self) -> int:
         """Allow motion commands; clears a fault or an e-stop (raises ValueError while the link is lost)."""
         if self.safety is None:
-            return
-        self.safety.arm()
-        self._put(Stop())  # from fault to idle
+            return 0
+        return self._safety_action("arm", self.safety.arm)
 
-    def disarm(self) -> None:
+    def disarm(self) -> int:
         """No more motion commands; the controller stops (a grasp does not carry on unseen)."""
-        if self.safety is not None:
-            self.safety.disarm()
-            self._put(Stop())
+        if self.safety is None:
+            return 0
+        return self._safety_action("disarm", self.safety.disarm)
 
-    def estop(self) -> None:
-        """Immediately: zero velocity published and held, disarmed; the controller stops."""
-        if self.safety is not None:
-            self.safety.estop()
-        self._put(Stop())
+    def estop(self) -> int:
+        """Immediately: zero velocity published (before this returns) and held every period,
+        whatever the loop does; disarmed; the controller stops."""
+        return self._safety_action("e-stop", self.safety.estop if self.safety is not None else None)
 
     def on_frame(self, callback: Callable[[Frame], None]) -> None:
         """Called from the control thread after every tick (keep it short)."""
@@ -500,7 +528,7 @@ class Session:
             self._check_link(self.safety)
         tick = self.loop.tick(requests)
         frame = self._snapshot(tick.info, tick.index + 1)  # after the physics step: what a view shows
-        self.frame = frame
+        self._frame = frame
         for cb in list(self._listeners):
             cb(frame)
         return frame
@@ -541,6 +569,8 @@ class Session:
         b, r = self.backend, self.robot
         shown = b.display()  # the pose after this tick's physics (the controller saw the one before)
         now = time.perf_counter()
+        if self._rate and now - self._rate[-1][0] > 0.25:  # the loop was paused or held: the rate starts again
+            self._rate.clear()
         self._rate.append((now, b.time))
         if len(self._rate) > 1:
             (w0, s0), (w1, s1) = self._rate[0], self._rate[-1]
@@ -558,48 +588,23 @@ class Session:
             object_position=sim.object_position() if sim is not None else np.full(3, np.nan),
             probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
-            paused=self._paused, control_rate_hz=rate, realtime_factor=rtf,
+            paused=self.runner.paused, control_rate_hz=rate, realtime_factor=rtf,
             qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self.recorder.episodes, model=shown.model,
             safety=safety.status() if safety is not None else None,
             message=self._message, truth=self.truth.latest if self.truth is not None else None,
         )
 
     # The thread ------------------------------------------------------------------------------------
-    def _run(self) -> None:
-        if self.backend.realtime:  # a robot's period is real: keep it on a busy machine
-            self.scheduling = prioritise(self.priority)
-        pace = self.pace
-        while self._running.is_set():
-            if self._paused and self._single_steps == 0:
-                # Requests wait for the next tick (Step one tick, or resume).
-                self._rate.clear()  # the rate restarts when the loop does
-                if not self.frame.paused:  # a tick that ended as the pause came must not say "running"
-                    self.frame = replace(self.frame, paused=True, control_rate_hz=0.0, realtime_factor=0.0)
-                time.sleep(0.01)
-                pace.reset()
-                continue
-            if self._single_steps:
-                self._single_steps -= 1
-            try:
-                self.tick()
-            except Exception as e:  # never let the loop die silently: stop the robot, report
-                self.controller.fault(f"internal error: {e!r}")
-                self._message = f"internal error: {e!r}"
-                self._paused = True
-            pace.wait(self.backend.control_period)
+    def _tick_failed(self, e: Exception) -> None:
+        """A tick raised: stop the robot (the controller faults), say why; the runner pauses."""
+        self.controller.fault(f"internal error: {e!r}")
+        self._message = f"internal error: {e!r}"
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="reflexviz-control", daemon=True)
-        self._thread.start()
+        self.runner.start()
 
     def close(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self.runner.close()
         self._close_log("closed")
         self.backend.close()
 
