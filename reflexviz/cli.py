@@ -392,10 +392,48 @@ class App:
 
 @dataclass
 class Hw(App):
-    """The app driving a robot over LCM (same as ``app --backend lcm``)."""
+    """The app driving a robot over LCM, its control loop in a process of its own (a slow page never stalls it)."""
 
     backend: Literal["sim", "lcm"] = "lcm"
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
+    in_process: bool = False
+    """Run the control loop in the app's own process, as ``app --backend lcm`` does (a page or the
+    app's garbage collector can then stall the robot's commands)."""
+    attach: Path | None = None
+    """Attach to a running ``reflexviz controller`` on this socket rather than starting a control process."""
+
+
+@dataclass
+class Controller:
+    """The control process alone, headless (a robot PC without a browser): ``reflexviz hw --attach SOCKET`` attaches."""
+
+    scene: SceneArg = None
+    controller: ControllerParams = ControllerParams()
+    sensor: SensorParams = SensorParams()
+    bridge: BridgeSettings = BridgeSettings()
+    record: Path = Path("out/app")
+    """Folder for the episode logs."""
+    socket: Path = Path("out/controller.sock")
+    """The Unix socket an app attaches on (this user only; its key is written beside it)."""
+
+    def run(self) -> int:
+        import signal
+        import threading
+
+        from reflexviz.runtime.control_process import ControlOptions, serve_headless
+
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        options = ControlOptions(str(self.scene) if self.scene else None, self.bridge, self.controller, self.sensor,
+                                 self.record)
+        print(f"reflexviz controller: attach with reflexviz hw --attach {self.socket}  (Ctrl-C stops)", flush=True)
+        try:
+            serve_headless(options, self.socket, stop)
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+        except KeyboardInterrupt:
+            pass
+        return 0
 
 
 @dataclass
@@ -573,6 +611,7 @@ class Script:
 VERBS = {
     "app": App,
     "hw": Hw,
+    "controller": Controller,
     "sim-server": SimServer,
     "script": Script,
     "replay": Replay,

@@ -86,14 +86,22 @@ class SafetyPanel:
             self.btn_disarm = gui.add_button("Disarm", icon=viser.Icon.PLAYER_PAUSE)
             self.btn_estop = gui.add_button("E-stop", color="red", icon=viser.Icon.HAND_STOP,
                                             hint="Zero velocity, held until a re-arm (E)")
+            # A control process of its own (reflexviz hw): shown when it has ended, to start it again.
+            self.btn_restart = gui.add_button("Restart control", color="orange", icon=viser.Icon.REFRESH,
+                                              hint="Start the control process again", visible=False) \
+                if hasattr(session, "restart") else None
         self.btn_arm.on_click(lambda _: guard(session.arm))
         self.btn_disarm.on_click(lambda _: session.disarm())
-        self.btn_estop.on_click(lambda _: session.estop())
+        self.btn_estop.on_click(lambda _: guard(session.estop))
+        if self.btn_restart is not None:
+            self.btn_restart.on_click(lambda _: guard(session.restart))
 
     def update(self, frame: Frame) -> None:
         status = frame.safety
         if status is None:
             return
+        if self.btn_restart is not None and self.btn_restart.visible == self.session.alive:
+            self.btn_restart.visible = not self.session.alive
         for handle, content in ((self.state, state_html(status)), (self.link, link_html(status)),
                                 (self.counts, counts_text(status, self.session.scheduling))):
             if handle.content != content:

@@ -10,6 +10,8 @@ from pathlib import Path
 
 from reflexviz.app.access import is_local
 from reflexviz.app.app import App
+from reflexviz.config import validated
+from reflexviz.runtime.control_process import ControlOptions, ControlProcess
 from reflexviz.runtime.session import Session
 
 
@@ -29,9 +31,13 @@ def page_reads(args, *logs: Path) -> tuple[Path, ...]:
     return tuple(Path(p) for p in given if p is not None)
 
 
-def build_session(args) -> Session:
+def build_session(args) -> Session | ControlProcess:
     """The session of ``reflexviz app`` / ``hw``: ``args.controller``, ``.sensor`` and ``.bridge`` are the
-    typed parameters with any preset and flags already applied."""
+    typed parameters with any preset and flags already applied. ``hw`` runs it in a control process."""
+    if args.backend == "lcm" and hasattr(args, "in_process") and not args.in_process:
+        options = ControlOptions(str(args.scene) if args.scene else None, args.bridge, validated(args.controller),
+                                 validated(args.sensor), args.record)
+        return ControlProcess(options, args.attach)
     if args.backend == "lcm":
         return Session.on_robot(scene=args.scene, bridge=args.bridge, params=args.controller, sensor=args.sensor,
                                 record_dir=args.record)
@@ -82,7 +88,12 @@ def serve(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     app = App(session, host=args.host, port=args.port, page_reads=page_reads(args), view=args.view)
-    session.start()
+    try:
+        session.start()
+    except (OSError, EOFError, ValueError) as e:  # a controller to attach to that is not there
+        app.close()
+        print(f"error: cannot attach: {e}", file=sys.stderr)
+        return 2
     app.start()
     print(f"reflexviz app: {app.url}  (scene {session.robot.spec.name}; Ctrl-C stops)", flush=True)
     if app.token:
