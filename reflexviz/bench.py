@@ -842,6 +842,112 @@ def _hardware(seconds: float) -> dict:
             **_kill_figures(kills, KILLS), "load": _load()}
 
 
+STALL_APP = """
+import sys, time
+import numpy as np
+from reflexviz.config import BridgeSettings
+from reflexviz.grasp import Phase
+bridge = BridgeSettings(channel_prefix=sys.argv[2])
+if sys.argv[1] == "process":
+    from reflexviz.runtime.control_process import ControlOptions, ControlProcess
+    session = ControlProcess(ControlOptions(bridge=bridge, record_dir=None))
+else:
+    from reflexviz.runtime.session import Session
+    session = Session.on_robot(bridge=bridge, record_dir=None)
+session.start()
+end = time.monotonic() + 60
+while time.monotonic() < end:
+    try:
+        session.arm()
+        session.reach(target=np.array([0.5, 0.0, 0.05]))
+        break
+    except ValueError:
+        time.sleep(0.05)
+while session.frame.phase is not Phase.HOLDING and time.monotonic() < end:
+    time.sleep(0.02)
+print(getattr(getattr(session, "process", None), "pid", 0), flush=True)
+time.sleep(600)
+"""
+"""The app's process of the stall rows: the session in it, or its control process (``process``), grasping."""
+
+
+def _app_stalled(where: str, stop_s: float = 2.0) -> dict:
+    """A stand-in robot holding a grasp driven from an app process (``where``: ``process``, its loop
+    in a control process; ``app``, in the app's own process), as an independent LCM subscriber
+    sees it: the app process SIGSTOPped ``stop_s`` mid-hold (the longest gap between commands
+    while it was stopped, the commands' median period, whether the status still said holding
+    after), then killed mid-hold (kill → the first zero command after it, kill → the control
+    process gone)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+    from pathlib import Path
+
+    from reflexviz.backends.lcm_bridge import COMMAND, STATUS, LcmLink
+    from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t
+    from reflexviz.config import BridgeSettings
+
+    bridge = BridgeSettings(channel_prefix=f"BENCHSTALL{os.getpid()}{where}_")
+    commands: list[tuple[float, bool]] = []  # arrival, zero velocity
+    modes: list[tuple[float, str]] = []
+    listener = LcmLink(bridge.url)
+    listener.subscribe(bridge.channel(COMMAND), lambda d: commands.append(
+        (time.monotonic(), not any(joint_command_t.decode(d).qdot_des))))
+    listener.subscribe(bridge.channel(STATUS), lambda d: modes.append((time.monotonic(), controller_status_t.decode(d).mode)))
+    listener.start()
+    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.channel-prefix",
+                               bridge.channel_prefix, "--yaw", "20"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    app = subprocess.Popen([sys.executable, "-c", STALL_APP, where, bridge.channel_prefix], stdout=subprocess.PIPE,
+                           text=True)
+    try:
+        child = int(app.stdout.readline() or 0)
+        held = bool(modes) and modes[-1][1] == "holding"
+        time.sleep(1.0)
+        stopped = time.monotonic()
+        app.send_signal(signal.SIGSTOP)
+        time.sleep(stop_s)
+        app.send_signal(signal.SIGCONT)
+        resumed = time.monotonic()
+        time.sleep(1.0)
+        during = [t for t, _ in commands if stopped <= t <= resumed + 0.5]
+        gaps = np.diff([stopped, *during]) * 1e3 if during else np.array([(resumed - stopped) * 1e3])
+        period = np.diff([t for t, _ in commands if t >= stopped - 1.0]) * 1e3
+        still_holding = held and bool(modes) and modes[-1][1] == "holding" and time.monotonic() - modes[-1][0] < 0.1
+        killed = time.monotonic()
+        app.send_signal(signal.SIGKILL)
+        app.wait(timeout=10)
+        gone = math.nan
+        if child:
+            end = killed + 5
+            while time.monotonic() < end:
+                try:
+                    if Path(f"/proc/{child}/stat").read_text().split()[2] == "Z":
+                        break
+                except OSError:
+                    break
+                time.sleep(0.002)
+            gone = (time.monotonic() - killed) * 1e3
+        time.sleep(0.5)
+        zero = next((t for t, z in commands if t > killed and z), math.nan)
+    finally:
+        for p in (app, server):
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+        listener.close()
+    return {"held_before": held, "longest_gap_while_stopped_ms": float(np.max(gaps)),
+            "period_ms_median": float(np.median(period)) if len(period) else math.nan,
+            "still_holding_after": still_holding, "kill_to_zero_command_ms": (zero - killed) * 1e3,
+            "kill_to_control_process_gone_ms": gone, "load": _load()}
+
+
+def _app_stalls() -> dict:
+    """Before and after, side by side in one run: the loop in the app's process, and in its own."""
+    return {"in_app_process": _app_stalled("app"), "control_process": _app_stalled("process")}
+
+
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step per phase, its tail beside the machine's, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
@@ -852,15 +958,18 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
     "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; new-sample ticks, skipped; holds, "
            "faults; page frames/s; sim-server killed: kill → fault decision → DOM, painted ms)",
-           lambda: _hardware(60.0)),
+           lambda: {**_hardware(60.0), "app_stalled": _app_stalls()}),
     "hw_5min": ("the same for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
+    "hw_stall": ("the app process SIGSTOPped 2 s mid-hold, then killed: the loop in the app's process beside "
+                 "its own control process (longest command gap ms, period ms, still holding; kill → zero "
+                 "command, → control process gone ms)", _app_stalls),
     "hold": ("creep over a 60 s hold, box / cylinder / ellipsoid (mm; target ≤ 1 over 600 s), × real time", _hold),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
     "engines": ("episodes/s: 1 and 2 local workers, 2-worker Dask LocalCluster (and start-up s)", _engines),
 }
 
 
-OPT_IN = {"hw_5min"}  # long rows, run only when named
+OPT_IN = {"hw_5min", "hw_stall"}  # long rows, run only when named
 
 
 def run_bench(only: list[str], as_json: bool) -> int:
