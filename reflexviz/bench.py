@@ -882,9 +882,9 @@ def _app_stalled(where: str, stop_s: float = 2.0) -> dict:
     import signal
     import subprocess
     import sys
-    import threading
     from pathlib import Path
 
+    from reflexviz._realtime import above
     from reflexviz.backends.lcm_bridge import COMMAND, STATUS, LcmLink
     from reflexviz.backends.reflexviz_lcm import controller_status_t, joint_command_t
     from reflexviz.config import BridgeSettings
@@ -896,7 +896,7 @@ def _app_stalled(where: str, stop_s: float = 2.0) -> dict:
     listener.subscribe(bridge.channel(COMMAND), lambda d: commands.append(
         (time.monotonic(), not any(joint_command_t.decode(d).qdot_des))))
     listener.subscribe(bridge.channel(STATUS), lambda d: modes.append((time.monotonic(), controller_status_t.decode(d).mode)))
-    listener.start()
+    listener.start(above(bridge.priority, 2))  # as the robot side's
     server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.channel-prefix",
                                bridge.channel_prefix, "--yaw", "20"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     app = subprocess.Popen([sys.executable, "-c", STALL_APP, where, bridge.channel_prefix], stdout=subprocess.PIPE,
@@ -943,6 +943,101 @@ def _app_stalled(where: str, stop_s: float = 2.0) -> dict:
             "kill_to_control_process_gone_ms": gone, "load": _load()}
 
 
+SOAK_APP = """
+import json, sys
+from reflexviz.app.app import App
+from reflexviz.bench import repeated_grasps
+from reflexviz.config import BridgeSettings
+from reflexviz.runtime.control_process import ControlOptions, ControlProcess
+
+if __name__ == "__main__":
+    control = ControlProcess(ControlOptions(bridge=BridgeSettings(channel_prefix=sys.argv[1]), record_dir=None))
+    app = App(control, port=int(sys.argv[3]))
+    control.start()
+    app.start()
+    print("SOAK", app.url, flush=True)
+    grasps = repeated_grasps(control, float(sys.argv[2]))
+    print("GRASPS", json.dumps(grasps), flush=True)
+    app.close()
+    control.close()
+"""
+"""The app's process of the soak: ``reflexviz hw`` as a user runs it (viser, the control process), grasping."""
+
+
+def _said(process, word: str) -> str:
+    """What ``process`` printed after ``word`` on a line of its own ('' if it ended first)."""
+    for line in process.stdout:
+        if line.startswith(word + " "):
+            return line[len(word) + 1:].strip()
+    return ""
+
+
+def _soak(seconds: float) -> dict:
+    """``reflexviz hw`` (the app, its control process) against a stand-in robot at 10 ms jitter and
+    5 % loss, a CPU hog and one headless Chromium on the page, grasps repeated for ``seconds``; a
+    third of the way in the browser is stopped for 10 s (its websocket stops reading), at two thirds
+    the app process for 2 s. As an independent LCM subscriber sees it: the period between
+    status messages (the loop publishes one every tick and stamps it), the faults (entries into fault),
+    the grasps holding."""
+    import json
+    import os
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import tempfile
+
+    from reflexviz._realtime import above
+    from reflexviz.backends.lcm_bridge import STATUS, LcmLink
+    from reflexviz.backends.reflexviz_lcm import controller_status_t
+    from reflexviz.config import BridgeSettings
+
+    bridge = BridgeSettings(channel_prefix=f"BENCHSOAK{os.getpid()}_")
+    statuses: list[controller_status_t] = []  # the loop publishes its status every tick, armed or not
+    listener = LcmLink(bridge.url)
+    listener.subscribe(bridge.channel(STATUS), lambda d: statuses.append(controller_status_t.decode(d)))
+    listener.start(above(bridge.priority, 2))  # as the robot side's
+    server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.channel-prefix",
+                               bridge.channel_prefix, "--yaw", "20", "--jitter-ms", "10", "--loss", "0.05"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    app = subprocess.Popen([sys.executable, "-c", SOAK_APP, bridge.channel_prefix, str(seconds), "8530"],
+                           stdout=subprocess.PIPE, text=True)
+    loads = []
+    try:
+        url = _said(app, "SOAK")
+        with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
+            browser = subprocess.Popen([shutil.which("chromium") or "/usr/bin/chromium", *CHROMIUM_FLAGS,
+                                        f"--user-data-dir={profile}", url],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            try:
+                start = time.monotonic()
+                for at, who, hold in ((seconds / 3, browser, 10.0), (2 * seconds / 3, app, 2.0)):
+                    while time.monotonic() - start < at:
+                        time.sleep(1.0)
+                        loads.append(_load())
+                    who.send_signal(signal.SIGSTOP)
+                    time.sleep(hold)
+                    who.send_signal(signal.SIGCONT)
+                grasps = json.loads(_said(app, "GRASPS") or "[]")
+            finally:
+                browser.terminate()
+                browser.wait(timeout=10)
+    finally:
+        for p in (app, server, hog):
+            if p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
+        listener.close()
+    period = np.diff([m.utime for m in statuses]) * 1e-3  # stamped by the control loop as it published
+    modes = [m.mode for m in statuses]
+    faults = sum(b == "fault" and a != "fault" for a, b in zip(modes, modes[1:]))
+    return {"control_period_ms": {"median": float(np.median(period)), "p99": float(np.percentile(period, 99)),
+                                  "max": float(np.max(period))},
+            "faults": faults, "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds,
+            "load": float(np.mean(loads)) if loads else _load()}
+
+
 def _app_stalls() -> dict:
     """Before and after, side by side in one run: the loop in the app's process, and in its own."""
     return {"in_app_process": _app_stalled("app"), "control_process": _app_stalled("process")}
@@ -963,13 +1058,15 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "hw_stall": ("the app process SIGSTOPped 2 s mid-hold, then killed: the loop in the app's process beside "
                  "its own control process (longest command gap ms, period ms, still holding; kill → zero "
                  "command, → control process gone ms)", _app_stalls),
+    "hw_soak": ("reflexviz hw + Chromium at 10 ms jitter, 5 % loss, a CPU hog, 10 minutes of grasps; the page "
+                "stopped 10 s, the app 2 s (control period ms, faults, grasps holding)", lambda: _soak(600.0)),
     "hold": ("creep over a 60 s hold, box / cylinder / ellipsoid (mm; target ≤ 1 over 600 s), × real time", _hold),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
     "engines": ("episodes/s: 1 and 2 local workers, 2-worker Dask LocalCluster (and start-up s)", _engines),
 }
 
 
-OPT_IN = {"hw_5min", "hw_stall"}  # long rows, run only when named
+OPT_IN = {"hw_5min", "hw_stall", "hw_soak"}  # long rows, run only when named
 
 
 def run_bench(only: list[str], as_json: bool) -> int:

@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from reflexviz._realtime import prioritise
 from reflexviz.backends.base import SafetyState, SafetyStatus
 from reflexviz.backends.mujoco_sim import default_pose
 from reflexviz.backends.objects import DEFAULT_OBJECT, parse_object
@@ -134,8 +135,11 @@ def _call(session: Session, ask: Ask) -> Answer:
     return Answer(ask.seq, True, value=value if isinstance(value, (int, type(None))) else None)
 
 
-def serve_app(session: Session, conn: Connection) -> None:
-    """Serve one app on ``conn`` until its end closes; then stop the robot (zero command, disarmed)."""
+def serve_app(session: Session, conn: Connection, priority: int = 0) -> None:
+    """Serve one app on ``conn`` until its end closes; then stop the robot (zero command, disarmed).
+    The requests are read at the control thread's ``priority`` (an e-stop, or the app's end closing,
+    is acted on as it comes, whatever else the machine runs); the frames go out at normal priority."""
+    prioritise(priority)
     sending = threading.Lock()
     gone = threading.Event()
 
@@ -190,7 +194,7 @@ def run_control_process(conn: Connection, options: ControlOptions) -> None:
     gc.freeze()  # what was built stays out of the collector's passes (prioritise freezes again on the loop's thread)
     session.start()
     try:
-        serve_app(session, conn)
+        serve_app(session, conn, options.bridge.priority)
     finally:
         session.close()
 
@@ -234,7 +238,7 @@ def _accept(listener: Listener, session: Session, stop: threading.Event) -> None
             if stop.is_set():
                 return
             continue
-        serve_app(session, conn)
+        serve_app(session, conn, session.runner.priority)
 
 
 # The app's side ----------------------------------------------------------------------------------
