@@ -255,8 +255,8 @@ class App:
         self.btn_release.on_click(lambda e: fb.guard(s.release, e.client))
         self.btn_home.on_click(lambda e: fb.guard(s.home, e.client))
         self.btn_reset.on_click(lambda e: fb.guard(self._reset, e.client))
-        self.pause.on_update(lambda _: s.set_paused(self.pause.value))
-        self.btn_step.on_click(lambda _: self._step())
+        self.pause.on_update(lambda e: fb.guard(lambda: s.set_paused(self.pause.value), e.client))
+        self.btn_step.on_click(lambda e: fb.guard(self._step, e.client))
         self.object_form.on_submit(lambda e: self._apply_object(e.client))
         self.tune_form.on_submit(lambda _: self._settled())
         self.btn_object.on_click(lambda e: self._apply_object(e.client))
@@ -279,13 +279,13 @@ class App:
                     ("Home", "H", None, lambda e: fb.guard(s.home, e.client)),
                     ("Reset", "R", None, lambda e: fb.guard(self._reset, e.client)),
                     ("Pause / resume", "P", None, lambda _: setattr(self.pause, "value", not self.pause.value)),
-                    ("Step one tick", "S", None, lambda _: self._step()),
+                    ("Step one tick", "S", None, lambda e: fb.guard(self._step, e.client)),
                     ("Follow the hand", "F", None, lambda _: setattr(self.follow_hand, "value", not self.follow_hand.value)),
                     ("Keyboard shortcuts", "?", "shift", lambda e: self.show_help(e.client))]
         commands += [(f"Camera: {name.lower()}", str(k), None, lambda e, name=name: self.set_camera(name, e.client))
                      for k, name in enumerate(VIEWS, 1)]
         if self.hardware:
-            commands.append(("E-stop", "E", None, lambda _: s.estop()))
+            commands.append(("E-stop", "E", None, lambda e: fb.guard(s.estop, e.client)))
         for label, key, modifier, fn in commands:
             gui.add_command(label, hotkey=key, modifier=modifier).on_trigger(fn)  # type: ignore[arg-type]
 

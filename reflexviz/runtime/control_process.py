@@ -25,8 +25,10 @@ import gc
 import multiprocessing
 import os
 import secrets
+import sys
 import threading
 import time
+import traceback
 from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection, Listener
 from pathlib import Path
@@ -193,10 +195,17 @@ def run_control_process(conn: Connection, options: ControlOptions) -> None:
     gc.collect()
     gc.freeze()  # what was built stays out of the collector's passes (prioritise freezes again on the loop's thread)
     session.start()
+    code = 1
     try:
         serve_app(session, conn, options.bridge.priority)
+        code = 0
+    except Exception:
+        traceback.print_exc()
     finally:
-        session.close()
+        session.close()  # the episode log closed and flushed, the link's threads ended
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)  # at once: the interpreter's teardown of the models would hold the process longer
 
 
 def key_path(socket: Path) -> Path:

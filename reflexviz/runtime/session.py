@@ -16,7 +16,6 @@ returns), journalled, and followed by a queued Stop for the controller.
 
 from __future__ import annotations
 
-import itertools
 import math
 import threading
 import time
@@ -47,10 +46,10 @@ from reflexviz.robot.workspace import ReachBound
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.recorder import Recorder
+from reflexviz.runtime.request_queue import RequestQueue
 from reflexviz.runtime.runner import Runner
 from reflexviz.runtime.truth import TruthObserver
 
-JOURNAL = 200  # applied requests remembered
 MOTION = (Grasp, Reach, Lift, Release, Home, MovePalm)  # refused unless a robot link allows motion
 
 
@@ -101,16 +100,6 @@ class Frame:
         return self._kinematics.R
 
 
-@dataclass(frozen=True)
-class Applied:
-    """One request as the control thread applied it: its queue number, the tick, what it was."""
-
-    seq: int
-    tick: int
-    what: str
-    error: str = ""
-
-
 class _Action:
     """A session-level request (the backend's physics, the log, a reset), run on the control
     thread; it may answer with a controller request, which takes its place in the order."""
@@ -131,9 +120,7 @@ class Session:
         self.seed = seed
         self._robot_sensor = sensor  # a real robot's sensor is not emulated: only its rate matters
         self._sensor_asked: SensorParams | None = None  # the emulated sensor's parameters asked last
-        self._queue: deque[tuple[int, Request | _Action]] = deque()
-        self._lock = threading.Lock()  # guards _queue and the sequence counter
-        self._seq = itertools.count(1)
+        self.requests: RequestQueue[Request | _Action] = RequestQueue()
         self._params_lock = threading.RLock()  # one read-modify-write of params at a time
         safety = backend.safety
         # A robot's sensor paces the loop (each tick on a fresh sample, no later than the hold age);
@@ -147,7 +134,6 @@ class Session:
         self.recorder = Recorder(record_dir)
         self._message = ""
         self._listeners: list[Callable[[Frame], None]] = []
-        self.journal: deque[Applied] = deque(maxlen=JOURNAL)
         self._rate: deque = deque(maxlen=200)
         self._restart()
         self._frame = self._snapshot(None)
@@ -201,8 +187,10 @@ class Session:
         """A new controller and loop on the backend as it is now (ending the recording, saying ``why``)."""
         self.controller = ReflexController(self.robot, self.collision, self.params)
         sim = self.simulation
-        self.truth = TruthObserver(sim) if sim is not None else None  # read before the session's observer
-        self.loop = Loop(self.backend, self.controller, [*([self.truth] if self.truth else []), self._observe_tick])
+        self.truth = TruthObserver(sim) if sim is not None else None
+        observers = [*([self.truth] if self.truth else []), *([self._tell_robot] if self.safety else []),
+                     self._record, self._show]  # the truth is read before the recorder and the views
+        self.loop = Loop(self.backend, self.controller, observers)
         self.history = History()
         self._last_obs = None
         self._outcome = ""  # the controller's outcome told last
@@ -250,10 +238,12 @@ class Session:
     # Requests (any thread): validated now, applied in order inside the next tick; each returns
     # its number in the queue, which the journal of applied requests names ------------------------
     def _put(self, item: Request | _Action) -> int:
-        with self._lock:
-            seq = next(self._seq)
-            self._queue.append((seq, item))
-        return seq
+        return self.requests.put(item)
+
+    @property
+    def journal(self):
+        """The requests applied lately, in the order applied (:class:`~reflexviz.runtime.request_queue.Applied`)."""
+        return self.requests.journal
 
     def _act(self, what: str, run: Callable[[], Request | None], resets: bool = False) -> int:
         return self._put(_Action(what, run, resets))
@@ -457,15 +447,14 @@ class Session:
     def _safety_action(self, what: str, act: Callable[[], None] | None) -> int:
         """The fast path: ``act`` now, on the caller's thread, journalled under its queue number;
         then a Stop queued for the controller (from fault to idle; a grasp does not carry on unseen)."""
-        with self._lock:
-            seq = next(self._seq)
+        seq = self.requests.number()
         try:
             if act is not None:
                 act()
         except ValueError as e:
-            self.journal.append(Applied(seq, self.loop.ticks, what, str(e)))
+            self.requests.applied(seq, self.loop.ticks, what, str(e))
             raise
-        self.journal.append(Applied(seq, self.loop.ticks, what))
+        self.requests.applied(seq, self.loop.ticks, what)
         self._put(Stop())
         return seq
 
@@ -496,30 +485,28 @@ class Session:
         a reset or object change makes a new controller, so requests before it are moot."""
         requests: list[Request] = []
         tick = self.loop.ticks
-        while True:
-            with self._lock:
-                if not self._queue:
-                    return requests
-                seq, item = self._queue.popleft()
+        while (taken := self.requests.take()) is not None:
+            seq, item = taken
             self._message = ""
             if isinstance(item, _Action):
                 if item.resets:
                     requests.clear()
                 try:
                     answer = item.run()
-                    self.journal.append(Applied(seq, tick, item.what))
+                    self.requests.applied(seq, tick, item.what)
                 except ValueError as e:  # a request that became invalid is reported, not fatal
                     self._message = str(e)
-                    self.journal.append(Applied(seq, tick, item.what, str(e)))
+                    self.requests.applied(seq, tick, item.what, str(e))
                     answer = None
                 if answer is not None:
                     requests.append(answer)
             elif isinstance(item, MOTION) and (refusal := self._motion_refusal()) is not None:
                 self._message = refusal  # the state changed since it was asked
-                self.journal.append(Applied(seq, tick, type(item).__name__, refusal))
+                self.requests.applied(seq, tick, type(item).__name__, refusal)
             else:
                 requests.append(item)
-                self.journal.append(Applied(seq, tick, type(item).__name__))
+                self.requests.applied(seq, tick, type(item).__name__)
+        return requests
 
     def tick(self) -> Frame:
         """One control period: requests, the watchdog, then the loop's observe → step → apply → record → advance."""
@@ -533,30 +520,37 @@ class Session:
             cb(frame)
         return frame
 
-    def _observe_tick(self, tick: Tick) -> None:
-        """The session's observer of the loop: status to the robot, log, plot history."""
-        obs, info = tick.observation, tick.info
-        state = self.controller.state
-        if self.safety is not None:
-            if info is not None:
-                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle, info.outcome)
-            else:  # a held tick: the controller did not step
-                self.safety.publish_status(state.phase.value, state.reason, math.nan, state.outcome)
+    def _tell_robot(self, tick: Tick) -> None:
+        """The loop's first observer on a robot: this period's status on the STATUS channel."""
+        info, state = tick.info, self.controller.state
+        if info is not None:
+            self.safety.publish_status(info.phase.value, info.reason, info.mean_angle, info.outcome)
+        else:  # a held tick: the controller did not step
+            self.safety.publish_status(state.phase.value, state.reason, math.nan, state.outcome)
+
+    def _record(self, tick: Tick) -> None:
+        """The episode recorder, as the loop's observer: an outcome told once, each stepped tick logged."""
+        obs, info, state = tick.observation, tick.info, self.controller.state
         if state.outcome != self._outcome:  # a motion ended not as asked: told once, in the log and the view
             self._outcome = state.outcome
             if state.outcome:
                 self.recorder.note(outcome_event(self.backend.time, state.outcome, state.reason))
+        if obs is not None and self.recorder.path is not None:
+            sim = self.simulation
+            self.recorder.tick(tick_record(obs, tick.command, info,
+                                           sim.object_position() if sim else np.full(3, np.nan),
+                                           sim.object_quat() if sim else np.full(4, np.nan),
+                                           self.truth.latest if self.truth is not None else None),
+                               info.phase, obs.stamp, self.backend.control_period, info.outcome)
+
+    def _show(self, tick: Tick) -> None:
+        """The views' observer: the last observation, a bad one's message, the plot history."""
+        obs, info = tick.observation, tick.info
         if obs is not None:
             self._last_obs = obs
             if info.phase is Phase.FAULT and info.reason.startswith("bad observation"):
                 self._message = info.reason
             truth = self.truth.latest if self.truth is not None else None
-            if self.recorder.path is not None:
-                sim = self.simulation
-                self.recorder.tick(tick_record(obs, tick.command, info,
-                                               sim.object_position() if sim else np.full(3, np.nan),
-                                               sim.object_quat() if sim else np.full(4, np.nan), truth),
-                                   info.phase, obs.stamp, self.backend.control_period, info.outcome)
             self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot, truth)
 
     def _check_link(self, safety: Safety) -> None:
