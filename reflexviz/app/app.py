@@ -1,4 +1,5 @@
-"""The web app: a viser view on a :class:`~reflexviz.runtime.session.Session`.
+"""The web app: a viser view on a :class:`~reflexviz.runtime.session.FrameSource` (a live
+session, or a robot's control process).
 
 It owns no control state. GUI callbacks validate and forward requests to the session and
 answer in place (:mod:`reflexviz.app.feedback`); a render thread reads the session's latest
@@ -43,7 +44,7 @@ from reflexviz.app.timeline import Timeline
 from reflexviz.app.truth_overlay import TruthOverlay
 from reflexviz.config import ControllerParams, Preset, SensorParams, ViewSettings, metadata, validated
 from reflexviz.control.controller import Phase
-from reflexviz.runtime.session import Frame, Session
+from reflexviz.runtime.session import Frame, FrameSource
 
 PHASE_COLOURS = {
     Phase.IDLE: "#6c757d", Phase.REACHING: "#0d6efd", Phase.CLOSING: "#fd7e14", Phase.ADJUSTING: "#d63384",
@@ -109,7 +110,7 @@ def help_markdown() -> str:
 class App:
     """One viser server showing one session."""
 
-    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080,
+    def __init__(self, session: FrameSource, host: str = "127.0.0.1", port: int = 8080,
                  presets_dir: Path = Path("out/presets"), page_reads: tuple[Path, ...] = (),
                  view: ViewSettings = ViewSettings()):
         self.session = session

@@ -12,7 +12,7 @@ from collections.abc import Callable
 import viser
 
 from reflexviz.backends.base import SafetyState, SafetyStatus
-from reflexviz.runtime.session import Frame, Session
+from reflexviz.runtime.session import Frame, FrameSource
 
 STATE_COLOURS = {
     SafetyState.NO_ROBOT: "#495057", SafetyState.DISARMED: "#6c757d", SafetyState.ARMED: "#198754",
@@ -75,7 +75,7 @@ def counts_text(status: SafetyStatus, scheduling: str) -> str:
 class SafetyPanel:
     """Built in the GUI container open where it is made; ``update(frame)`` from the render thread."""
 
-    def __init__(self, gui: viser.GuiApi, session: Session, guard: Callable[[Callable[[], object]], None]):
+    def __init__(self, gui: viser.GuiApi, session: FrameSource, guard: Callable[[Callable[[], object]], None]):
         self.session = session
         with gui.add_folder("Safety"):
             self.state = gui.add_html(state_html(session.frame.safety))

@@ -29,7 +29,7 @@ from reflexviz.config import METHODS, logged_params
 from reflexviz.log import LogError
 from reflexviz.recording import Recording
 from reflexviz.runtime.history import PlotSeries
-from reflexviz.runtime.session import Frame, Session
+from reflexviz.runtime.session import Frame, FrameSource
 
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 NONE = "(live)"
@@ -60,7 +60,7 @@ class ReplayState:
 class Timeline:
     """Builds its controls in the current GUI container (the app's Replay tab)."""
 
-    def __init__(self, server: viser.ViserServer, session: Session, feedback: Feedback,
+    def __init__(self, server: viser.ViserServer, session: FrameSource, feedback: Feedback,
                  on_restored: Callable[[], None], files: PageFiles, offset: Callable[[], np.ndarray] = lambda: np.zeros(3),
                  out_dir: Path = Path("out")):
         self.server, self.session, self.feedback, self.on_restored = server, session, feedback, on_restored
