@@ -313,3 +313,25 @@ def test_the_log_the_recording_the_re_run_check_and_compare_need_no_app():
             "print([m for m in sys.modules if m.startswith('reflexviz.app') or m == 'viser'])")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert run.returncode == 0 and run.stdout.strip() == "[]", run.stdout + run.stderr
+
+
+def test_replay_opens_a_log_in_the_app_with_nothing_live_behind_it():
+    """``reflexviz replay``'s source is the log alone: the app shows it, no simulation is built,
+    and whatever would run the controller is refused, saying so."""
+    from reflexviz.app.app import App
+    from reflexviz.app.replay import RecordingSource
+
+    rec = Recording.load(DATA / "app-v1.jsonl")
+    source = RecordingSource(rec)
+    app = App(source, port=8770)
+    try:
+        assert source.simulation is None and source.safety is None and not app.hardware
+        app.timeline.open(rec.path, ())
+        app.render()
+        np.testing.assert_array_equal(source.frame.q, rec.q[0])
+        app.btn_grasp.value = True
+        assert "nothing runs here" in app.message.content
+        with pytest.raises(ValueError, match="nothing runs here"):
+            source.set_param("adjust_speed", 0.001)
+    finally:
+        app.close()

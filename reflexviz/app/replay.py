@@ -8,7 +8,9 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from reflexviz.runtime.history import PlotSeries
+from reflexviz.config import ControllerParams, SensorParams, logged_params
+from reflexviz.robot.workspace import ReachBound
+from reflexviz.runtime.history import History, PlotSeries
 from reflexviz.runtime.session import Frame
 from reflexviz.backends.mujoco_sim import OBJECT_BODY, build_model
 from reflexviz.backends.objects import parse_object
@@ -60,6 +62,63 @@ class ReplayScene:
             body_xpos=d.xpos.copy(), body_xquat=d.xquat.copy(), palm_target=None, object_position=r.object_position[i].copy(),
             probabilities=np.nan_to_num(r.probability[i]), forces=np.nan_to_num(r.force[i]), paused=True,
             control_rate_hz=0.0, realtime_factor=0.0, qp_time_us=0.0, episode=0, model=self.model, truth=r.truth_at(i))
+
+
+class RecordingSource:
+    """A :class:`~reflexviz.runtime.session.FrameSource` that is one log and nothing live:
+    ``reflexviz replay`` shows it without building a simulation. Its frame is the log's first
+    tick (the timeline replays the rest); nothing runs, so every request is refused, saying so."""
+
+    simulation = None
+    safety = None
+    object = None
+    object_spec = ""
+    scheduling = "nothing runs (a replay)"
+    paused = True
+    recording = None
+
+    def __init__(self, rec: Recording):
+        self.rec = rec
+        self.logs: list[Path] = []  # none written: nothing runs
+        self.scene = ReplayScene(rec)
+        self.robot = self.scene.robot
+        self.frame = self.scene.frame(0)
+        try:
+            self.params = logged_params(rec.header.get("params", {}))
+        except (TypeError, ValueError):  # a log of other parameters: the defaults in the fields
+            self.params = ControllerParams()
+        self.sensor = SensorParams()
+        self.history = History()
+        self.backend = self  # the period the readouts name
+        self.control_period = float(np.median(np.diff(rec.t))) if len(rec.t) > 1 else 0.005
+        self.reach_bound = ReachBound.of(self.robot)
+
+    def _refuse(self, *_args, **_kwargs):
+        raise ValueError("a replay: nothing runs here (reflexviz app runs the controller)")
+
+    grasp = reach = lift = release = home = stop = reset = move_palm = set_params = set_param = _refuse
+    set_sensor_param = set_object = release_object = set_object_spec = randomise = step_once = _refuse
+
+    @property
+    def object_place(self) -> np.ndarray:
+        return self.frame.tip_x.mean(axis=0)
+
+    def check_reach_target(self, target: np.ndarray) -> np.ndarray:
+        self._refuse()
+
+    def set_paused(self, paused: bool) -> None:
+        """Always paused: nothing runs."""
+
+    def arm(self) -> int:
+        return 0
+
+    disarm = estop = arm
+
+    def start(self) -> None:
+        """Nothing to start."""
+
+    def close(self) -> None:
+        """Nothing to close."""
 
 
 def params_at(rec: Recording, t: float) -> dict:

@@ -10,7 +10,9 @@ from pathlib import Path
 
 from reflexviz.app.access import is_local
 from reflexviz.app.app import App
+from reflexviz.app.replay import RecordingSource
 from reflexviz.config import validated
+from reflexviz.log import LogError
 from reflexviz.runtime.control_process import ControlOptions, ControlProcess
 from reflexviz.runtime.session import Session
 
@@ -64,11 +66,11 @@ def serve_replay(args, rec) -> int:
     warning = host_warning(args.host)
     if warning:
         print(warning, file=sys.stderr, flush=True)
-    config = rec.header.get("config", {})
-    scene = rec.header.get("scene")
-    # The live session behind the replay: the log's object, or the default one (a robot's log has none).
-    session = Session.simulated(scene=scene, object_spec=config.get("object") or "box:0.05x0.07x0.10", record_dir=None)
-    session.set_paused(True)
+    try:
+        session = RecordingSource(rec)  # the log, and nothing live behind it
+    except LogError as e:  # its scene or object cannot be rebuilt
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     app = App(session, host=args.host, port=args.port, page_reads=page_reads(args, rec.path, *args.ghost))
     app.timeline.open(rec.path, tuple(args.ghost))
     app.timeline.play.value = True
