@@ -283,30 +283,40 @@ def receive_thread_held_up(hw: HardwareBackend):
         hw.transport.robot = real
 
 
-def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(bridge, robot):
+def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(robot):
     """On a busy machine the receive thread can be kept from running (the CPU, the GIL) while the
     robot goes on publishing: the input is then stale and the ticks hold, but the link is not lost
-    and nothing faults; once the thread runs again the input is fresh. A robot that stops is lost."""
-    hw, lc, s, _, side = bridge
-    side.live.set()
-    assert wait(lambda: hw.status().link_ok)
-    hw.arm()
-    with receive_thread_held_up(hw):
-        end = time.monotonic() + 2 * hw.fault_age_s
-        while time.monotonic() < end:  # ticks on time, watching
-            assert hw.check_watchdog() is None
-            time.sleep(hw.control_period)
-        assert hw.link.behind()  # the robot's messages wait in LCM's queue
-        holds = hw.holds
-        assert hw.observe() is None and hw.check_watchdog() is None  # stale: held (counted), not a fault
-        status = hw.status()
-        assert hw.holds == holds + 1 and status.tactile_age_s > hw.fault_age_s
-        assert status.state is SafetyState.ARMED and status.link_ok
-    assert wait(lambda: hw.observe() is not None)  # taken: fresh again
-    assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
-    side.live.clear()
-    assert wait(lambda: hw.check_watchdog() is not None, timeout=2.0)  # a robot that stopped is lost
-    assert not hw.link.behind() and hw.status().state is SafetyState.FAULT
+    and nothing faults; once the thread runs again the input is fresh. A robot that stops is lost.
+    (On an injected clock: the ticks' time passes as the test says.)"""
+    s, clock = settings(), ManualClock()
+    hw = HardwareBackend(robot.spec, robot, s, clock=clock)
+    side = RobotSide(s, robot.spec.home)
+
+    def tick_watching() -> str | None:  # one period later, on time
+        clock.advance(hw.control_period)
+        return hw.check_watchdog()
+
+    try:
+        side.live.set()
+        assert wait(lambda: hw.status().link_ok)
+        hw.arm()
+        with receive_thread_held_up(hw):
+            assert wait(hw.link.behind)  # the robot's messages wait in LCM's queue
+            for _ in range(round(2 * hw.fault_age_s / hw.control_period)):  # ticks on time, watching
+                assert tick_watching() is None
+            holds = hw.holds
+            assert hw.observe() is None and hw.check_watchdog() is None  # stale: held (counted), not a fault
+            status = hw.status()
+            assert hw.holds == holds + 1 and status.tactile_age_s > hw.fault_age_s
+            assert status.state is SafetyState.ARMED and status.link_ok
+        assert wait(lambda: hw.observe() is not None)  # taken: fresh again
+        assert hw.check_watchdog() is None and hw.status().state is SafetyState.ARMED
+        side.live.clear()
+        assert wait(lambda: tick_watching() is not None, timeout=5.0)  # a robot that stopped is lost
+        assert not hw.link.behind() and hw.status().state is SafetyState.FAULT
+    finally:
+        side.close()
+        hw.close()
 
 
 def test_a_stream_never_heard_is_no_link_while_messages_wait(bridge, robot):
