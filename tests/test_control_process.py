@@ -114,6 +114,12 @@ def test_when_the_app_dies_the_control_process_stops_the_robot_and_exits(robot_s
     try:
         child = int(app.stdout.readline())
         assert sub.until(lambda c: len(c) > 5, timeout=20)  # armed, holding the pose: commands each tick
+        app.send_signal(signal.SIGSTOP)  # an app alive but stopped: the loop carries on
+        try:
+            n = len(sub.commands)
+            assert sub.until(lambda c: len(c) > n + 40, timeout=10)  # 40 periods of commands meanwhile
+        finally:
+            app.send_signal(signal.SIGCONT)
         app.send_signal(signal.SIGKILL)
         app.wait(timeout=5)
         assert wait(lambda: not Path(f"/proc/{child}").exists() or _zombie(child), timeout=5), "the control process lives on"
