@@ -397,15 +397,14 @@ class Hw(App):
     backend: Literal["sim", "lcm"] = "lcm"
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
     in_process: bool = False
-    """Run the control loop in the app's own process, as ``app --backend lcm`` does (a page or the
-    app's garbage collector can then stall the robot's commands)."""
+    """Run the control loop in the app's own process, as app --backend lcm does (a page can then stall the robot's commands)."""
     attach: Path | None = None
-    """Attach to a running ``reflexviz controller`` on this socket rather than starting a control process."""
+    """Attach to a running reflexviz controller on this socket rather than starting a control process."""
 
 
 @dataclass
 class Controller:
-    """The control process alone, headless (a robot PC without a browser): ``reflexviz hw --attach SOCKET`` attaches."""
+    """The control process alone, headless (a robot PC without a browser); reflexviz hw --attach SOCKET attaches to it."""
 
     scene: SceneArg = None
     controller: ControllerParams = ControllerParams()
