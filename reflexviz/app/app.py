@@ -1,4 +1,5 @@
-"""The web app: a viser view on a :class:`~reflexviz.runtime.session.Session`.
+"""The web app: a viser view on a :class:`~reflexviz.runtime.session.FrameSource` (a live
+session, or a robot's control process).
 
 It owns no control state. GUI callbacks validate and forward requests to the session and
 answer in place (:mod:`reflexviz.app.feedback`); a render thread reads the session's latest
@@ -43,7 +44,7 @@ from reflexviz.app.timeline import Timeline
 from reflexviz.app.truth_overlay import TruthOverlay
 from reflexviz.config import ControllerParams, Preset, SensorParams, ViewSettings, metadata, validated
 from reflexviz.control.controller import Phase
-from reflexviz.runtime.session import Frame, Session
+from reflexviz.runtime.session import Frame, FrameSource
 
 PHASE_COLOURS = {
     Phase.IDLE: "#6c757d", Phase.REACHING: "#0d6efd", Phase.CLOSING: "#fd7e14", Phase.ADJUSTING: "#d63384",
@@ -109,7 +110,7 @@ def help_markdown() -> str:
 class App:
     """One viser server showing one session."""
 
-    def __init__(self, session: Session, host: str = "127.0.0.1", port: int = 8080,
+    def __init__(self, session: FrameSource, host: str = "127.0.0.1", port: int = 8080,
                  presets_dir: Path = Path("out/presets"), page_reads: tuple[Path, ...] = (),
                  view: ViewSettings = ViewSettings()):
         self.session = session
@@ -255,8 +256,8 @@ class App:
         self.btn_release.on_click(lambda e: fb.guard(s.release, e.client))
         self.btn_home.on_click(lambda e: fb.guard(s.home, e.client))
         self.btn_reset.on_click(lambda e: fb.guard(self._reset, e.client))
-        self.pause.on_update(lambda _: s.set_paused(self.pause.value))
-        self.btn_step.on_click(lambda _: self._step())
+        self.pause.on_update(lambda e: fb.guard(lambda: s.set_paused(self.pause.value), e.client))
+        self.btn_step.on_click(lambda e: fb.guard(self._step, e.client))
         self.object_form.on_submit(lambda e: self._apply_object(e.client))
         self.tune_form.on_submit(lambda _: self._settled())
         self.btn_object.on_click(lambda e: self._apply_object(e.client))
@@ -279,13 +280,13 @@ class App:
                     ("Home", "H", None, lambda e: fb.guard(s.home, e.client)),
                     ("Reset", "R", None, lambda e: fb.guard(self._reset, e.client)),
                     ("Pause / resume", "P", None, lambda _: setattr(self.pause, "value", not self.pause.value)),
-                    ("Step one tick", "S", None, lambda _: self._step()),
+                    ("Step one tick", "S", None, lambda e: fb.guard(self._step, e.client)),
                     ("Follow the hand", "F", None, lambda _: setattr(self.follow_hand, "value", not self.follow_hand.value)),
                     ("Keyboard shortcuts", "?", "shift", lambda e: self.show_help(e.client))]
         commands += [(f"Camera: {name.lower()}", str(k), None, lambda e, name=name: self.set_camera(name, e.client))
                      for k, name in enumerate(VIEWS, 1)]
         if self.hardware:
-            commands.append(("E-stop", "E", None, lambda _: s.estop()))
+            commands.append(("E-stop", "E", None, lambda e: fb.guard(s.estop, e.client)))
         for label, key, modifier, fn in commands:
             gui.add_command(label, hotkey=key, modifier=modifier).on_trigger(fn)  # type: ignore[arg-type]
 

@@ -1,17 +1,21 @@
 """A live session: one backend, one controller and a recorder, ticked by one :class:`Loop`
-on the session's own control thread at the tactile rate.
+on the session's own control thread (its :class:`~reflexviz.runtime.runner.Runner`) at the
+tactile rate. On a robot, ``reflexviz hw`` runs the session in a control process of its own
+(:mod:`reflexviz.runtime.control_process`), behind the same interface.
 
 Who owns what: the session owns the request queue, the loop and the episode log; the
 backend owns its physics (a simulation) or its safety (a robot link); the controller owns
 the control state. Views (the web app, a scenario script) never touch the backend or the
 controller: they call the request methods below — validated on the caller's thread, queued,
 and applied in order inside the next tick — and read :attr:`Session.frame`, an immutable
-snapshot replaced once per tick. Several views may watch one session.
+snapshot replaced once per tick by the tick alone (one writer; a pause shows in it at once, read
+through). Several views may watch one session. The safety actions (arm, disarm, e-stop) take a
+fast path: applied at once on the caller's thread (an e-stop's zero command is out before it
+returns), journalled, and followed by a queued Stop for the controller.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 import threading
 import time
@@ -19,6 +23,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from functools import cached_property
+from typing import Protocol
 from pathlib import Path
 
 import mujoco
@@ -26,7 +31,6 @@ import numpy as np
 import pinocchio as pin
 
 from reflexviz._pacing import Deadline, OnSample
-from reflexviz._realtime import prioritise
 from reflexviz.backends.base import Backend, ObjectPose, Safety, SafetyStatus
 from reflexviz.backends.lcm_bridge import HardwareBackend
 from reflexviz.backends.mujoco_sim import MujocoSim, default_pose
@@ -43,9 +47,10 @@ from reflexviz.robot.workspace import ReachBound
 from reflexviz.runtime.history import History
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.recorder import Recorder
+from reflexviz.runtime.request_queue import RequestQueue
+from reflexviz.runtime.runner import Runner
 from reflexviz.runtime.truth import TruthObserver
 
-JOURNAL = 200  # applied requests remembered
 MOTION = (Grasp, Reach, Lift, Release, Home, MovePalm)  # refused unless a robot link allows motion
 
 
@@ -96,22 +101,65 @@ class Frame:
         return self._kinematics.R
 
 
-@dataclass(frozen=True)
-class Applied:
-    """One request as the control thread applied it: its queue number, the tick, what it was."""
-
-    seq: int
-    tick: int
-    what: str
-    error: str = ""
-
-
 class _Action:
     """A session-level request (the backend's physics, the log, a reset), run on the control
     thread; it may answer with a controller request, which takes its place in the order."""
 
     def __init__(self, what: str, run: Callable[[], Request | None], resets: bool = False):
         self.what, self.run, self.resets = what, run, resets
+
+
+class FrameSource(Protocol):
+    """What the app and its timeline read and ask: the latest :class:`Frame` (replaced by one
+    writer: a live session's tick, or a control process's channel), the plot history, the
+    parameters in force and the requests. A :class:`Session` (a simulation's loop on a thread of
+    the app's process) and a :class:`~reflexviz.runtime.control_process.ControlProcess` (a
+    robot's loop in a process of its own) are both one: the app does not care which it has."""
+
+    robot: RobotModel
+    history: History  # what the plots read: ``recorded`` and ``series()``
+
+    @property
+    def frame(self) -> Frame: ...
+
+    @property
+    def params(self) -> ControllerParams: ...
+
+    @property
+    def sensor(self) -> SensorParams: ...
+
+    @property
+    def safety(self) -> Safety | None: ...
+
+    @property
+    def simulation(self): ...
+
+    @property
+    def logs(self) -> list[Path]: ...
+
+    @property
+    def recording(self) -> Path | None: ...
+
+    @property
+    def scheduling(self) -> str: ...
+
+    def grasp(self) -> int: ...
+    def reach(self, offset: np.ndarray | None = None, then_grasp: bool = True, target: np.ndarray | None = None) -> int: ...
+    def lift(self) -> int: ...
+    def release(self) -> int: ...
+    def home(self) -> int: ...
+    def stop(self) -> int: ...
+    def reset(self) -> int: ...
+    def move_palm(self, target: pin.SE3) -> int: ...
+    def set_params(self, params: ControllerParams) -> int: ...
+    def set_param(self, name: str, value: object) -> ControllerParams: ...
+    def set_paused(self, paused: bool) -> None: ...
+    def step_once(self) -> None: ...
+    def arm(self) -> int: ...
+    def disarm(self) -> int: ...
+    def estop(self) -> int: ...
+    def start(self) -> None: ...
+    def close(self) -> None: ...
 
 
 class Session:
@@ -121,19 +169,13 @@ class Session:
                  params: ControllerParams = ControllerParams(), seed: int = 0, record_dir: Path | None = Path("out/app"),
                  sensor: SensorParams | None = None, priority: int = 0):
         self.backend, self.robot = backend, robot
-        self.priority = priority  # of the control thread (SCHED_FIFO) while a real robot's period runs
-        self.scheduling = "not started"
         self.collision = collision or CollisionModel(robot)
         self.params = validated(params)
         self.seed = seed
         self._robot_sensor = sensor  # a real robot's sensor is not emulated: only its rate matters
         self._sensor_asked: SensorParams | None = None  # the emulated sensor's parameters asked last
-        self._queue: deque[tuple[int, Request | _Action]] = deque()
-        self._lock = threading.Lock()  # guards _queue and the sequence counter
-        self._seq = itertools.count(1)
+        self.requests: RequestQueue[Request | _Action] = RequestQueue()
         self._params_lock = threading.RLock()  # one read-modify-write of params at a time
-        self._thread: threading.Thread | None = None
-        self._running = threading.Event()
         safety = backend.safety
         # A robot's sensor paces the loop (each tick on a fresh sample, no later than the hold age);
         # a simulation runs at real time, dropping a backlog rather than running fast.
@@ -141,15 +183,14 @@ class Session:
             OnSample(safety.wait_for_sample, min(1.5, safety.hold_age_s / backend.control_period))
         """The control thread's pacing (``Deadline.dropped``: periods dropped with a backlog; a
         robot's ticks that began without a new sample are counted by its backend's ``observe``)."""
-        self._paused = False
-        self._single_steps = 0
+        self.runner = Runner(self.tick, backend.control_period, self.pace, self._tick_failed,
+                             priority if backend.realtime else 0)
         self.recorder = Recorder(record_dir)
         self._message = ""
         self._listeners: list[Callable[[Frame], None]] = []
-        self.journal: deque[Applied] = deque(maxlen=JOURNAL)
         self._rate: deque = deque(maxlen=200)
         self._restart()
-        self.frame = self._snapshot(None)
+        self._frame = self._snapshot(None)
 
     # Construction -------------------------------------------------------------------------------
     @staticmethod
@@ -200,8 +241,10 @@ class Session:
         """A new controller and loop on the backend as it is now (ending the recording, saying ``why``)."""
         self.controller = ReflexController(self.robot, self.collision, self.params)
         sim = self.simulation
-        self.truth = TruthObserver(sim) if sim is not None else None  # read before the session's observer
-        self.loop = Loop(self.backend, self.controller, [*([self.truth] if self.truth else []), self._observe_tick])
+        self.truth = TruthObserver(sim) if sim is not None else None
+        observers = [*([self.truth] if self.truth else []), *([self._tell_robot] if self.safety else []),
+                     self._record, self._show]  # the truth is read before the recorder and the views
+        self.loop = Loop(self.backend, self.controller, observers)
         self.history = History()
         self._last_obs = None
         self._outcome = ""  # the controller's outcome told last
@@ -249,10 +292,12 @@ class Session:
     # Requests (any thread): validated now, applied in order inside the next tick; each returns
     # its number in the queue, which the journal of applied requests names ------------------------
     def _put(self, item: Request | _Action) -> int:
-        with self._lock:
-            seq = next(self._seq)
-            self._queue.append((seq, item))
-        return seq
+        return self.requests.put(item)
+
+    @property
+    def journal(self):
+        """The requests applied lately, in the order applied (:class:`~reflexviz.runtime.request_queue.Applied`)."""
+        return self.requests.journal
 
     def _act(self, what: str, run: Callable[[], Request | None], resets: bool = False) -> int:
         return self._put(_Action(what, run, resets))
@@ -340,16 +385,30 @@ class Session:
 
     def set_paused(self, paused: bool) -> None:
         """Hold (or resume) the control loop; the frame says so at once."""
-        self._paused = bool(paused)
-        self.frame = replace(self.frame, paused=self._paused, control_rate_hz=0.0, realtime_factor=0.0)
+        self.runner.paused = paused
 
     @property
     def paused(self) -> bool:
-        return self._paused
+        return self.runner.paused
 
     def step_once(self) -> None:
         """One control tick while paused."""
-        self._single_steps += 1
+        self.runner.step_once()
+
+    @property
+    def scheduling(self) -> str:
+        """What the control thread got (SCHED_FIFO, a nice value, or normal scheduling)."""
+        return self.runner.scheduling
+
+    @property
+    def frame(self) -> Frame:
+        """The latest tick's snapshot, as paused or running as the loop is now (the tick is its
+        one writer; a pause asked since it was taken is read through, so a view shows it at once)."""
+        frame = self._frame
+        if frame.paused != self.runner.paused:
+            rates = dict(control_rate_hz=0.0, realtime_factor=0.0) if self.runner.paused else {}
+            return replace(frame, paused=self.runner.paused, **rates)
+        return frame
 
     def set_params(self, params: ControllerParams) -> int:
         """New controller parameters (``params`` is what was asked last; the controller takes it at its next tick)."""
@@ -439,24 +498,36 @@ class Session:
         return sim
 
     # Safety (a robot link) ---------------------------------------------------------------------
-    def arm(self) -> None:
+    def _safety_action(self, what: str, act: Callable[[], None] | None) -> int:
+        """The fast path: ``act`` now, on the caller's thread, journalled under its queue number;
+        then a Stop queued for the controller (from fault to idle; a grasp does not carry on unseen)."""
+        seq = self.requests.number()
+        try:
+            if act is not None:
+                act()
+        except ValueError as e:
+            self.requests.applied(seq, self.loop.ticks, what, str(e))
+            raise
+        self.requests.applied(seq, self.loop.ticks, what)
+        self._put(Stop())
+        return seq
+
+    def arm(self) -> int:
         """Allow motion commands; clears a fault or an e-stop (raises ValueError while the link is lost)."""
         if self.safety is None:
-            return
-        self.safety.arm()
-        self._put(Stop())  # from fault to idle
+            return 0
+        return self._safety_action("arm", self.safety.arm)
 
-    def disarm(self) -> None:
+    def disarm(self) -> int:
         """No more motion commands; the controller stops (a grasp does not carry on unseen)."""
-        if self.safety is not None:
-            self.safety.disarm()
-            self._put(Stop())
+        if self.safety is None:
+            return 0
+        return self._safety_action("disarm", self.safety.disarm)
 
-    def estop(self) -> None:
-        """Immediately: zero velocity published and held, disarmed; the controller stops."""
-        if self.safety is not None:
-            self.safety.estop()
-        self._put(Stop())
+    def estop(self) -> int:
+        """Immediately: zero velocity published (before this returns) and held every period,
+        whatever the loop does; disarmed; the controller stops."""
+        return self._safety_action("e-stop", self.safety.estop if self.safety is not None else None)
 
     def on_frame(self, callback: Callable[[Frame], None]) -> None:
         """Called from the control thread after every tick (keep it short)."""
@@ -468,30 +539,28 @@ class Session:
         a reset or object change makes a new controller, so requests before it are moot."""
         requests: list[Request] = []
         tick = self.loop.ticks
-        while True:
-            with self._lock:
-                if not self._queue:
-                    return requests
-                seq, item = self._queue.popleft()
+        while (taken := self.requests.take()) is not None:
+            seq, item = taken
             self._message = ""
             if isinstance(item, _Action):
                 if item.resets:
                     requests.clear()
                 try:
                     answer = item.run()
-                    self.journal.append(Applied(seq, tick, item.what))
+                    self.requests.applied(seq, tick, item.what)
                 except ValueError as e:  # a request that became invalid is reported, not fatal
                     self._message = str(e)
-                    self.journal.append(Applied(seq, tick, item.what, str(e)))
+                    self.requests.applied(seq, tick, item.what, str(e))
                     answer = None
                 if answer is not None:
                     requests.append(answer)
             elif isinstance(item, MOTION) and (refusal := self._motion_refusal()) is not None:
                 self._message = refusal  # the state changed since it was asked
-                self.journal.append(Applied(seq, tick, type(item).__name__, refusal))
+                self.requests.applied(seq, tick, type(item).__name__, refusal)
             else:
                 requests.append(item)
-                self.journal.append(Applied(seq, tick, type(item).__name__))
+                self.requests.applied(seq, tick, type(item).__name__)
+        return requests
 
     def tick(self) -> Frame:
         """One control period: requests, the watchdog, then the loop's observe → step → apply → record → advance."""
@@ -500,35 +569,42 @@ class Session:
             self._check_link(self.safety)
         tick = self.loop.tick(requests)
         frame = self._snapshot(tick.info, tick.index + 1)  # after the physics step: what a view shows
-        self.frame = frame
+        self._frame = frame
         for cb in list(self._listeners):
             cb(frame)
         return frame
 
-    def _observe_tick(self, tick: Tick) -> None:
-        """The session's observer of the loop: status to the robot, log, plot history."""
-        obs, info = tick.observation, tick.info
-        state = self.controller.state
-        if self.safety is not None:
-            if info is not None:
-                self.safety.publish_status(info.phase.value, info.reason, info.mean_angle, info.outcome)
-            else:  # a held tick: the controller did not step
-                self.safety.publish_status(state.phase.value, state.reason, math.nan, state.outcome)
+    def _tell_robot(self, tick: Tick) -> None:
+        """The loop's first observer on a robot: this period's status on the STATUS channel."""
+        info, state = tick.info, self.controller.state
+        if info is not None:
+            self.safety.publish_status(info.phase.value, info.reason, info.mean_angle, info.outcome)
+        else:  # a held tick: the controller did not step
+            self.safety.publish_status(state.phase.value, state.reason, math.nan, state.outcome)
+
+    def _record(self, tick: Tick) -> None:
+        """The episode recorder, as the loop's observer: an outcome told once, each stepped tick logged."""
+        obs, info, state = tick.observation, tick.info, self.controller.state
         if state.outcome != self._outcome:  # a motion ended not as asked: told once, in the log and the view
             self._outcome = state.outcome
             if state.outcome:
                 self.recorder.note(outcome_event(self.backend.time, state.outcome, state.reason))
+        if obs is not None and self.recorder.path is not None:
+            sim = self.simulation
+            self.recorder.tick(tick_record(obs, tick.command, info,
+                                           sim.object_position() if sim else np.full(3, np.nan),
+                                           sim.object_quat() if sim else np.full(4, np.nan),
+                                           self.truth.latest if self.truth is not None else None),
+                               info.phase, obs.stamp, self.backend.control_period, info.outcome)
+
+    def _show(self, tick: Tick) -> None:
+        """The views' observer: the last observation, a bad one's message, the plot history."""
+        obs, info = tick.observation, tick.info
         if obs is not None:
             self._last_obs = obs
             if info.phase is Phase.FAULT and info.reason.startswith("bad observation"):
                 self._message = info.reason
             truth = self.truth.latest if self.truth is not None else None
-            if self.recorder.path is not None:
-                sim = self.simulation
-                self.recorder.tick(tick_record(obs, tick.command, info,
-                                               sim.object_position() if sim else np.full(3, np.nan),
-                                               sim.object_quat() if sim else np.full(4, np.nan), truth),
-                                   info.phase, obs.stamp, self.backend.control_period, info.outcome)
             self.history.record(obs.stamp, info, self.controller.params, tick.command.qdot, truth)
 
     def _check_link(self, safety: Safety) -> None:
@@ -541,6 +617,8 @@ class Session:
         b, r = self.backend, self.robot
         shown = b.display()  # the pose after this tick's physics (the controller saw the one before)
         now = time.perf_counter()
+        if self._rate and now - self._rate[-1][0] > 0.25:  # the loop was paused or held: the rate starts again
+            self._rate.clear()
         self._rate.append((now, b.time))
         if len(self._rate) > 1:
             (w0, s0), (w1, s1) = self._rate[0], self._rate[-1]
@@ -558,48 +636,23 @@ class Session:
             object_position=sim.object_position() if sim is not None else np.full(3, np.nan),
             probabilities=np.array([t.probability for t in tactile]) if tactile else np.zeros(r.num_fingers),
             forces=np.array([t.force for t in tactile]) if tactile else np.zeros(r.num_fingers),
-            paused=self._paused, control_rate_hz=rate, realtime_factor=rtf,
+            paused=self.runner.paused, control_rate_hz=rate, realtime_factor=rtf,
             qp_time_us=(info.qp_time_s * 1e6 if info else 0.0), episode=self.recorder.episodes, model=shown.model,
             safety=safety.status() if safety is not None else None,
             message=self._message, truth=self.truth.latest if self.truth is not None else None,
         )
 
     # The thread ------------------------------------------------------------------------------------
-    def _run(self) -> None:
-        if self.backend.realtime:  # a robot's period is real: keep it on a busy machine
-            self.scheduling = prioritise(self.priority)
-        pace = self.pace
-        while self._running.is_set():
-            if self._paused and self._single_steps == 0:
-                # Requests wait for the next tick (Step one tick, or resume).
-                self._rate.clear()  # the rate restarts when the loop does
-                if not self.frame.paused:  # a tick that ended as the pause came must not say "running"
-                    self.frame = replace(self.frame, paused=True, control_rate_hz=0.0, realtime_factor=0.0)
-                time.sleep(0.01)
-                pace.reset()
-                continue
-            if self._single_steps:
-                self._single_steps -= 1
-            try:
-                self.tick()
-            except Exception as e:  # never let the loop die silently: stop the robot, report
-                self.controller.fault(f"internal error: {e!r}")
-                self._message = f"internal error: {e!r}"
-                self._paused = True
-            pace.wait(self.backend.control_period)
+    def _tick_failed(self, e: Exception) -> None:
+        """A tick raised: stop the robot (the controller faults), say why; the runner pauses."""
+        self.controller.fault(f"internal error: {e!r}")
+        self._message = f"internal error: {e!r}"
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="reflexviz-control", daemon=True)
-        self._thread.start()
+        self.runner.start()
 
     def close(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self.runner.close()
         self._close_log("closed")
         self.backend.close()
 
