@@ -87,6 +87,22 @@ def test_an_object_pulled_out_of_the_hand_is_a_drop_and_the_fingers_stop():
             assert f.phase is Phase.DROPPED and not np.any(s.simulation.qdot_des)
 
 
+def test_a_finger_pressing_outside_its_sensing_area_still_holds(tmp_path):
+    """The study's smallest box (seed 0, trial 0: yawed 34°) is grasped with a contact at θ = 45°,
+    the edge of the valid sensing area: lifting, it leaves the area and the sensor places no
+    contact, though the finger presses with the grip force. That is a hold, not a drop (it was
+    told as one 10 cm up)."""
+    from reflexviz.studies.episode import EpisodeConfig, run_episode
+
+    log = tmp_path / "small-box.jsonl"
+    r = run_episode(EpisodeConfig(object="box:0.05x0.04x0.10", yaw_deg=34.06265709589461, seed=423028141, log=log))
+    assert r["outcome"] == "lifted" and r["held"], r["outcome"]
+    _, ticks, _ = read_log(log)
+    unplaced = [t for t in ticks if t["phase"] in ("lifting", "holding")
+                and any(a["probability"] < 0.5 and a["force"] >= 2.0 for a in t["tactile"])]
+    assert len(unplaced) > 100  # the case this is about: pressing, not placed
+
+
 def test_a_lift_pressed_on_nothing_never_holds_and_says_no_grip():
     with closing(Session.simulated(record_dir=None, params=ControllerParams(closing_budget_s=1.0))) as s:
         s.lift()

@@ -372,9 +372,14 @@ class ReflexController:
         if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= LIFT_HEIGHT:
             s.phase = Phase.HOLDING
         if s.phase is Phase.LIFTING or s.phase is Phase.HOLDING:
+            # A finger still pressing with half the grip force holds the object although its sensor
+            # places no contact: the contact has left the valid sensing area (a small box lifted at
+            # θ = 45°, the cap's edge, read as a drop with 4 N on both fingers, 10 cm up).
+            felt = sensed.every or all((sensed.touch | (sensed.force >= 0.5 * p.grip_force)).tolist())
             if sensed.every:
-                s.lost_since = math.nan
                 s.gripped = s.gripped or math.fsum(sensed.force.tolist()) >= 0.5 * p.grip_force * self.robot.num_fingers
+            if felt:
+                s.lost_since = math.nan
             elif s.gripped:
                 s.lost_since = s.lost_since if math.isfinite(s.lost_since) else now
                 if now - s.lost_since >= p.contact_debounce_ms / 1000.0 - 1e-9:
