@@ -474,22 +474,35 @@ class Replay:
 
 @dataclass
 class Export:
-    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it)."""
+    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it),
+    or as an MCAP file for Foxglove (--format mcap: its 3D panel and plots, no reflexviz needed)."""
 
     file: tyro.conf.Positional[Path]
     """The episode log (JSONL) to export, or a session recorded with lcm-logger."""
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/export")
-    """Folder for index.html."""
+    """html: the folder for index.html; mcap: the file (FILE.mcap), or a folder for LOG-NAME.mcap."""
+    format: Literal["html", "mcap"] = "html"
+    """html: viser's static viewer; mcap: Foxglove's well-known schemas (FrameTransforms, SceneUpdate) and JSON plots."""
     ghost: tuple[Path, ...] = ()
-    """Logs to draw as translucent ghosts beside it."""
+    """Logs to draw as translucent ghosts beside it (html only)."""
 
     def run(self) -> int:
-        from reflexviz.app.export import export_replay
         from reflexviz.log import LogError
         from reflexviz.recording import Recording
 
+        if self.format == "mcap" and self.ghost:
+            raise BadInput("--ghost is drawn in the html viewer only; export each log to its own MCAP file")
         try:
-            path = export_replay(Recording.load(self.file), self.out, tuple(Recording.load(g) for g in self.ghost))
+            rec = Recording.load(self.file)
+            if self.format == "mcap":
+                from reflexviz.app.mcap_export import export_mcap
+
+                target = self.out if self.out.suffix == ".mcap" else self.out / f"{self.file.stem}.mcap"
+                path = export_mcap(rec, target)
+            else:
+                from reflexviz.app.export import export_replay
+
+                path = export_replay(rec, self.out, tuple(Recording.load(g) for g in self.ghost))
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2

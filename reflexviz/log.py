@@ -12,7 +12,9 @@ floats are written with repr, so a replay sees bit-identical values (NaN is writ
   physics a re-run repeats bit for bit only at the same version; absent in older logs).
 - Tick (:func:`tick_record`): time, joint positions, the commanded velocities, the mode,
   the tactile readings as named records, what the controller saw and decided, the QP status,
-  the object's pose (for replay: the controller never sees it), and ``truth``, the simulator's
+  the object's pose (for replay: the controller never sees it), ``estimated_angles`` (φ̂ᵢ at the
+  averaged contacts the stability decision judged, null without its window), ``qp_iterations``
+  (OSQP's, 0 when the unconstrained minimiser was feasible), and ``truth``, the simulator's
   contacts ``{"contacts": (m,3), "normals": (m,3), "angles": (m,)}`` (null rows where a tip does
   not touch the object; the whole record null on hardware).
 - Event: a ``result`` at an episode's end; ``params``, ``sensor`` or ``closed`` with their time;
@@ -94,6 +96,7 @@ def tick_record(obs: Observation, command: Command, info: StepInfo, object_posit
             "tactile": [tactile_record(r) for r in obs.tactile],
             "contacts": info.contacts, "normals": info.normals, "angles": info.angles,
             "theta": info.sensing_angles, "linear": info.linear, "qp": info.qp_status,
+            "qp_iterations": info.qp_iterations, "estimated_angles": info.estimated_angles,
             "object": object_position, "object_quat": object_quat, "truth": truth_record(truth)}
 
 
@@ -113,13 +116,14 @@ def readings(tick: dict) -> tuple[TactileReading, ...]:
                  for r in tick["tactile"])
 
 
-def _plain(x: Any) -> Any:
+def plain(x: Any) -> Any:
+    """``x`` as the log writes it: arrays as lists, NaN as None (JSON has no NaN), paths as strings."""
     if isinstance(x, np.ndarray):
-        return [_plain(v) for v in x.tolist()] if x.ndim else _plain(x.item())
+        return [plain(v) for v in x.tolist()] if x.ndim else plain(x.item())
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [plain(v) for v in x]
     if isinstance(x, dict):
-        return {k: _plain(v) for k, v in x.items()}
+        return {k: plain(v) for k, v in x.items()}
     if isinstance(x, (np.floating, float)):
         v = float(x)
         return v if np.isfinite(v) else None  # JSON has no NaN: None reads back as NaN
@@ -143,7 +147,7 @@ class EpisodeLog:
         self.ticks = 0
 
     def _write(self, record: dict) -> None:
-        self._f.write(json.dumps(_plain(record), allow_nan=False) + "\n")
+        self._f.write(json.dumps(plain(record), allow_nan=False) + "\n")
         self._f.flush()
 
     def tick(self, record: dict) -> None:

@@ -28,8 +28,8 @@ def _truth(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def _tactile(ticks: list[dict], name: str) -> np.ndarray:
-    """One named field of every tip's reading, (ticks, m)."""
-    return np.array([[r[name] for r in t["tactile"]] for t in ticks], dtype=float)
+    """One named field of every tip's reading, (ticks, m, *its shape); None → NaN."""
+    return np.array([[np.array(r[name], dtype=float) for r in t["tactile"]] for t in ticks], dtype=float)
 
 
 @dataclass
@@ -52,9 +52,14 @@ class Recording:
     object_quat: np.ndarray
     probability: np.ndarray
     force: np.ndarray
+    stamp: np.ndarray  # (ticks, m): each reading's time
+    point_tip: np.ndarray  # (ticks, m, 3): each reading's contact point in its tip's frame
     true_contacts: np.ndarray  # (ticks, m, 3): the simulator's, NaN where none
     true_normals: np.ndarray
     true_angles: np.ndarray  # (ticks, m)
+    estimated_angles: np.ndarray  # (ticks, m): φ̂ᵢ the stability decision judged, NaN without its window (and in older logs)
+    qp_status: list[str]  # the QP's status per tick ("" where a log has none: LCM recordings)
+    qp_iterations: np.ndarray  # (ticks,) OSQP's iterations, NaN in older logs
 
     @staticmethod
     def load(path: Path) -> "Recording":
@@ -76,8 +81,10 @@ class Recording:
                 linear=_array(ticks, "linear", (m, 3)), qdot_cmd=_array(ticks, "qdot_cmd", (n,)),
                 object_position=_array(ticks, "object", (3,)), object_quat=_array(ticks, "object_quat", (4,)),
                 probability=_tactile(ticks, "probability"), force=_tactile(ticks, "force"),
+                stamp=_tactile(ticks, "stamp"), point_tip=_tactile(ticks, "point_tip"),
                 true_contacts=_truth(ticks, "contacts", (m, 3)), true_normals=_truth(ticks, "normals", (m, 3)),
-                true_angles=_truth(ticks, "angles", (m,)),
+                true_angles=_truth(ticks, "angles", (m,)), estimated_angles=_array(ticks, "estimated_angles", (m,)),
+                qp_status=[str(t.get("qp", "")) for t in ticks], qp_iterations=_array(ticks, "qp_iterations", ()),
             )
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise LogError(f"{path}: a tick record is malformed ({type(e).__name__}: {e})") from None
