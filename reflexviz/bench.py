@@ -414,14 +414,14 @@ def _episode_speed() -> dict[str, float]:
     from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
     sim = Simulation.for_scene(None)
-    run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim)  # warm up
+    run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim, trajectory=False)  # warm up
     sim_s = wall_s = 0.0
     for cfg in (EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=20),
                 EpisodeConfig(object="cylinder:0.03x0.12", offset=(0.015, 0.0, 0.0)),
                 EpisodeConfig(object="ellipsoid:0.03x0.04x0.03", offset=(0.0, 0.0, 0.015))):
-        r = run_episode(cfg, sim)
-        sim_s += r["sim_time_s"]
-        wall_s += r["wall_time_s"]
+        r = run_episode(cfg, sim, trajectory=False)
+        sim_s += r.sim_time_s
+        wall_s += r.wall_time_s
     return {"realtime_factor": sim_s / wall_s, "sim_time_s": sim_s, "target": 10.0}
 
 

@@ -147,7 +147,7 @@ class Episode:
                             yaw_deg=self.yaw, seed=self.seed, controller=self.controller, sensor=self.sensor,
                             scene=self.scene, log=self.log)
         try:
-            result = run_episode(cfg)
+            result = run_episode(cfg, trajectory=False).as_dict()
         except ValueError as e:
             raise BadInput(str(e)) from None
         if self.json:

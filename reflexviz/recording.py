@@ -36,7 +36,7 @@ def _tactile(ticks: list[dict], name: str) -> np.ndarray:
 class Recording:
     """One episode log as arrays (index = control tick)."""
 
-    path: Path
+    path: Path | None  # None: an episode's trajectory in memory (reflexviz.studies.episode.EpisodeResult)
     header: dict
     events: list[dict]
     t: np.ndarray
@@ -68,7 +68,14 @@ class Recording:
         from reflexviz.backends.lcm_log import is_lcm_log, read_lcm_log  # the robot model, only for LCM logs
 
         path = Path(path)
-        header, ticks, events = read_lcm_log(path) if is_lcm_log(path) else read_log(path)
+        return Recording.from_records(path, *(read_lcm_log(path) if is_lcm_log(path) else read_log(path)))
+
+    @staticmethod
+    def from_records(path: Path | None, header: dict, ticks: list[dict] | tuple[dict, ...],
+                     events: list[dict] | tuple[dict, ...]) -> "Recording":
+        """The records of a log (as :func:`reflexviz.log.read_log` returns them) as arrays; ``path``:
+        the file they came from (None: an episode's own, in memory)."""
+        events = list(events)
         try:
             n = len(ticks[0]["q"])
             m = len(ticks[0]["tactile"])

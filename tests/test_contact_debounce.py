@@ -53,8 +53,8 @@ def test_the_debounce_removes_most_of_the_chatter_on_a_cylinder(sim):
     base = dict(object="cylinder:0.03x0.12", method="cfgd", offset=(0.015, 0.0, 0.0), seed=1)
     literal = run_episode(EpisodeConfig(**base, controller=ControllerParams(contact_debounce_ms=0.0)), sim)
     debounced = run_episode(EpisodeConfig(**base, controller=ControllerParams(contact_debounce_ms=50.0)), sim)
-    assert literal["outcome"] == debounced["outcome"] == "lifted"
-    assert literal["mode_switches"] >= 15 and debounced["mode_switches"] <= literal["mode_switches"] // 3
+    assert literal.outcome == debounced.outcome == "lifted"
+    assert literal.mode_switches >= 15 and debounced.mode_switches <= literal.mode_switches // 3
 
 
 def test_a_log_that_predates_the_debounce_re_runs_with_the_papers_rule():

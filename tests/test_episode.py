@@ -14,14 +14,14 @@ def sim():
 
 def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     r = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", method="cfgd", yaw_deg=20, log=tmp_path / "e.jsonl"), sim)
-    assert r["outcome"] == "lifted" and r["stable"] and r["lifted"] and r["held"]
-    assert r["estimated_angle_at_lift_deg"] < 10.0  # the decision's (averaged) angle
+    assert r.outcome == "lifted" and r.stable and r.lifted and r.held
+    assert r.estimated_angle_at_lift_deg < 10.0  # the decision's (averaged) angle
     header, ticks, events = read_log(tmp_path / "e.jsonl")
     assert header["format"] == "reflexviz-episode/2" and header["source"] == "episode" and header["request"] == "reach"
     assert header["config"] == {"object": "box:0.05x0.07x0.10", "method": "cfgd", "offset": [0.0, 0.0, 0.0],
                                 "yaw_deg": 20, "seed": 0}
     assert header["q_start"] == list(sim.robot.spec.home) and header["params"]["method"] == "cfgd"
-    assert len(ticks) == r["steps"] and events[-1]["result"]["outcome"] == "lifted"
+    assert len(ticks) == r.steps and events[-1]["result"]["outcome"] == "lifted"
     touching = next(t for t in ticks if t["phase"] == "lifting")["tactile"]
     assert [set(reading) for reading in touching] == [{"stamp", "probability", "point_tip", "force"}] * 2
     assert all(reading["probability"] > 0.5 and len(reading["point_tip"]) == 3 for reading in touching)
@@ -32,26 +32,26 @@ def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     assert truths[0]["contacts"] == [[None] * 3] * 2  # no tip on the object before the reach
     for key in ("true_angle_at_lift_deg", "true_angle_hold_deg", "adjust_time_s", "mode_switches", "max_theta_deg",
                 "object_shift_m"):
-        assert r[key] is not None, key
-    assert 0 < r["adjust_time_s"] < r["time_to_stable_s"]
+        assert getattr(r, key) is not None, key
+    assert 0 < r.adjust_time_s < r.time_to_stable_s
 
 
 def test_vanilla_lifts_the_rotated_box_with_a_larger_angle(sim):
     vanilla = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", method="vanilla", yaw_deg=20), sim)
-    assert vanilla["lifted"] and not vanilla["stable"]
-    assert vanilla["mean_angle_at_lift_deg"] > 15.0
+    assert vanilla.lifted and not vanilla.stable
+    assert vanilla.mean_angle_at_lift_deg > 15.0
 
 
 def test_episodes_are_deterministic(sim):
     a = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
     b = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
     for key in ("outcome", "steps", "mean_angle_at_lift_deg", "object_rise_m"):
-        assert a[key] == b[key]
+        assert getattr(a, key) == getattr(b, key)
 
 
 def test_missing_object_is_a_close_on_nothing_told_by_the_controller(sim):
     r = run_episode(EpisodeConfig(object="sphere:0.02", offset=(0.0, 0.25, 0.1)), sim)
-    assert r["outcome"] == "closed_on_nothing" and not r["lifted"]
+    assert r.outcome == "closed_on_nothing" and not r.lifted
 
 
 def test_bad_object_spec_is_a_clear_error(sim):
@@ -74,9 +74,9 @@ def test_truncated_log_reads_to_the_last_complete_tick(sim, tmp_path):
 
 def test_cfgd_on_an_offset_cylinder_lifts_where_pgd_stalls(sim):
     cfgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="cfgd", offset=(0.015, 0.0, 0.0)), sim)
-    assert cfgd["outcome"] == "lifted" and cfgd["estimated_angle_at_lift_deg"] < 10.0  # the decision's (averaged) angle
+    assert cfgd.outcome == "lifted" and cfgd.estimated_angle_at_lift_deg < 10.0  # the decision's (averaged) angle
     pgd = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="pgd", offset=(0.015, 0.0, 0.0)), sim)
-    assert not pgd["stable"]
+    assert not pgd.stable
 
 
 def test_no_robot_link_comes_closer_than_the_margin_during_a_grasp(sim, tmp_path):

@@ -88,8 +88,8 @@ def test_a_contact_that_drifts_beyond_delta_is_brought_back_while_adjusting(sim,
         adjusting = np.array([p == "adjusting" for p in rec.phase]) & np.isfinite(rec.theta).all(axis=1)
         runs[w] = result, np.degrees(rec.theta[adjusting])
     (with_term, theta), (without, theta_still) = runs[1.0], runs[0.0]
-    assert with_term["outcome"] == "lifted" and theta[0].max() > 25.0  # beyond δ on the first adjusting tick
+    assert with_term.outcome == "lifted" and theta[0].max() > 25.0  # beyond δ on the first adjusting tick
     inside = np.flatnonzero(theta.max(axis=1) < 20.0)
     assert inside.size > 50 and inside[0] < 100  # both contacts inside δ within half a second of adjusting
-    assert with_term["max_theta_deg"] < 40.0 < 45.0 < without["max_theta_deg"]
+    assert with_term.max_theta_deg < 40.0 < 45.0 < without.max_theta_deg
     assert np.median(theta_still) > np.median(theta) + 10.0

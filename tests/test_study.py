@@ -73,14 +73,14 @@ def sim():
 
 def test_cfgd_on_a_raised_target_ellipsoid_becomes_stable_and_lifts(sim):
     r = run_episode(EpisodeConfig(object="ellipsoid:0.03x0.04x0.03", method="cfgd", offset=(0, 0, 0.015)), sim)
-    assert r["outcome"] == "lifted" and r["stable"] and r["estimated_angle_at_lift_deg"] < 10.0  # the decision's (averaged) angle
+    assert r.outcome == "lifted" and r.stable and r.estimated_angle_at_lift_deg < 10.0  # the decision's (averaged) angle
 
 
 def test_a_mesh_object_is_grasped_and_lifted(sim, tmp_path):
     path = tmp_path / "block.stl"
     trimesh.creation.box(extents=(0.05, 0.07, 0.10)).export(path)
     r = run_episode(EpisodeConfig(object=f"mesh:{path}", method="cfgd", yaw_deg=20), sim)
-    assert r["outcome"] == "lifted" and r["stable"]
+    assert r.outcome == "lifted" and r.stable
 
 
 def test_rack_scene_extends_the_table_and_its_rails_are_obstacles():
@@ -95,7 +95,7 @@ def test_rack_scene_extends_the_table_and_its_rails_are_obstacles():
 def test_rack_keeps_a_cylinder_in_place_for_cfgd():
     rack = Simulation.for_scene(default_scene_path().parent / "rack.toml")
     r = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", method="cfgd", offset=(0.015, 0, 0)), rack)
-    assert r["outcome"] == "lifted" and r["estimated_angle_at_lift_deg"] < 10.0  # the decision's (averaged) angle
+    assert r.outcome == "lifted" and r.estimated_angle_at_lift_deg < 10.0  # the decision's (averaged) angle
 
 
 def test_extends_errors_name_the_files(tmp_path: Path):

@@ -78,7 +78,7 @@ def test_truth_and_sensed_agree_with_an_ideal_sensor_and_differ_with_noise(episo
     noisy_gap, noisy_turn = _sensed_and_true(episodes["noisy"][1])
     assert np.median(noisy_turn) > 1.0 and noisy_turn.max() > 5.0 and np.median(noisy_gap) > np.median(gap)
     ideal = episodes["ideal"][0]
-    assert abs(ideal["true_angle_at_lift_deg"] - ideal["mean_angle_at_lift_deg"]) < 0.5
+    assert abs(ideal.true_angle_at_lift_deg - ideal.mean_angle_at_lift_deg) < 0.5
 
 
 def test_the_true_angle_at_lift_is_recomputed_from_the_logged_truth(episodes, tmp_path):
@@ -90,9 +90,9 @@ def test_the_true_angle_at_lift_is_recomputed_from_the_logged_truth(episodes, tm
     truth = ticks[on]["truth"]
     phi = ANTIPODAL.angles(np.array(truth["contacts"]), np.array(truth["normals"]))
     np.testing.assert_allclose(phi, truth["angles"], rtol=1e-12)
-    assert math.degrees(float(np.mean(phi))) == pytest.approx(result["true_angle_at_lift_deg"], rel=1e-12)
+    assert math.degrees(float(np.mean(phi))) == pytest.approx(result.true_angle_at_lift_deg, rel=1e-12)
     hold = [math.degrees(float(np.mean(t["truth"]["angles"]))) for t in ticks if t["phase"] == "holding"]
-    assert np.median(hold) == pytest.approx(result["true_angle_hold_deg"], rel=1e-12)
+    assert np.median(hold) == pytest.approx(result.true_angle_hold_deg, rel=1e-12)
 
 
 PAPERS_RULE = ControllerParams(stability_window_ms=0.0)
@@ -105,11 +105,11 @@ def test_the_sensed_angle_at_lift_is_biased_low_on_a_noisy_sensor_under_the_pape
     change of rounding: the contact dynamics are chaotic)."""
     sim = Simulation.for_scene(None)
     runs = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed), controller=PAPERS_RULE), sim) for seed in range(1, 7)]
-    sensed = np.array([r["mean_angle_at_lift_deg"] for r in runs])
-    true = np.array([r["true_angle_at_lift_deg"] for r in runs])
+    sensed = np.array([r.mean_angle_at_lift_deg for r in runs])
+    true = np.array([r.true_angle_at_lift_deg for r in runs])
     assert (sensed < 10.0).all()  # the threshold, on the sensed angle
     assert np.sum(true > sensed) >= 5 and np.median(true - sensed) > 1.0
-    assert all(r["estimated_angle_at_lift_deg"] is None for r in runs)
+    assert all(r.estimated_angle_at_lift_deg is None for r in runs)
 
 
 def test_the_averaged_decision_lifts_under_the_threshold_where_the_papers_rule_lifts_above_it():
@@ -119,16 +119,16 @@ def test_the_averaged_decision_lifts_under_the_threshold_where_the_papers_rule_l
     sim = Simulation.for_scene(None)
     paper = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed), controller=PAPERS_RULE), sim) for seed in range(1, 5)]
     averaged = [run_episode(EpisodeConfig(**dict(CYLINDER, seed=seed)), sim) for seed in range(1, 5)]
-    assert sum(r["true_angle_at_lift_deg"] > 10.0 for r in paper) >= 2
-    assert all(r["held"] and r["true_angle_at_lift_deg"] < 10.0 for r in averaged), \
-        [r["true_angle_at_lift_deg"] for r in averaged]
-    assert all(r["estimated_angle_at_lift_deg"] < 10.0 for r in averaged)
+    assert sum(r.true_angle_at_lift_deg > 10.0 for r in paper) >= 2
+    assert all(r.held and r.true_angle_at_lift_deg < 10.0 for r in averaged), \
+        [r.true_angle_at_lift_deg for r in averaged]
+    assert all(r.estimated_angle_at_lift_deg < 10.0 for r in averaged)
 
 
 def test_a_vanilla_episode_s_true_angle_equals_its_sensed_one_only_by_chance(episodes):
     result, rec = episodes["vanilla"]
-    assert result["lifted"] and result["adjust_time_s"] == 0.0 and result["mode_switches"] == 0
-    assert abs(result["true_angle_at_lift_deg"] - result["mean_angle_at_lift_deg"]) > 0.2
+    assert result.lifted and result.adjust_time_s == 0.0 and result.mode_switches == 0
+    assert abs(result.true_angle_at_lift_deg - result.mean_angle_at_lift_deg) > 0.2
     both = np.isfinite(rec.angles).all(axis=1) & np.isfinite(rec.true_angles).all(axis=1)
     assert not np.allclose(rec.mean_angle_deg()[both], rec.true_mean_angle_deg()[both], atol=0.2)
 
@@ -140,13 +140,13 @@ def test_the_measures_agree_with_the_log(episodes):
     lift = phases.index("lifting")
     both = np.isfinite(rec.contacts).all(axis=2).all(axis=1)
     contact = next(k for k in range(lift + 1) if both[k] and phases[k] in ("closing", "adjusting", "lifting"))
-    assert result["time_to_stable_s"] == lift * period and result["adjust_time_s"] == (lift - contact) * period
+    assert result.time_to_stable_s == lift * period and result.adjust_time_s == (lift - contact) * period
     switches = sum(a != b for a, b in zip(phases[:lift], phases[1:lift]) if {a, b} == {"closing", "adjusting"})
-    assert result["mode_switches"] == switches > 0
+    assert result.mode_switches == switches > 0
     adjusting = np.array([p == "adjusting" for p in phases[:lift]])
-    assert result["max_theta_deg"] == pytest.approx(np.degrees(np.nanmax(rec.theta[:lift][adjusting])))
+    assert result.max_theta_deg == pytest.approx(np.degrees(np.nanmax(rec.theta[:lift][adjusting])))
     shift = np.linalg.norm(rec.object_position[lift, :2] - rec.object_position[0, :2])
-    assert result["object_shift_m"] == pytest.approx(shift) and shift > 0.002  # the paper's pushing
+    assert result.object_shift_m == pytest.approx(shift) and shift > 0.002  # the paper's pushing
 
 
 def test_the_truth_s_float_angles_are_the_antipodal_stability_angles():

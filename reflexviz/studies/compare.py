@@ -21,7 +21,8 @@ def run_methods(cfg: EpisodeConfig, out: Path, sim: Simulation | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sim = sim or Simulation.for_scene(cfg.scene)
-    return {m: run_episode(replace(cfg, method=m, log=out / f"{m}.jsonl"), sim) for m in methods}  # type: ignore[arg-type]
+    return {m: run_episode(replace(cfg, method=m, log=out / f"{m}.jsonl"), sim, trajectory=False).as_dict()  # type: ignore[arg-type]
+            for m in methods}
 
 
 def angle_curves_png(recordings: list[Recording], path: Path, threshold_deg: float = 10.0) -> Path:

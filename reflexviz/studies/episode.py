@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -16,7 +17,8 @@ from reflexviz.config import ControllerParams, Method, SensorParams, validated
 from reflexviz.control.controller import ReflexController
 from reflexviz.control.requests import Grasp, Reach, SetParams
 from reflexviz.grasp import Phase
-from reflexviz.log import EpisodeLog, Request, header, tick_record
+from reflexviz.log import EpisodeLog, Request, header, plain, tick_record
+from reflexviz.recording import Recording
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.truth import TruthObserver
@@ -141,10 +143,11 @@ class Outcome:
                 self._end()
 
 
-def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None) -> dict:
-    """Run to an outcome; failure is a named outcome, never an exception.
+@dataclass(frozen=True)
+class EpisodeResult:
+    """How an episode ended and what it measured (:func:`run_episode`), with its trajectory.
 
-    The result: ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
+    ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
     ``mean_angle_at_lift_deg``, the *sensed* ½(φ₁+φ₂) on the tick that decided to lift (it passed
     the threshold on that one noisy sample under the paper's rule, so it is biased low),
     ``estimated_angle_at_lift_deg``, the averaged one the stability decision judged (None under the
@@ -156,7 +159,67 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     adjusting before the lift), ``max_theta_deg`` (the largest sensed θ_i while adjusting) and
     ``object_shift_m`` (the object's horizontal displacement at the lift); then ``lifted``, ``held``
     (above the lift mark all through the hold), ``object_rise_m``, ``steps`` and the times. Times
-    are whole control periods; angles None where they do not apply."""
+    are whole control periods; angles None where they do not apply.
+
+    ``trajectory``: every tick as arrays (a :class:`~reflexviz.recording.Recording` with no file;
+    None when :func:`run_episode` was asked for none); :meth:`to_log` writes it as an episode log.
+    """
+
+    method: str
+    object: str
+    outcome: str
+    stable: bool
+    mean_angle_at_lift_deg: float | None
+    estimated_angle_at_lift_deg: float | None
+    mean_angle_last_deg: float | None
+    time_to_stable_s: float | None
+    adjust_time_s: float | None
+    true_angle_at_lift_deg: float | None
+    true_angle_hold_deg: float | None
+    true_angle_last_deg: float | None
+    mode_switches: int
+    max_theta_deg: float | None
+    object_shift_m: float
+    lifted: bool
+    held: bool
+    object_rise_m: float
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    seed: int
+    log: Path | None = None
+    """The episode log written as it ran (EpisodeConfig.log), else None."""
+    trajectory: Recording | None = field(default=None, repr=False, compare=False)
+    _records: tuple[dict, tuple[dict, ...], tuple[dict, ...]] | None = field(default=None, repr=False, compare=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The results as JSON has them (``reflexviz episode --json``, a study's rows): no trajectory."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("trajectory", "_records")}
+        out["log"] = str(self.log) if self.log is not None else None
+        return out
+
+    def to_log(self, path: Path) -> Path:
+        """Write the episode as an episode log (the same file EpisodeConfig.log would have had):
+        it opens in ``reflexviz replay``, ``export`` and ``replay --verify``."""
+        if self._records is None:
+            raise ValueError("this episode was run with trajectory=False: run it again with a trajectory, or with "
+                             "EpisodeConfig.log, to have its log")
+        head, ticks, events = self._records
+        log = EpisodeLog(Path(path), head)
+        for t in ticks:
+            log.tick(t)
+        for e in events:
+            log.event(e)
+        log.close()
+        return Path(path)
+
+
+def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None, *,
+                trajectory: bool = True) -> EpisodeResult:
+    """Run to an outcome (:class:`EpisodeResult`); failure is a named outcome, never an exception
+    (a bad configuration is a ValueError before anything runs). ``trajectory``: keep every tick in
+    memory (the result's ``trajectory`` and :meth:`EpisodeResult.to_log`); a study that needs only
+    the results runs without."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
@@ -181,15 +244,23 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     truth = TruthObserver(backend.simulation)
     measures = Measures(truth, backend.object_position, backend.control_period)
     loop = Loop(backend, controller, [truth, outcome, measures])
-    log = EpisodeLog(cfg.log, header(
+    head = plain(header(
         source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
         seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
         sensor=cfg.sensor, object_start=start, q_start=q_start, request=request,
-        sim_state=initial.sim_state if initial else None)) if cfg.log else None
-    if log:
-        loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
-                                                                backend.object_position(), backend.object_quat(),
-                                                                truth.latest)))
+        sim_state=initial.sim_state if initial else None)) if cfg.log or trajectory else None
+    log = EpisodeLog(cfg.log, head) if cfg.log else None
+    ticks: list[dict] = []
+    if head is not None:
+        def record(tick: Tick) -> None:
+            r = plain(tick_record(tick.observation, tick.command, tick.info, backend.object_position(),
+                                  backend.object_quat(), truth.latest))
+            if trajectory:
+                ticks.append({"type": "tick", **r})
+            if log:
+                log.tick(r)
+
+        loop.observers.append(record)
     changes = sorted(initial.changes, key=lambda c: c[0]) if initial else []
     requests: list = [first]
     end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
@@ -204,26 +275,20 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         requests = []
     rise = float(backend.object_position()[2] - start[2])
     lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
-    measured = measures.results()
-    result = {
-        "method": cfg.method,
-        "object": cfg.object,
-        "outcome": outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
-        "stable": outcome.stable_time is not None and cfg.method != "vanilla",
-        "mean_angle_at_lift_deg": outcome.angle_at_lift,
-        "estimated_angle_at_lift_deg": outcome.estimated_angle_at_lift,
-        "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
-        **measured,
-        "lifted": bool(lifted),
-        "held": bool(outcome.held and lifted),
-        "object_rise_m": rise,
-        "steps": outcome.steps,
-        "sim_time_s": backend.time,
-        "wall_time_s": time.perf_counter() - t_wall,
-        "seed": cfg.seed,
-    }
+    result = EpisodeResult(
+        method=cfg.method, object=cfg.object,
+        outcome=outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
+        stable=outcome.stable_time is not None and cfg.method != "vanilla",
+        mean_angle_at_lift_deg=outcome.angle_at_lift, estimated_angle_at_lift_deg=outcome.estimated_angle_at_lift,
+        mean_angle_last_deg=outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
+        **measures.results(), lifted=bool(lifted), held=bool(outcome.held and lifted), object_rise_m=rise,
+        steps=outcome.steps, sim_time_s=backend.time, wall_time_s=time.perf_counter() - t_wall, seed=cfg.seed,
+        log=Path(cfg.log) if cfg.log else None)
+    events = [plain({"result": {k: v for k, v in result.as_dict().items() if k != "log"}})]
     if log:
-        log.event({"result": result})
+        log.event(events[0])
         log.close()
-        result["log"] = str(cfg.log)
-    return result
+    if not trajectory:
+        return result
+    records = (head, tuple(ticks), tuple(events))
+    return replace(result, trajectory=Recording.from_records(None, *records), _records=records)

@@ -8,7 +8,6 @@ bits between releases, and a grasp's contacts make such differences grow)."""
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -56,10 +55,8 @@ def verify_replay(path: Path) -> tuple[bool, str]:
         cfg, initial, sim = episode_from_header(rec)
     except (KeyError, TypeError, ValueError) as e:
         raise LogError(f"{path}: the header does not describe an episode that can be run again ({type(e).__name__}: {e})") from None
-    with tempfile.TemporaryDirectory() as tmp:
-        again_path = Path(tmp) / "again.jsonl"
-        result = run_episode(replace(cfg, log=again_path), sim, initial)
-        again = Recording.load(again_path)
+    result = run_episode(replace(cfg, log=None), sim, initial)
+    again = result.trajectory
     ended = any("result" in e for e in rec.events)
     n = min(len(rec.t), len(again.t))
     if ended and len(again.t) != len(rec.t):
@@ -81,7 +78,7 @@ def verify_replay(path: Path) -> tuple[bool, str]:
                        f"max |Δq| = {np.max(np.abs(again.q[i] - rec.q[i])):.3g}{late}")
     if n < len(rec.t):
         return True, (f"{n} ticks re-run, every joint position identical, bit for bit, until the simulated episode "
-                      f"ends ({result['outcome']}); the log goes on for {len(rec.t) - n} more")
+                      f"ends ({result.outcome}); the log goes on for {len(rec.t) - n} more")
     if ended:
         return True, f"{n} ticks re-run: every joint position identical, bit for bit"
     return True, f"{n} ticks re-run (the log ends before a result): every joint position identical, bit for bit"

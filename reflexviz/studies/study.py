@@ -119,9 +119,9 @@ def run_trial(trial: Trial) -> dict:
                         yaw_deg=trial.yaw_deg, seed=trial.seed, controller=trial.controller, sensor=trial.sensor,
                         log=log, scene=Path(trial.scene) if trial.scene else None,
                         mass=trial.episode.mass, friction=trial.episode.friction)
-    result = run_episode(cfg, _SIMS[trial.scene])
+    result = run_episode(cfg, _SIMS[trial.scene], trajectory=False)
     row = {k: getattr(trial, k) for k in ROW}
-    return {**row, **{k: v for k, v in result.items() if k not in row}, "log": result.get("log")}
+    return {**row, **{k: v for k, v in result.as_dict().items() if k not in row}}
 
 
 def failed_row(trial: Trial, failure: Failure) -> dict:
