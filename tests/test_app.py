@@ -22,7 +22,6 @@ from reflexviz.control.controller import Phase
 
 from conftest import wait
 
-SCENARIOS = __import__("pathlib").Path(__file__).parent / "scenarios"
 
 
 @pytest.fixture()
@@ -181,9 +180,8 @@ def test_the_palm_gizmo_moves_the_arm_through_the_qp(app, session):
     assert np.all(np.abs(session.frame.q - session.robot.spec.home) < 1.0)
 
 
-def test_scenario_file_passes_and_a_failing_one_says_why(tmp_path):
-    report = run_scenario_file(SCENARIOS / "cfgd_rotated_box.toml", port=8310)
-    assert report.ok, report.text()
+def test_a_failing_scenario_says_why(tmp_path):
+    """(The passing one, scenarios/cfgd_rotated_box.toml, is a test item of its own: the plugin collects it.)"""
     bad = tmp_path / "fail.toml"
     bad.write_text('name = "wrong"\n[[step]]\npause = true\n[[step]]\npress = "grasp"\n'
                    '[[step]]\nwait_s = 0.1\n[[step]]\nexpect_mode = "holding"\n')

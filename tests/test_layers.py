@@ -15,7 +15,7 @@ LAYERS = [
     ("reflexviz.runtime",),
     ("reflexviz.studies",),
     ("reflexviz.app",),
-    ("reflexviz.bench", "reflexviz.cli"),
+    ("reflexviz.bench", "reflexviz.cli", "reflexviz.testing"),
 ]
 
 

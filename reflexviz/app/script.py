@@ -125,17 +125,22 @@ def load_scenario(path: Path) -> dict:
     if not isinstance(steps, list) or not steps:
         raise ScenarioError(f"{path}: a scenario needs at least one [[step]]")
     for k, step in enumerate(steps, 1):
-        unknown = set(step) - KEYS
-        if unknown:
-            raise ScenarioError(f"{path}: step {k} has unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
-        if "press" in step and step["press"] not in BUTTONS:
-            raise ScenarioError(f"{path}: step {k}: press must be one of {BUTTONS}, got {step['press']!r}")
-        for key in ("wait_until", "expect_mode"):
-            if key in step and step[key] not in PHASES:
-                raise ScenarioError(f"{path}: step {k}: {key} must be a mode {sorted(PHASES)}, got {step[key]!r}")
-        if ("set" in step or "expect_refused" in step) and "value" not in step:
-            raise ScenarioError(f"{path}: step {k}: 'set' and 'expect_refused' need a 'value'")
+        check_step(step, f"{path}: step {k}")
     return raw
+
+
+def check_step(step: dict, where: str) -> None:
+    """A ScenarioError naming ``where`` if ``step`` is not one a scenario can have."""
+    unknown = set(step) - KEYS
+    if unknown:
+        raise ScenarioError(f"{where} has unknown keys {sorted(unknown)}; known: {sorted(KEYS)}")
+    if "press" in step and step["press"] not in BUTTONS:
+        raise ScenarioError(f"{where}: press must be one of {BUTTONS}, got {step['press']!r}")
+    for key in ("wait_until", "expect_mode"):
+        if key in step and step[key] not in PHASES:
+            raise ScenarioError(f"{where}: {key} must be a mode {sorted(PHASES)}, got {step[key]!r}")
+    if ("set" in step or "expect_refused" in step) and "value" not in step:
+        raise ScenarioError(f"{where}: 'set' and 'expect_refused' need a 'value'")
 
 
 class ScenarioRunner:
@@ -162,109 +167,112 @@ class ScenarioRunner:
 
     def run(self, scenario: dict) -> Report:
         report = Report(scenario.get("name", "scenario"))
-        a = self.app
         for k, step in enumerate(scenario["step"], 1):
-            where = f"step {k}"
-            if "method" in step:
-                a.method.value = step["method"]
-                self._tick()
-                ok = self.session.params.method == step["method"]
-                report.check(ok, f"{where}: method {step['method']}"
-                                                              + ("" if ok else f" (session has {self.session.params.method})"))
-            if "set" in step:
-                handle = a.sliders.get(step["set"])
-                if handle is None:
-                    report.check(False, f"{where}: no parameter field named {step['set']!r}")
-                    continue
-                handle.value = float(step["value"])
-                self._tick()
-                current = getattr(self.session.params if hasattr(self.session.params, step["set"]) else self.session.sensor, step["set"])
-                ok = math.isclose(current, float(step["value"]))
-                report.check(ok, 
-                    f"{where}: {step['set']} = {step['value']}" + ("" if ok else f" (session has {current}; {a.message.content})"))
-            if "expect_refused" in step:
-                name = step["expect_refused"]
-                handle = a.sliders.get(name)
-                if handle is None:
-                    report.check(False, f"{where}: no parameter field named {name!r}")
-                    continue
-                before = getattr(self.session.params if hasattr(self.session.params, name) else self.session.sensor, name)
-                handle.value = float(step["value"])
-                self._tick()
-                after = getattr(self.session.params if hasattr(self.session.params, name) else self.session.sensor, name)
-                ok = after == before and "Refused" in a.message.content and handle.value == before
-                report.check(ok, 
-                    f"{where}: {name} = {step['value']} refused" + ("" if ok else f" (session has {after}, field {handle.value})"))
-            if "object_pose" in step:
-                a.object_yaw.value = float(step.get("yaw_deg", a.object_yaw.value))
-                target = np.asarray(step["object_pose"], dtype=float)
-                drag(a.object_gizmo, a.object_gizmo_at(target), phases=("start", "update"))  # held: a spring keeps pulling
-                self._tick()
-                f = self.session.frame
-                if f.phase in (Phase.IDLE, Phase.REACHING):  # teleported
-                    self.start_z = float(f.object_position[2])
-                    w, _, _, z = f.body_xquat[f.model.body("object").id]
-                    yaw = math.degrees(2 * math.atan2(z, w))
-                    ok = np.allclose(f.object_position[:2], target[:2], atol=1e-3) and abs(yaw - a.object_yaw.value) < 0.5
-                    report.check(ok, f"{where}: object moved to {step['object_pose']}, yaw {a.object_yaw.value:g}°"
-                                 + ("" if ok else f" (object at {np.round(f.object_position, 3).tolist()}, "
-                                                  f"yaw {yaw:.1f}°; {a.message.content or f.message})"))
-                else:
-                    ok = "Refused" not in a.message.content and not f.message
-                    report.check(ok, f"{where}: object pulled toward {step['object_pose']}"
-                                 + ("" if ok else f" ({a.message.content or f.message})"))
-            if "pause" in step:
-                a.pause.value = bool(step["pause"])
-                self._tick()
-                ok = self.session.frame.paused == bool(step["pause"])
-                report.check(ok, f"{where}: pause {bool(step['pause'])}"
-                             + ("" if ok else f" (the session has paused={self.session.frame.paused})"))
-            if "press" in step:
-                press = step["press"]
-                button = {"reach": a.btn_reach, "grasp": a.btn_grasp, "lift": a.btn_lift, "release": a.btn_release,
-                          "home": a.btn_home, "reset": a.btn_reset, "step": a.btn_step}[press]
-                before = self.session.frame
-                button.value = True  # what a click does: the button's callbacks run
-                self._tick()
-                f = self.session.frame
-                if press == "reset":
-                    self.start_z = float(f.object_position[2])
-                    self.angle_at_lift = math.nan
-                if press == "step":
-                    report.did(f"{where}: pressed step (one tick)")
-                else:
-                    refused = a.message.content if "Refused" in a.message.content else f.message
-                    ok = f.phase is LEADS_TO[press] and not refused and (press != "reset" or f.time < before.time)
-                    report.check(ok, f"{where}: pressed {press}, mode {LEADS_TO[press].value}"
-                                 + ("" if ok else f" (mode {f.phase.value}, t = {f.time:.3f} s{'; ' + refused if refused else ''})"))
-            if "wait_s" in step:
-                self._tick_for(float(step["wait_s"]))
-                report.did(f"{where}: waited {step['wait_s']} s")
-            if "wait_until" in step:
-                target = Phase(step["wait_until"])
-                timeout = float(step.get("timeout_s", 20.0))
-                end = self.session.frame.time + timeout
-                while self.session.frame.phase is not target and self.session.frame.time < end:
-                    self._tick()
-                ok = self.session.frame.phase is target
-                report.check(ok, 
-                    f"{where}: reached {target.value}" + ("" if ok else f" (still {self.session.frame.phase.value} after {timeout} s)"))
-            if "expect_mode" in step:
-                a.render(self.session.frame)
-                got = self.session.frame.phase.value
-                ok = got == step["expect_mode"] and a.banner.content.find(f"data-mode='{got}'") >= 0
-                report.check(ok, 
-                    f"{where}: mode is {step['expect_mode']}" + ("" if ok else f" (mode {got})"))
-            if "expect_angle_below_deg" in step:
-                limit = float(step["expect_angle_below_deg"])
-                ok = self.angle_at_lift < limit
-                report.check(ok, f"{where}: mean angle at lift (as the decision judged it) {self.angle_at_lift:.1f}° < {limit}°")
-            if "expect_lifted_m" in step:
-                rise = float(self.session.frame.object_position[2]) - self.start_z
-                ok = rise >= float(step["expect_lifted_m"])
-                report.check(ok, 
-                    f"{where}: object rose {rise:.3f} m (≥ {step['expect_lifted_m']} m)")
+            self.step(step, report, f"step {k}")
         return report
+
+    def step(self, step: dict, report: Report, where: str) -> None:
+        """One step of a scenario (its keys as in the module's docstring): its lines go to ``report``."""
+        a = self.app
+        if "method" in step:
+            a.method.value = step["method"]
+            self._tick()
+            ok = self.session.params.method == step["method"]
+            report.check(ok, f"{where}: method {step['method']}"
+                                                          + ("" if ok else f" (session has {self.session.params.method})"))
+        if "set" in step:
+            handle = a.sliders.get(step["set"])
+            if handle is None:
+                report.check(False, f"{where}: no parameter field named {step['set']!r}")
+                return
+            handle.value = float(step["value"])
+            self._tick()
+            current = getattr(self.session.params if hasattr(self.session.params, step["set"]) else self.session.sensor, step["set"])
+            ok = math.isclose(current, float(step["value"]))
+            report.check(ok, 
+                f"{where}: {step['set']} = {step['value']}" + ("" if ok else f" (session has {current}; {a.message.content})"))
+        if "expect_refused" in step:
+            name = step["expect_refused"]
+            handle = a.sliders.get(name)
+            if handle is None:
+                report.check(False, f"{where}: no parameter field named {name!r}")
+                return
+            before = getattr(self.session.params if hasattr(self.session.params, name) else self.session.sensor, name)
+            handle.value = float(step["value"])
+            self._tick()
+            after = getattr(self.session.params if hasattr(self.session.params, name) else self.session.sensor, name)
+            ok = after == before and "Refused" in a.message.content and handle.value == before
+            report.check(ok, 
+                f"{where}: {name} = {step['value']} refused" + ("" if ok else f" (session has {after}, field {handle.value})"))
+        if "object_pose" in step:
+            a.object_yaw.value = float(step.get("yaw_deg", a.object_yaw.value))
+            target = np.asarray(step["object_pose"], dtype=float)
+            drag(a.object_gizmo, a.object_gizmo_at(target), phases=("start", "update"))  # held: a spring keeps pulling
+            self._tick()
+            f = self.session.frame
+            if f.phase in (Phase.IDLE, Phase.REACHING):  # teleported
+                self.start_z = float(f.object_position[2])
+                w, _, _, z = f.body_xquat[f.model.body("object").id]
+                yaw = math.degrees(2 * math.atan2(z, w))
+                ok = np.allclose(f.object_position[:2], target[:2], atol=1e-3) and abs(yaw - a.object_yaw.value) < 0.5
+                report.check(ok, f"{where}: object moved to {step['object_pose']}, yaw {a.object_yaw.value:g}°"
+                             + ("" if ok else f" (object at {np.round(f.object_position, 3).tolist()}, "
+                                              f"yaw {yaw:.1f}°; {a.message.content or f.message})"))
+            else:
+                ok = "Refused" not in a.message.content and not f.message
+                report.check(ok, f"{where}: object pulled toward {step['object_pose']}"
+                             + ("" if ok else f" ({a.message.content or f.message})"))
+        if "pause" in step:
+            a.pause.value = bool(step["pause"])
+            self._tick()
+            ok = self.session.frame.paused == bool(step["pause"])
+            report.check(ok, f"{where}: pause {bool(step['pause'])}"
+                         + ("" if ok else f" (the session has paused={self.session.frame.paused})"))
+        if "press" in step:
+            press = step["press"]
+            button = {"reach": a.btn_reach, "grasp": a.btn_grasp, "lift": a.btn_lift, "release": a.btn_release,
+                      "home": a.btn_home, "reset": a.btn_reset, "step": a.btn_step}[press]
+            before = self.session.frame
+            button.value = True  # what a click does: the button's callbacks run
+            self._tick()
+            f = self.session.frame
+            if press == "reset":
+                self.start_z = float(f.object_position[2])
+                self.angle_at_lift = math.nan
+            if press == "step":
+                report.did(f"{where}: pressed step (one tick)")
+            else:
+                refused = a.message.content if "Refused" in a.message.content else f.message
+                ok = f.phase is LEADS_TO[press] and not refused and (press != "reset" or f.time < before.time)
+                report.check(ok, f"{where}: pressed {press}, mode {LEADS_TO[press].value}"
+                             + ("" if ok else f" (mode {f.phase.value}, t = {f.time:.3f} s{'; ' + refused if refused else ''})"))
+        if "wait_s" in step:
+            self._tick_for(float(step["wait_s"]))
+            report.did(f"{where}: waited {step['wait_s']} s")
+        if "wait_until" in step:
+            target = Phase(step["wait_until"])
+            timeout = float(step.get("timeout_s", 20.0))
+            end = self.session.frame.time + timeout
+            while self.session.frame.phase is not target and self.session.frame.time < end:
+                self._tick()
+            ok = self.session.frame.phase is target
+            report.check(ok, 
+                f"{where}: reached {target.value}" + ("" if ok else f" (still {self.session.frame.phase.value} after {timeout} s)"))
+        if "expect_mode" in step:
+            a.render(self.session.frame)
+            got = self.session.frame.phase.value
+            ok = got == step["expect_mode"] and a.banner.content.find(f"data-mode='{got}'") >= 0
+            report.check(ok, 
+                f"{where}: mode is {step['expect_mode']}" + ("" if ok else f" (mode {got})"))
+        if "expect_angle_below_deg" in step:
+            limit = float(step["expect_angle_below_deg"])
+            ok = self.angle_at_lift < limit
+            report.check(ok, f"{where}: mean angle at lift (as the decision judged it) {self.angle_at_lift:.1f}° < {limit}°")
+        if "expect_lifted_m" in step:
+            rise = float(self.session.frame.object_position[2]) - self.start_z
+            ok = rise >= float(step["expect_lifted_m"])
+            report.check(ok, 
+                f"{where}: object rose {rise:.3f} m (≥ {step['expect_lifted_m']} m)")
 
 
 def run_scenario_file(path: Path, scene: Path | None = None, port: int = 8080,
