@@ -842,7 +842,27 @@ def _hardware(seconds: float) -> dict:
             **_kill_figures(kills, KILLS), "load": _load()}
 
 
+def _cli_help(runs: int = 7) -> dict[str, float]:
+    """Wall time of ``reflexviz --help`` and ``reflexviz episode --help`` in a fresh interpreter
+    (what a shell waits for), the median of ``runs``, beside the load average when they ran."""
+    import os
+    import subprocess
+
+    out: dict[str, float] = {}
+    for name, args in (("help_s", ["--help"]), ("episode_help_s", ["episode", "--help"])):
+        times = []
+        for _ in range(runs):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "reflexviz.cli", *args], capture_output=True, check=True)
+            times.append(time.perf_counter() - t0)
+        out[name] = float(np.median(times))
+    out["load"] = os.getloadavg()[0]
+    out["target_s"] = 0.5
+    return out
+
+
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
+    "cli_help": ("reflexviz --help, episode --help in a fresh interpreter (s, median of 7; load; target ≤ 0.5)", _cli_help),
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
     "control": ("control step per phase, its tail beside the machine's, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
     "mink": ("the full step beside mink + DAQP's IK alone, per tick, one run (µs; ratio; q̇ gap rad/s)", _mink),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import signal
 import sys
@@ -73,7 +74,7 @@ class Table1:
     """Seed of the random shapes and start points."""
     json: bool = False
     """Print one JSON object instead of the table."""
-    out: Path = Path("out/table1")
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/table1")
     """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
     figures: bool = True
     """Write the figures."""
@@ -136,8 +137,8 @@ class Episode:
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
     json: bool = False
     """Print the result as one JSON object (full precision) instead of a rounded table."""
-    log: Path = Path("out/episode.jsonl")
-    """Where the episode log (replayable) is written."""
+    log: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--log"))] = Path("out/episode.jsonl")
+    """Where the episode log (replayable) is written (--log: the same)."""
     scene: SceneArg = None
 
     def run(self) -> int:
@@ -200,7 +201,7 @@ class Study(Engines):
     preset: PresetArg = None
     ideal_sensor: bool = False
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
-    out: Path = Path("out/study")
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/study")
     """Folder for results.json, results.csv and fig9.png."""
     json: bool = False
     """Print the per-shape summary as one JSON object instead of tables."""
@@ -285,7 +286,7 @@ class Sweep(Engines):
     preset: PresetArg = None
     ideal_sensor: bool = False
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
-    out: Path | None = None
+    out: Annotated[Path | None, tyro.conf.arg(aliases=("-o",))] = None
     """Folder for trials.jsonl, results.json, results.csv and curves.png (default: out/sweep/NAME or out/sweep/PARAM)."""
     resume: bool = False
     """Carry on from OUT/trials.jsonl: skip the trials already there (it must be the same sweep)."""
@@ -375,8 +376,8 @@ class App:
     controller: ControllerParams = ControllerParams()
     sensor: SensorParams = SensorParams()
     preset: PresetArg = None
-    record: Path = Path("out/app")
-    """Folder for the episode logs of the session."""
+    record: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--record"))] = Path("out/app")
+    """Folder for the episode logs of the session (--record: the same)."""
     backend: Literal["sim", "lcm"] = "sim"
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
     bridge: BridgeSettings = BridgeSettings()
@@ -600,8 +601,10 @@ VERBS = {
 
 
 def with_default_verb(args: list[str]) -> list[str]:
-    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app."""
-    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help")):
+    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app; the
+    help and tyro's own flags (``--tyro-print-completion bash``: the shell completion) stay the
+    program's."""
+    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help") and not args[0].startswith("--tyro-")):
         return ["app", *args]
     return args
 
@@ -657,6 +660,24 @@ def parse(args: list[str]):
     return checked(tyro.cli(Union[tuple(union)], args=args, prog="reflexviz"))  # type: ignore[arg-type]
 
 
+VERBOSITY = {"-q": logging.WARNING, "--quiet": logging.WARNING, "-v": logging.DEBUG, "--verbose": logging.DEBUG}
+
+
+def configure_logging(args: list[str]) -> list[str]:
+    """The runtime's and the bridge's messages (stdlib ``logging``, loggers ``reflexviz.*``) to
+    stderr: INFO by default, ``-q``/``--quiet`` warnings only, ``-v``/``--verbose`` everything. The
+    flags may stand anywhere before a verb's own; ``args`` without them."""
+    level = next((VERBOSITY[a] for a in reversed(args) if a in VERBOSITY), logging.INFO)
+    rest = [a for a in args if a not in VERBOSITY]
+    logger = logging.getLogger("reflexviz")
+    if not logger.handlers:  # a program embedding reflexviz routes these its own way
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+    logger.setLevel(level)
+    return rest
+
+
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args in (["--version"], ["-V"]):  # before any verb is parsed (or imported)
@@ -664,6 +685,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"reflexviz {__version__}")
         return 0
+    args = configure_logging(args)
     try:
         return parse(args).run()
     except BadInput as e:

@@ -200,3 +200,46 @@ def test_the_version_is_printed_and_exits_0(flag):
 
     run = subprocess.run([sys.executable, "-m", "reflexviz.cli", flag], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0 and run.stdout.strip() == f"reflexviz {version('reflexviz')}", (run.stdout, run.stderr)
+
+
+def test_shell_completion_is_the_programs_not_the_apps():
+    run = subprocess.run([sys.executable, "-m", "reflexviz.cli", "--tyro-print-completion", "bash"],
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 0 and "complete " in run.stdout, run.stderr
+    assert all(verb in run.stdout for verb in VERBS), "the completion does not offer every verb"
+
+
+def test_help_loads_neither_mujoco_nor_numba():
+    """--help is read before anything runs: no physics, compiled kernels or web server behind it
+    (its time is a bench row, cli_help)."""
+    code = ("import sys\nfrom reflexviz.cli import main\n"
+            "for args in (['--help'], ['episode', '--help'], ['app', '--help']):\n"
+            "    try:\n        main(args)\n    except SystemExit:\n        pass\n"
+            "print([m for m in ('mujoco', 'numba', 'viser', 'pinocchio', 'osqp', 'numpy') if m in sys.modules], "
+            "file=sys.stderr)")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert run.stderr.strip().splitlines()[-1] == "[]", run.stderr[-2000:]
+
+
+def test_every_verb_that_writes_takes_o_and_out_and_keeps_its_old_spelling(tmp_path):
+    from reflexviz.cli import Study
+
+    for verb, old in (("episode", "--log"), ("app", "--record"), ("study", None), ("sweep", None), ("table1", None),
+                      ("export", None), ("compare", None)):
+        positional = ["log.jsonl"] if verb == "export" else (["noise"] if verb == "sweep" else [])
+        spellings = ["-o", "--out", *([old] if old else [])]
+        values = {str(getattr(parse([verb, *positional, flag, str(tmp_path / flag.strip("-"))]),
+                              "log" if verb == "episode" else "record" if verb == "app" else "out"))
+                  for flag in spellings}
+        assert values == {str(tmp_path / f.strip("-")) for f in spellings}, (verb, values)
+    assert isinstance(parse(["study", "-o", str(tmp_path)]), Study)
+
+
+def test_runtime_messages_go_through_logging_with_v_and_q(tmp_path):
+    """sim-server's start line is the runtime's: INFO on stderr by default, gone with -q."""
+    args = [sys.executable, "-m", "reflexviz.cli", "sim-server", "--duration", "0.2", "--bridge.channel-prefix",
+            f"LOGTEST{os.getpid()}_"]
+    loud = subprocess.run(args, capture_output=True, text=True, timeout=120)
+    quiet = subprocess.run([*args, "-q"], capture_output=True, text=True, timeout=120)
+    assert loud.returncode == quiet.returncode == 0, loud.stderr + quiet.stderr
+    assert "reflexviz sim-server:" in loud.stderr and "reflexviz sim-server:" not in quiet.stderr + quiet.stdout

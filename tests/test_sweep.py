@@ -216,9 +216,10 @@ def test_the_progress_bar_shows_done_rate_and_time_to_go_and_counts_resumed_tria
     time.sleep(0.05)
     for n in range(21, 41):
         show(n)
-    lines = stream.getvalue().splitlines()
-    assert lines[0].startswith("[" + "#" * 15 + "." * 15 + "] 20/40") and "eta     ? s" in lines[0]
-    assert len(lines) == 6  # one line per 10 % into a pipe: 50 % (the resumed half), 60 %, …, 100 %
-    rate = float(re.search(r"([\d.]+) trials/s", lines[-1]).group(1))
-    assert lines[-1].startswith("[" + "#" * 30 + "] 40/40") and 0 < rate < 20 / 0.05
-    assert re.search(r"eta +\d+ s", lines[2])
+    shown = [line for line in re.split(r"[\r\n]", stream.getvalue()) if line.strip()]
+    assert " 20/40 " in shown[0] and "?trial/s" in shown[0]  # no rate yet
+    assert 3 <= len(shown) <= 7  # into a pipe: at most every 10 % (and the last again as it closes)
+    last = shown[-1]
+    rate = float(re.search(r"([\d.]+)trial/s", last).group(1))
+    assert last.startswith("100%") and " 40/40 " in last and 0 < rate < 20 / 0.05  # this run's 20 trials only
+    assert re.search(r"<\d\d:\d\d", shown[1])  # the time to go

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import signal
 import socket
 import sys
@@ -11,6 +12,8 @@ from pathlib import Path
 from reflexviz.app.access import is_local
 from reflexviz.app.app import App
 from reflexviz.runtime.session import Session
+
+log = logging.getLogger(__name__)
 
 
 def host_warning(host: str) -> str | None:
@@ -57,7 +60,7 @@ def serve_replay(args, rec) -> int:
     """The app on the log's scene and object, paused, with the log open in the timeline."""
     warning = host_warning(args.host)
     if warning:
-        print(warning, file=sys.stderr, flush=True)
+        log.warning(warning)
     config = rec.header.get("config", {})
     scene = rec.header.get("scene")
     # The live session behind the replay: the log's object, or the default one (a robot's log has none).
@@ -75,7 +78,7 @@ def serve_replay(args, rec) -> int:
 def serve(args) -> int:
     warning = host_warning(args.host)
     if warning:
-        print(warning, file=sys.stderr, flush=True)
+        log.warning(warning)
     try:
         session = build_session(args)
     except ValueError as e:  # bad scene or object spec

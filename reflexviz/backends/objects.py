@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # the CLI's help reads the specs here: no numpy for that
+    import numpy as np
 
 FORMS = {
     "box": ("full sizes x, y, z", 3),
@@ -101,7 +104,7 @@ def parse_object(text: str, mass: float = 0.15, friction: float = 1.0) -> Object
         size = tuple(float(v) for v in rest.split("x"))
     except ValueError:
         raise ValueError(f"object {text!r}: sizes must be numbers; {kind} takes {FORMS[kind][0]}") from None
-    if len(size) != FORMS[kind][1] or not all(np.isfinite(size)) or min(size) <= 0 or max(size) > 1.0:
+    if len(size) != FORMS[kind][1] or not all(map(math.isfinite, size)) or min(size) <= 0 or max(size) > 1.0:
         raise ValueError(f"object {text!r}: {kind} takes {FORMS[kind][0]}, positive, at most 1 m")
     if not (0 < mass < 20 and 0 < friction < 5):
         raise ValueError(f"object mass {mass} kg and friction {friction} must be positive and plausible")

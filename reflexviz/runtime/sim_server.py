@@ -12,6 +12,7 @@ on the SIM_RESET channel (reflexviz's Reset) puts the robot home and the object 
 from __future__ import annotations
 
 import heapq
+import logging
 import math
 import signal
 import threading
@@ -179,10 +180,13 @@ class SimServer:
         self._stop.set()
 
 
+log = logging.getLogger(__name__)
+
+
 def serve(server: SimServer, duration_s: float | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: server.stop())
-    print(f"reflexviz sim-server: {server.robot.spec.name} scene, object {server.object_spec}, "
-          f"channels {server.settings.channel_prefix}*, {server.settings.url}", flush=True)
+    log.info("reflexviz sim-server: %s scene, object %s, channels %s*, %s", server.robot.spec.name,
+             server.object_spec, server.settings.channel_prefix, server.settings.url)
     try:
         server.run(duration_s)
     except KeyboardInterrupt:

@@ -131,30 +131,23 @@ def failed_row(trial: Trial, failure: Failure) -> dict:
 
 
 def progress_bar(total: int, done: int = 0, stream=sys.stderr) -> Callable[[int], None]:
-    """A bar of trials done out of ``total`` with the rate and time to go, fed by the driver as each
-    trial comes back (from local workers or a cluster alike); ``done`` trials were done before
-    (a resumed run: the rate counts this run's only). Redrawn in place on a terminal; one line
-    per 10 % into a file or a pipe."""
-    start, before = time.perf_counter(), done
+    """tqdm's bar of trials done out of ``total`` (a notebook's widget in a notebook), with the
+    rate and time to go, fed by the driver as each trial comes back (from local workers or a
+    cluster alike); ``done`` trials were done before (a resumed run: the rate counts this run's
+    only). Redrawn in place on a terminal; into a file or a pipe, at most every 10 %."""
+    from tqdm.auto import tqdm
+
     tty = hasattr(stream, "isatty") and stream.isatty()
-    shown = [-1]
+    bar = tqdm(total=total, initial=done, file=stream, unit="trial", smoothing=0, dynamic_ncols=tty,
+               mininterval=0.1 if tty else 0.0, miniters=None if tty else max(1, total // 10), ascii=not tty)
+    if done >= total:
+        bar.close()
 
-    def show(done: int) -> None:
-        step = done * 10 // max(1, total)
-        if not tty and done != total and step == shown[0]:
-            return
-        shown[0] = step
-        filled = int(30 * done / max(1, total))
-        elapsed = time.perf_counter() - start
-        rate = (done - before) / elapsed if elapsed > 0 and done > before else 0.0
-        eta = f"{(total - done) / rate:5.0f} s" if rate else "    ? s"
-        stream.write(f"{chr(13) if tty else ''}[{'#' * filled}{'.' * (30 - filled)}] {done}/{total}  "
-                     f"{rate:5.2f} trials/s  {elapsed:5.0f} s  eta {eta}")
-        if done == total or not tty:
-            stream.write("\n")
-        stream.flush()
+    def show(n: int) -> None:
+        bar.update(n - bar.n)
+        if n >= total:
+            bar.close()
 
-    show(done)
     return show
 
 
