@@ -187,6 +187,8 @@ class EpisodeResult:
     sim_time_s: float
     wall_time_s: float
     seed: int
+    tick_times_s: dict[str, float] = field(default_factory=dict, compare=False)
+    """Wall time the episode's loop spent in each part of its ticks (a bench figure, not the episode's)."""
     log: Path | None = None
     """The episode log written as it ran (EpisodeConfig.log), else None."""
     trajectory: Recording | None = field(default=None, repr=False, compare=False)
@@ -283,6 +285,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         mean_angle_last_deg=outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
         **measures.results(), lifted=bool(lifted), held=bool(outcome.held and lifted), object_rise_m=rise,
         steps=outcome.steps, sim_time_s=backend.time, wall_time_s=time.perf_counter() - t_wall, seed=cfg.seed,
+        tick_times_s={**loop.times.as_dict(), "mujoco_step": backend.stepping_s},
         log=Path(cfg.log) if cfg.log else None)
     events = [plain({"result": {k: v for k, v in result.as_dict().items() if k != "log"}})]
     if log:
