@@ -18,12 +18,12 @@ from reflexviz.app.overlays import CONTACT, NORMAL, angle_colour
 from reflexviz.app.plots import ANGLE_COLOUR
 from reflexviz.control.controller import Phase
 from reflexviz.runtime.session import Session
+from reflexviz.testing import CHROMIUM_FLAGS as FLAGS
+from reflexviz.testing import Page, free_port
 
 from conftest import wait
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-gpu",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run"]
 WIDTH, HEIGHT = 1280, 720
 
 if not os.path.exists(CHROMIUM):
@@ -121,6 +121,36 @@ def _project(camera, points: np.ndarray, box: dict) -> np.ndarray:
     return np.stack([box["x"] + (x + 1) / 2 * box["width"], box["y"] + (1 - y) / 2 * box["height"]], axis=1)
 
 
+# Resolves once the page has drawn ``n`` more animation frames (a page drawing in software takes
+# up to seconds a frame: a wait on its frames, not on the clock).
+FRAMES = """(n) => new Promise((done) => { let k = 0;
+  const next = () => (++k >= n ? done(k) : requestAnimationFrame(next)); requestAnimationFrame(next); })"""
+
+
+def frames(page, n: int = 3) -> None:
+    """Until the page has drawn ``n`` more frames (what the server sent before is on screen by then)."""
+    page.evaluate(FRAMES, n)
+
+
+def until_image(shoot, differs, timeout: float = 30.0):
+    """Screenshots (``shoot()``, one per drawn frame or two) until ``differs(image)``, or the last one
+    at ``timeout``."""
+    end = time.monotonic() + timeout
+    while True:
+        image = _image(shoot())
+        if differs(image) or time.monotonic() > end:
+            return image
+
+
+def click_reset(app, page) -> None:
+    """The page's Reset, clicked until the session's journal shows a reset applied after it (a
+    click on a page busy drawing in software can be lost)."""
+    session = app.session
+    before = max((a.seq for a in session.journal), default=0)
+    Page(app, page).click("Reset", until=lambda: any(a.seq > before and a.what == "reset" for a in session.journal)
+                          and session.frame.phase is Phase.IDLE)
+
+
 def reset(session) -> None:
     """Set-up: the robot home, the object back, the clock restarted — by the session's own request,
     waited for in its journal (the page's Reset button is tested on its own: a click on a page busy
@@ -141,7 +171,7 @@ def pw():
 def live(pw, tmp_path_factory):
     # A rotated box: the fingers touch off-antipodal and adjust, so the angles have a life.
     session = Session.simulated(record_dir=tmp_path_factory.mktemp("logs"), yaw=math.radians(25))
-    app = App(session, port=8400, presets_dir=tmp_path_factory.mktemp("out") / "presets")
+    app = App(session, port=free_port(), presets_dir=tmp_path_factory.mktemp("out") / "presets")
     app.start()
     ctx = pw.chromium.launch_persistent_context(
         str(tmp_path_factory.mktemp("chromium")), executable_path=CHROMIUM, args=FLAGS, headless=True,
@@ -151,9 +181,9 @@ def live(pw, tmp_path_factory):
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.add_init_script(LABEL_PROBE)
     page.goto(app.url)
-    page.wait_for_selector("#reflexviz-mode", timeout=60_000)
+    Page(app, page).wait_until_connected()
     _scene_canvas(page)
-    time.sleep(3.0)  # the software renderer's first frames (shaders, meshes) keep the page busy
+    frames(page, 5)  # the software renderer's first frames (shaders, meshes) keep the page busy
     session.start()
     yield app, session, page, errors
     ctx.close()
@@ -172,10 +202,11 @@ def test_the_scene_renders_the_robot(live):
     assert len(robot) >= 10
     for f in robot:
         f.visible = False
-    time.sleep(1.5)
-    without = _image(canvas.screenshot())
-    for f in robot:
-        f.visible = True
+    try:
+        without = until_image(canvas.screenshot, lambda im: (np.abs(with_robot - im).max(axis=2) > 30).mean() > 0.01)
+    finally:
+        for f in robot:
+            f.visible = True
     changed = np.abs(with_robot - without).max(axis=2) > 30
     assert changed.mean() > 0.01, "hiding the robot changed nothing on screen: it was not rendered"
 
@@ -227,8 +258,8 @@ def test_the_grasp_button_changes_the_mode_and_the_banner(live):
     assert wait(lambda: session.frame.phase is Phase.CLOSING), "the session did not start closing"
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
     assert time.monotonic() - t0 < 10
-    page.get_by_role("button", name="Reset", exact=True).click()
-    page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'idle'", timeout=10_000)
+    click_reset(app, page)
+    Page(app, page).wait_for_banner("idle")
 
 
 def test_a_close_on_nothing_is_told_in_the_banner_inside_the_viewport(live):
@@ -257,8 +288,7 @@ def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
     page.mouse.click(300, 300)  # focus the 3D view, not a field
     page.keyboard.press("g")
     assert wait(lambda: session.frame.phase is Phase.CLOSING), "the G hotkey did not start a grasp"
-    page.get_by_role("button", name="Reset", exact=True).click()
-    assert wait(lambda: session.frame.phase is Phase.IDLE)
+    click_reset(app, page)
     ctx = pw.chromium.launch_persistent_context(str(tmp_path / "second"), executable_path=CHROMIUM, args=FLAGS,
                                                 headless=True)
     second = ctx.new_page()
@@ -272,13 +302,12 @@ def test_the_grasp_hotkey_and_a_second_viewer_leaving(live, pw, tmp_path):
     assert wait(lambda: session.frame.tick > tick + 20), "the session stopped when a viewer left"
     page.get_by_role("button", name="Reflexive grasp").click()
     page.wait_for_function("document.querySelector('#reflexviz-mode').dataset.mode === 'closing'", timeout=10_000)
-    page.get_by_role("button", name="Reset", exact=True).click()
+    click_reset(app, page)
 
 
 def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     app, session, page, errors = live
-    page.get_by_role("button", name="Reset", exact=True).click()
-    assert wait(lambda: session.frame.phase is Phase.IDLE and session.frame.time < 1.0)  # the clock restarted
+    click_reset(app, page)
     errors.clear()
     page.get_by_role("button", name="Reach + grasp").click()
 
@@ -293,14 +322,15 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
 
     # The plots tab at 1280×720: the three plots whole, the angle plot drawn in its colour.
     page.get_by_role("tab", name="Plots").click()
-    time.sleep(2.0)
     charts = page.locator(".uplot")
+    charts.nth(2).wait_for(state="visible", timeout=30_000)
+    frames(page)
     assert charts.count() == 3
     for k in range(3):
         box = charts.nth(k).bounding_box()
         assert box is not None and box["y"] >= 0 and box["y"] + box["height"] <= HEIGHT, f"plot {k} not whole: {box}"
         assert box["x"] >= 0 and box["x"] + box["width"] <= WIDTH
-    angle = _image(charts.nth(0).locator("canvas").screenshot())
+    angle = until_image(charts.nth(0).locator("canvas").screenshot, lambda im: _near(im, _hex(ANGLE_COLOUR), 50).sum() > 40)
     drawn = _near(angle, _hex(ANGLE_COLOUR), 50).sum()
     assert drawn > 40, f"the angle plot shows {drawn} pixels of its series colour"
 
@@ -330,7 +360,7 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
     try:
         for t in toggles.values():
             t.value = False
-        time.sleep(1.5)
+        frames(page)
         off = _image(page.screenshot(clip=clip))
         for name in shown:
             toggles[name].value = True
@@ -340,7 +370,7 @@ def test_a_grasp_draws_its_plots_and_overlays_with_no_console_error(live):
             gained = {name: _drawn(on, off, colour) for name, colour in shown.items()}
             if all(g > least[name] for name, g in gained.items()) or time.monotonic() > end:
                 break
-            time.sleep(0.5)
+            frames(page, 1)
     finally:
         for t in toggles.values():
             t.value = True
@@ -374,7 +404,8 @@ def test_the_finger_labels_and_the_mean_angle_tell_one_tick_while_a_grasp_runs(l
         compared += 1
         means.update(mean)
         worst.append((max(abs(np.mean(list(phis.values())) - m) for m in mean), shown["labels"], mean))
-        time.sleep(0.1)
+        tick = session.frame.tick
+        assert wait(lambda: session.frame.tick >= tick + 20, 10)  # the next sample 20 ticks (0.1 s simulated) on
     assert not session.frame.paused and ticks[-1] > ticks[0] + 200  # running all along
     assert compared >= 10 and len(means) >= 5, (compared, means)  # many samples, and the angle moved
     far = max(worst, key=lambda w: w[0])
@@ -399,7 +430,7 @@ def test_pages_opened_during_a_grasp_draw_it_with_no_console_error(live):
         phases.append(session.frame.phase.value)
         tab.goto(app.url)
         tab.wait_for_selector("#reflexviz-mode", timeout=60_000)
-        time.sleep(2.0)  # the scene and a few overlay updates arrive
+        frames(tab, 3)  # the scene and a few overlay updates arrive
         shown = tab.locator("#reflexviz-mode").inner_text()
         tab.close()
         assert seen == [], (phases[-1], seen)
@@ -416,13 +447,12 @@ def test_compare_ghosts_appear_beside_the_robot_and_clear(live):
     page.get_by_role("tab", name="Grasp").click()
     page.get_by_role("button", name="Overview").click()
     canvas = _scene_canvas(page)
-    time.sleep(3.0)
+    frames(page, 5)  # the ghosts' meshes and the overview camera are drawn
     with_ghosts = _image(canvas.screenshot())
     page.get_by_role("tab", name="Replay").click()
     page.get_by_role("button", name="Clear ghosts").click()
     assert wait(lambda: app.timeline.live_ghosts == [])
-    time.sleep(2.0)
-    cleared = _image(canvas.screenshot())
+    cleared = until_image(canvas.screenshot, lambda im: (np.abs(with_ghosts - im).max(axis=2) > 40).mean() > 0.02)
     changed = np.abs(with_ghosts - cleared).max(axis=2) > 40
     assert changed.mean() > 0.02, "clearing the ghosts changed nothing on screen"
     page.get_by_role("button", name="Back to live").click()
@@ -443,8 +473,11 @@ def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):
     page = ctx.new_page()
     page.goto(html.as_uri())  # from disk: no server, no Python
     assert "cfgd" in page.inner_text("#reflexviz-export")
-    time.sleep(3.0)
-    shot = _image(_scene_canvas(page).screenshot())
+    frames(page, 5)  # the static client builds its canvases, then draws the scene
+    # The page's pixels in the canvas's box (an element's screenshot waits for it to hold still
+    # across frames, which a page drawing in software at seconds a frame takes long to show).
+    shot = until_image(lambda: page.screenshot(clip=_scene_canvas(page).bounding_box()), lambda im: im.std() > 10 and
+                       (np.abs(im - np.array([191, 191, 199])).max(axis=2) < 40).mean() > 0.003)
     ctx.close()
     assert shot.std() > 10, "the exported replay shows a blank scene"
     # The robot (light grey links) is in the picture, not only the table.

@@ -15,6 +15,8 @@ from reflexviz.app.app import App
 from reflexviz.config import BridgeSettings
 from reflexviz.runtime.session import Session
 
+from reflexviz.testing import free_port
+
 from conftest import wait
 from test_browser_safety import CHROMIUM, FLAGS, attribute
 
@@ -35,7 +37,7 @@ def page_on_robot(tmp_path_factory):
                                "--bridge.channel-prefix", bridge.channel_prefix],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     session = Session.on_robot(record_dir=None, bridge=bridge)
-    app = App(session, port=8470, presets_dir=tmp_path_factory.mktemp("out") / "presets")
+    app = App(session, port=free_port(), presets_dir=tmp_path_factory.mktemp("out") / "presets")
     session.start()
     app.start()
     try:

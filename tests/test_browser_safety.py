@@ -18,6 +18,8 @@ from reflexviz.config import BridgeSettings
 from reflexviz.control.controller import Phase
 from reflexviz.runtime.session import Session
 
+from reflexviz.testing import free_port
+
 from conftest import wait
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
@@ -63,7 +65,7 @@ def robot_page(pw, tmp_path_factory):
     bridge = BridgeSettings(channel_prefix=f"BS{os.getpid()}_{next(_ids)}_")
     robot = StandIn(bridge)
     session = Session.on_robot(record_dir=None, bridge=bridge)
-    app = App(session, port=8460, presets_dir=tmp_path_factory.mktemp("out") / "presets")
+    app = App(session, port=free_port(), presets_dir=tmp_path_factory.mktemp("out") / "presets")
     session.start()
     app.start()
     ctx = pw.chromium.launch_persistent_context(

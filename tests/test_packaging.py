@@ -32,6 +32,10 @@ def test_a_wheel_carries_scenes_and_static(tmp_path):
     assert "reflexviz/scenes/table.toml" in names
     assert "reflexviz/scenes/gen3_two_finger_hand.xml" in names
     assert any(n.startswith("reflexviz/static/") for n in names)
+    assert "reflexviz/py.typed" in names  # the package is typed
+    wheel = zipfile.ZipFile(next(tmp_path.glob("*.whl")))
+    entry_points = wheel.read(next(n for n in names if n.endswith(".dist-info/entry_points.txt"))).decode()
+    assert "[pytest11]" in entry_points and "reflexviz = reflexviz.testing" in entry_points  # the pytest plugin
 
 
 OPTIONAL = {"pytest": "reflexviz.testing is pytest's plugin: pytest imports it"}
