@@ -27,8 +27,11 @@ def test_cfgd_on_a_rotated_box_becomes_stable_and_lifts(sim, tmp_path):
     assert all(reading["probability"] > 0.5 and len(reading["point_tip"]) == 3 for reading in touching)
     truths = [t["truth"] for t in ticks]
     assert all(set(t) == {"contacts", "normals", "angles"} for t in truths)
-    lifting = next(t for t in ticks if t["phase"] == "lifting")["truth"]
-    assert all(v is not None for c in lifting["contacts"] for v in c) and len(lifting["angles"]) == 2
+    # The tips bounce: a tip is off the object for a tick now and then while the (latent) sensor
+    # still reports it, so the truth has both contacts on most lifting ticks, not on every one.
+    lifting = [t["truth"] for t in ticks if t["phase"] == "lifting"]
+    both = [t for t in lifting if all(v is not None for c in t["contacts"] for v in c)]
+    assert len(both) > 0.8 * len(lifting) and all(len(t["angles"]) == 2 and None not in t["angles"] for t in both)
     assert truths[0]["contacts"] == [[None] * 3] * 2  # no tip on the object before the reach
     for key in ("true_angle_at_lift_deg", "true_angle_hold_deg", "adjust_time_s", "mode_switches", "max_theta_deg",
                 "object_shift_m"):
@@ -42,11 +45,15 @@ def test_vanilla_lifts_the_rotated_box_with_a_larger_angle(sim):
     assert vanilla.mean_angle_at_lift_deg > 15.0
 
 
-def test_episodes_are_deterministic(sim):
-    a = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
-    b = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim)
-    for key in ("outcome", "steps", "mean_angle_at_lift_deg", "object_rise_m"):
-        assert getattr(a, key) == getattr(b, key)
+def test_episodes_are_deterministic_and_the_same_with_a_log(sim, tmp_path):
+    """A log reads the truth on every tick, an episode without one only in the phases its measures
+    use: the results are the same (but the wall times)."""
+    a = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4), sim, trajectory=False)
+    b = run_episode(EpisodeConfig(object="box:0.05x0.07x0.10", yaw_deg=10, seed=4, log=tmp_path / "b.jsonl"), sim)
+    timed = ("wall_time_s", "tick_times_s", "log")
+    assert {k: v for k, v in a.as_dict().items() if k not in timed} == \
+        {k: v for k, v in b.as_dict().items() if k not in timed}
+    assert a.true_angle_at_lift_deg is not None and a.tick_times_s["ticks"] == a.steps
 
 
 def test_missing_object_is_a_close_on_nothing_told_by_the_controller(sim):

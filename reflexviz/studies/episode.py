@@ -22,7 +22,7 @@ from reflexviz.recording import Recording
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.truth import TruthObserver
-from reflexviz.studies.measures import Measures
+from reflexviz.studies.measures import Measures, measured
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
@@ -243,7 +243,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         first = Grasp()
 
     outcome = Outcome(backend, float(start[2]))
-    truth = TruthObserver(backend.simulation)
+    truth = TruthObserver(backend.simulation, None if cfg.log or trajectory else measured)  # a log and a trajectory record every tick
     measures = Measures(truth, backend.object_position, backend.control_period)
     loop = Loop(backend, controller, [truth, outcome, measures])
     head = plain(header(
