@@ -570,8 +570,8 @@ class Script:
     file: tyro.conf.Positional[Path]
     """The scenario (TOML)."""
     scene: SceneArg = None
-    port: int = 8080
-    """First port to try for the (unattended) viser server."""
+    port: int | None = None
+    """First port to try for the (unattended) viser server (default: a free one)."""
     controller: ControllerParams = ControllerParams()
     """Controller parameters the session starts with (the scenario's steps may change them)."""
     sensor: SensorParams = SensorParams()

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import socket
 import time
 import tomllib
 from collections.abc import Callable, Iterator
@@ -45,9 +44,9 @@ WAIT_S = 30.0  # wall-clock bound of a wait on a running session (a condition, n
 
 def free_port() -> int:
     """A TCP port nobody listens on now (the app binds the next free one if it is taken meanwhile)."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    from reflexviz.app.access import free_port
+
+    return free_port()
 
 
 def chromium() -> str | None:
@@ -296,7 +295,7 @@ class ScenarioItem(pytest.Item):
     def runtest(self) -> None:
         from reflexviz.app.script import run_scenario_file
 
-        report = run_scenario_file(self.path, port=free_port())
+        report = run_scenario_file(self.path)
         self.add_report_section("call", "scenario", report.text())
         for ok, text in report.results:
             self.user_properties.append(("step", f"{'ok' if ok else 'FAIL' if ok is False else '-'} {text}"))

@@ -17,6 +17,7 @@ import http
 import inspect
 import ipaddress
 import secrets
+import socket
 import threading
 from dataclasses import dataclass
 from http.cookies import CookieError, SimpleCookie
@@ -37,6 +38,14 @@ def is_local(host: str) -> bool:
         return host == "localhost" or ipaddress.ip_address(host.strip("[]")).is_loopback
     except ValueError:
         return False
+
+
+def free_port() -> int:
+    """A TCP port nobody listens on now, for a server no one is meant to open by its address
+    (a scenario's, an export's); the app binds the next free one if it is taken meanwhile."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def new_token() -> str:

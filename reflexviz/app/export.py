@@ -4,7 +4,6 @@ client in one HTML file that opens from disk or any static web host, with no Pyt
 from __future__ import annotations
 
 import math
-import socket
 from pathlib import Path
 from string import Template
 
@@ -12,6 +11,7 @@ import viser
 
 from reflexviz._data import static_dir
 from reflexviz.app._quiet import quiet_viser
+from reflexviz.app.access import free_port
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
@@ -39,12 +39,6 @@ def add_ghost(server: viser.ViserServer, scene: ReplayScene, k: int) -> MujocoSc
     return view
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def summary(rec: Recording) -> str:
     lift = next((i for i, p in enumerate(rec.phase) if p == "lifting"), None)
     sensed, true = (f"{a[lift]:.1f}°" if lift is not None and math.isfinite(a[lift]) else "–"
@@ -58,7 +52,7 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
                   title: str | None = None) -> Path:
     """Write ``out/index.html``; ``ghosts`` are drawn translucent beside ``main``, in sync."""
     with quiet_viser():
-        server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+        server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
         try:
             server.scene.set_up_direction("+z")
             server.initial_camera.position = (1.05, -0.55, 0.55)

@@ -46,6 +46,7 @@ import numpy as np
 import viser
 
 from reflexviz.app._quiet import quiet_viser
+from reflexviz.app.access import free_port
 from reflexviz.app.app import App
 from reflexviz.runtime.session import Session
 from reflexviz.backends.objects import parse_object
@@ -275,15 +276,15 @@ class ScenarioRunner:
                 f"{where}: object rose {rise:.3f} m (≥ {step['expect_lifted_m']} m)")
 
 
-def run_scenario_file(path: Path, scene: Path | None = None, port: int = 8080,
+def run_scenario_file(path: Path, scene: Path | None = None, port: int | None = None,
                       params: ControllerParams = ControllerParams(), sensor: SensorParams = SensorParams()) -> Report:
     """Run the scenario at ``path`` on a fresh session with ``params`` and ``sensor`` (its viser
-    server serves no one and prints nothing)."""
+    server serves no one and prints nothing; on ``port``, default a free one)."""
     scenario = load_scenario(path)
     session = Session.simulated(scene=scene, object_spec=scenario.get("object", "box:0.05x0.07x0.10"), params=params,
                                 sensor=sensor, record_dir=None)
     with quiet_viser():
-        app = App(session, port=port)
+        app = App(session, port=port if port is not None else free_port())
         try:
             return ScenarioRunner(app).run(scenario)
         finally:
