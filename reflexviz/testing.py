@@ -225,7 +225,7 @@ def reflexviz_ui(reflexviz_session: Session, tmp_path: Path) -> Iterator[UI]:
     from reflexviz.app.app import App
 
     with quiet_viser():
-        app = App(reflexviz_session, port=free_port(), presets_dir=tmp_path / "out" / "presets")
+        app = App(reflexviz_session, port=free_port(), presets_dir=tmp_path / "presets")
         try:
             yield UI(app)
         finally:
@@ -243,7 +243,7 @@ def reflexviz_page(reflexviz_session: Session, tmp_path: Path, request: pytest.F
         pytest.skip("Playwright is not installed (pip install playwright; no browser download: it drives Debian's Chromium)")
     from reflexviz.app.app import App
 
-    app = App(reflexviz_session, port=free_port(), presets_dir=tmp_path / "out" / "presets")
+    app = App(reflexviz_session, port=free_port(), presets_dir=tmp_path / "presets")
     app.start()
     with sync_playwright() as pw:
         ctx = pw.chromium.launch_persistent_context(str(tmp_path / "chromium"), executable_path=path,

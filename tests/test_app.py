@@ -25,17 +25,13 @@ from conftest import wait
 
 
 @pytest.fixture()
-def session():
-    s = Session.simulated(record_dir=None)
-    yield s
-    s.close()
+def session(reflexviz_session):
+    return reflexviz_session  # the plugin's (reflexviz.testing): recording into tmp_path
 
 
 @pytest.fixture()
-def app(session, tmp_path):
-    a = App(session, port=8300, presets_dir=tmp_path / "presets")  # the page's output folder: tmp_path
-    yield a
-    a.close()
+def app(reflexviz_ui):
+    return reflexviz_ui.app  # the plugin's, on a free port; the page's output folder: tmp_path
 
 
 def test_requests_apply_at_the_next_tick_and_bad_values_are_refused(session):
