@@ -42,14 +42,13 @@ def _stats(x: list[float]) -> dict[str, float]:
     return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "n": len(x)}
 
 
-def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None, grasp: bool = True,
+def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, grasp: bool = True,
                  params=None) -> dict[str, np.ndarray]:
     """Every control step over ``passes`` replays of ``obs``, a fresh controller sent Reach(start,
-    then grasp) on the first tick of each: its µs, phase, OSQP iterations, QP status and time, in
-    arrays allocated up front (keeping each StepInfo would itself set off the garbage collector),
-    and the pauses of every collection that ran meanwhile. ``on_update`` sees each OSQP set-up
-    (JointVelocityQP's ``_Setup``) as its problem is handed to OSQP; ``params``: the controller's
-    (default: the defaults)."""
+    then grasp) on the first tick of each: its µs, phase, OSQP iterations, QP status and time and
+    OSQP's share of it as the step reports them (StepInfo.qp_osqp), in arrays allocated up front
+    (keeping each StepInfo would itself set off the garbage collector), and the pauses of every
+    collection that ran meanwhile. ``params``: the controller's (default: the defaults)."""
     from reflexviz.config import ControllerParams
     from reflexviz.control.controller import ReflexController
     from reflexviz.control.requests import Reach
@@ -57,7 +56,8 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None,
 
     n = passes * len(obs)
     out = {"us": np.empty(n), "phase": np.empty(n, dtype=object), "iterations": np.empty(n, dtype=int),
-           "solved": np.empty(n, dtype=bool), "qp_us": np.empty(n)}
+           "solved": np.empty(n, dtype=bool), "qp_us": np.empty(n), "osqp_set_up": np.empty(n, dtype=bool),
+           "osqp_prepare_us": np.empty(n), "osqp_solve_us": np.empty(n)}
     names = {p: p.value for p in Phase}
     began, pauses, stepping = [0.0], [], [False]
 
@@ -72,11 +72,6 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None,
     try:
         for _ in range(passes):
             controller = ReflexController(sim.robot, sim.collision, params or ControllerParams())
-            if on_update is not None:
-                qp = controller.qp.qp
-                update, build = qp._update, qp._osqp
-                qp._update = lambda s: (on_update(s), update(s))[1]
-                qp._osqp = lambda s: (on_update(s), build(s))[1]
             requests = [Reach(start, then_grasp=grasp)]
             for o in obs:
                 stepping[0] = True
@@ -86,6 +81,8 @@ def _timed_steps(sim, obs: list, start: np.ndarray, passes: int, on_update=None,
                 stepping[0] = False
                 out["phase"][k], out["iterations"][k] = names[info.phase], info.qp_iterations
                 out["solved"][k], out["qp_us"][k] = info.qp_status == "solved", info.qp_time_s * 1e6
+                set_up, prepare_s, solve_s = info.qp_osqp
+                out["osqp_set_up"][k], out["osqp_prepare_us"][k], out["osqp_solve_us"][k] = set_up, prepare_s * 1e6, solve_s * 1e6
                 requests = []
                 k += 1
     finally:
@@ -241,45 +238,19 @@ def _control_step() -> dict:
     out["kinematics_distances_us"] = _stats(kin_us)
 
     press, target = _pressing_trajectory(sim)
-    problems: list[tuple] = []
-    steps = _timed_steps(sim, press, target, passes=2,
-                         on_update=lambda s: problems.append((s.active, s.robust, s.data.copy(), s.l.copy(), s.u.copy())),
-                         params=_pressing_params())
+    steps = _timed_steps(sim, press, target, passes=2, params=_pressing_params())
     binding = steps["iterations"] > 0
     out["pressing_ticks"] = f"{binding.sum() // 2} of {len(press)} bind"
     out["step_binding_us"] = _stats(steps["us"][binding])
     out["step_free_us"] = _stats(steps["us"][~binding & steps["solved"]])
     out["qp_binding_us"] = _stats(steps["qp_us"][binding])
     out["osqp_iterations"] = _stats(steps["iterations"][binding])
-    # OSQP alone: the same update + solve sequence, on set-ups of their own made like the
-    # controller's (one per set of collision rows in force, warm-started on a switch).
-    from reflexviz.control.controller import ReflexController
-
-    qp = ReflexController(sim.robot, sim.collision).qp.qp
-    update_us, setup_us, solve_us = [], [], []
-    for active, robust, data, lower, upper in problems[: len(problems) // 2]:
-        s = qp._setup(active, robust)
-        np.copyto(s.data, data)
-        np.copyto(s.l, lower)
-        np.copyto(s.u, upper)
-        new = s.solver is None  # a new set of rows in force: OSQP is set up on this problem
-        t0 = time.perf_counter()
-        if new:
-            s.solver = qp._osqp(s)
-        else:
-            qp._update(s)
-        t1 = time.perf_counter()
-        if s is not qp._last:
-            qp._warm_start(s)
-        t2 = time.perf_counter()
-        s.solver.solve()
-        t3 = time.perf_counter()
-        qp._last = s
-        (setup_us if new else update_us).append((t1 - t0) * 1e6)
-        solve_us.append((t3 - t2) * 1e6)
-    out["osqp_setup_us"] = _stats(setup_us)
-    out["osqp_update_us"] = _stats(update_us)
-    out["osqp_solve_us"] = _stats(solve_us)
+    # OSQP inside those steps, as the QP times it: set up on a new set of rows in force, else
+    # updated, then solved (warm-started on a switch).
+    new = binding & steps["osqp_set_up"]
+    out["osqp_setup_us"] = _stats(steps["osqp_prepare_us"][new])
+    out["osqp_update_us"] = _stats(steps["osqp_prepare_us"][binding & ~new])
+    out["osqp_solve_us"] = _stats(steps["osqp_solve_us"][binding])
 
     with tempfile.TemporaryDirectory() as tmp:
         for extra in (4, 12):  # 50 pairs + 13 per extra environment box: 102 and 206 pairs
@@ -875,7 +846,7 @@ def _cli_help(runs: int = 7) -> dict[str, float]:
 ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "cli_help": ("reflexviz --help, episode --help in a fresh interpreter (s, median of 7; load; target ≤ 0.5)", _cli_help),
     "table1_s": ("Table I, 3 shapes × 100 trials × 2 methods (3 runs)", _table1),
-    "control": ("control step per phase, its tail beside the machine's, binding, OSQP alone, 50/102/206 pairs (µs median / p99 / n)", _control_step),
+    "control": ("control step per phase, its tail beside the machine's, binding, OSQP inside it as the QP times it, 50/102/206 pairs (µs median / p99 / n)", _control_step),
     "mink": ("the full step beside mink + DAQP's IK alone, per tick, one run (µs; ratio; q̇ gap rad/s)", _mink),
     "episode": ("headless episode: × real time, wall time over MuJoCo's mj_step alone, and its shares in mj_step / physics period / sensing / control step / observers / the rest", _episode_speed),
     "app": ("web app with one browser (server draws Hz, real-time factor; page frames/s and KiB/s moving / still; "

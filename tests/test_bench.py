@@ -28,8 +28,9 @@ def test_the_control_rows_time_every_phase_the_binding_ticks_and_osqp_on_those_p
     assert bind > of / 2  # pressing toward the table: most ticks bind
     assert out["step_binding_us"]["n"] == out["qp_binding_us"]["n"] == out["osqp_iterations"]["n"] == 2 * bind
     assert out["osqp_iterations"]["median"] >= 1  # OSQP ran on every one of them
-    # OSQP alone replays each binding problem once: set up on a new set of rows in force, else updated.
-    assert out["osqp_setup_us"]["n"] + out["osqp_update_us"]["n"] == out["osqp_solve_us"]["n"] == bind
+    # OSQP inside each binding step, as the QP times it: set up on a new set of rows in force, else updated.
+    assert out["osqp_setup_us"]["n"] + out["osqp_update_us"]["n"] == out["osqp_solve_us"]["n"] == 2 * bind
+    assert out["osqp_setup_us"]["n"] >= 2  # each pass's fresh controller sets OSQP up at least once
     for pairs in (102, 206):
         assert out[f"step_{pairs}_pairs_us"]["n"] == ticks
     assert all(np.isfinite(v["median"]) and v["median"] > 0 for v in out.values() if isinstance(v, dict))

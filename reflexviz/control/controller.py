@@ -75,6 +75,7 @@ class StepInfo:
     qp_status: str = "idle"
     qp_time_s: float = 0.0
     qp_iterations: int = 0  # OSQP's iterations; 0 when the unconstrained minimiser was feasible
+    qp_osqp: tuple[bool, float, float] = (False, 0.0, 0.0)  # OSQP set up anew?, its set-up or update and its solve (s), inside qp_time_s
     reason: str = ""
     outcome: str = ""  # how the last motion ended when not as asked (controller.OUTCOMES), else ""
     estimated_angles: np.ndarray | None = None  # φ̂_j at the averaged contacts (m,), None without the window
@@ -283,6 +284,7 @@ class ReflexController:
         res = self.qp.solve(kin, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
         info.qp_status, info.qp_time_s, info.qp_iterations = res.status, res.solve_time_s, res.iterations
+        info.qp_osqp = (res.osqp_set_up, res.osqp_prepare_s, res.osqp_solve_s)
         return Command(obs.stamp, res.qdot), info
 
     def sense(self, obs: Observation, kin: Kinematics) -> Sensed:

@@ -38,6 +38,12 @@ class QPResult:
     """OSQP's iterations; 0 when the unconstrained minimiser was feasible."""
     unclipped: np.ndarray
     """The solver's q̇ before the clip into the box (zero when not solved)."""
+    osqp_set_up: bool = False
+    """OSQP was set up on a new set of rows in force this call (else its problem was updated)."""
+    osqp_prepare_s: float = 0.0
+    """Inside solve_time_s: OSQP's set-up or update (0 when OSQP did not run)."""
+    osqp_solve_s: float = 0.0
+    """Inside solve_time_s: OSQP's solve (0 when OSQP did not run)."""
 
 
 @dataclass
@@ -170,15 +176,15 @@ class JointVelocityQP:
             return self._failed("primal infeasible (lower bound above upper bound)", t0)
         if info != 0:
             return self._failed(f"Hessian not positive definite (LAPACK info {info})", t0)
-        status, iterations = self._run(s)
+        status, iterations, set_up, prepare_s, solve_s = self._run(s)
         if status in self.RETRY:
             r = self._setup(rows.active, robust=True)
             np.copyto(r.data, s.data)
             np.copyto(r.l, s.l)
             np.copyto(r.u, s.u)
             s = r
-            status, more = self._run(s)
-            iterations += more
+            status, more, again, prepare, solve = self._run(s)
+            iterations, set_up, prepare_s, solve_s = iterations + more, set_up or again, prepare_s + prepare, solve_s + solve
         solution = s.solver.solution
         x = solution.x
         solved = status == "solved" and np.isfinite(x).all()
@@ -186,7 +192,7 @@ class JointVelocityQP:
         if not solved:
             x = np.zeros(n)
         return QPResult(np.minimum(np.maximum(x, lower), upper), status, bool(solved),
-                        time.perf_counter() - t0, int(iterations), x)
+                        time.perf_counter() - t0, int(iterations), x, set_up, prepare_s, solve_s)
 
     def _stack(self, tasks: list[VelocityTask]) -> tuple[np.ndarray, np.ndarray]:
         """The tasks' rows, each weighted by √w, stacked (one task of weight 1: its own arrays)."""
@@ -211,18 +217,22 @@ class JointVelocityQP:
             k = e
         return S, s
 
-    def _run(self, s: _Setup) -> tuple[str, int]:
-        """Solve the problem in the buffers of ``s`` with its OSQP: (status, iterations)."""
-        if s.solver is None:
+    def _run(self, s: _Setup) -> tuple[str, int, bool, float, float]:
+        """Solve the problem in the buffers of ``s`` with its OSQP: (status, iterations, whether
+        OSQP was set up anew, the seconds its set-up or update took, and its solve with the warm start)."""
+        t0 = time.perf_counter()
+        set_up = s.solver is None
+        if set_up:
             s.solver = self._osqp(s)
         else:
             self._update(s)
+        t1 = time.perf_counter()
         if s is not self._last:
             self._warm_start(s)
         s.solver.solve()
         self._last = s
         info = s.solver.info
-        return info.status, info.iter
+        return info.status, info.iter, set_up, t1 - t0, time.perf_counter() - t1
 
     def _update(self, s: _Setup) -> None:
         """Hand this tick's problem (P, q, A, l, u) to the set-up ``s``."""
