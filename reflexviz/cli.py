@@ -415,8 +415,8 @@ class Controller:
     controller: ControllerParams = ControllerParams()
     sensor: SensorParams = SensorParams()
     bridge: BridgeSettings = BridgeSettings()
-    record: Path = Path("out/app")
-    """Folder for the episode logs."""
+    record: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--record"))] = Path("out/app")
+    """Folder for the episode logs (--record: the same)."""
     socket: Path = Path("out/controller.sock")
     """The Unix socket an app attaches on (this user only; its key is written beside it)."""
 

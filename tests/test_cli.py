@@ -224,12 +224,12 @@ def test_help_loads_neither_mujoco_nor_numba():
 def test_every_verb_that_writes_takes_o_and_out_and_keeps_its_old_spelling(tmp_path):
     from reflexviz.cli import Study
 
-    for verb, old in (("episode", "--log"), ("app", "--record"), ("study", None), ("sweep", None), ("table1", None),
-                      ("export", None), ("compare", None)):
+    for verb, old in (("episode", "--log"), ("app", "--record"), ("hw", "--record"), ("controller", "--record"),
+                      ("study", None), ("sweep", None), ("table1", None), ("export", None), ("compare", None)):
         positional = ["log.jsonl"] if verb == "export" else (["noise"] if verb == "sweep" else [])
         spellings = ["-o", "--out", *([old] if old else [])]
         values = {str(getattr(parse([verb, *positional, flag, str(tmp_path / flag.strip("-"))]),
-                              "log" if verb == "episode" else "record" if verb == "app" else "out"))
+                              "log" if verb == "episode" else "record" if old == "--record" else "out"))
                   for flag in spellings}
         assert values == {str(tmp_path / f.strip("-")) for f in spellings}, (verb, values)
     assert isinstance(parse(["study", "-o", str(tmp_path)]), Study)
