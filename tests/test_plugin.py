@@ -45,3 +45,17 @@ def test_the_ui_fixture_waits_on_modes_and_ticks_in_simulated_time(reflexviz_ui)
         ui.step(expect_mode="lifting")
     with pytest.raises(ValueError, match="press must be one of"):
         ui.press("jump")
+
+
+@pytest.mark.slow
+def test_the_page_fixture_is_connected_and_its_clicks_reach_the_running_session(reflexviz_page):
+    from reflexviz.control.controller import Phase
+
+    page = reflexviz_page
+    assert len(page.app.server.get_clients()) == 1  # connected before the test began
+    page.click("Reflexive grasp", until=lambda: page.session.frame.phase is Phase.CLOSING)
+    page.wait_for_banner("closing")
+    page.click("Reset", until=lambda: page.session.frame.phase is Phase.IDLE)
+    page.wait_for_banner("idle")
+    tick = page.session.frame.tick
+    assert page.run_ticks(20).tick >= tick + 20  # the session runs on its own thread: watched, not ticked
