@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import signal
 import sys
@@ -73,7 +74,7 @@ class Table1:
     """Seed of the random shapes and start points."""
     json: bool = False
     """Print one JSON object instead of the table."""
-    out: Path = Path("out/table1")
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/table1")
     """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
     figures: bool = True
     """Write the figures."""
@@ -136,8 +137,8 @@ class Episode:
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
     json: bool = False
     """Print the result as one JSON object (full precision) instead of a rounded table."""
-    log: Path = Path("out/episode.jsonl")
-    """Where the episode log (replayable) is written."""
+    log: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--log"))] = Path("out/episode.jsonl")
+    """Where the episode log (replayable) is written (--log: the same)."""
     scene: SceneArg = None
 
     def run(self) -> int:
@@ -147,7 +148,7 @@ class Episode:
                             yaw_deg=self.yaw, seed=self.seed, controller=self.controller, sensor=self.sensor,
                             scene=self.scene, log=self.log)
         try:
-            result = run_episode(cfg)
+            result = run_episode(cfg, trajectory=False).as_dict()
         except ValueError as e:
             raise BadInput(str(e)) from None
         if self.json:
@@ -200,7 +201,7 @@ class Study(Engines):
     preset: PresetArg = None
     ideal_sensor: bool = False
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
-    out: Path = Path("out/study")
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/study")
     """Folder for results.json, results.csv and fig9.png."""
     json: bool = False
     """Print the per-shape summary as one JSON object instead of tables."""
@@ -285,7 +286,7 @@ class Sweep(Engines):
     preset: PresetArg = None
     ideal_sensor: bool = False
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
-    out: Path | None = None
+    out: Annotated[Path | None, tyro.conf.arg(aliases=("-o",))] = None
     """Folder for trials.jsonl, results.json, results.csv and curves.png (default: out/sweep/NAME or out/sweep/PARAM)."""
     resume: bool = False
     """Carry on from OUT/trials.jsonl: skip the trials already there (it must be the same sweep)."""
@@ -379,8 +380,8 @@ class App:
     controller: ControllerParams = ControllerParams()
     sensor: SensorParams = SensorParams()
     preset: PresetArg = None
-    record: Path = Path("out/app")
-    """Folder for the episode logs of the session."""
+    record: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--record"))] = Path("out/app")
+    """Folder for the episode logs of the session (--record: the same)."""
     backend: Literal["sim", "lcm"] = "sim"
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
     bridge: BridgeSettings = BridgeSettings()
@@ -414,8 +415,8 @@ class Controller:
     controller: ControllerParams = ControllerParams()
     sensor: SensorParams = SensorParams()
     bridge: BridgeSettings = BridgeSettings()
-    record: Path = Path("out/app")
-    """Folder for the episode logs."""
+    record: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--record"))] = Path("out/app")
+    """Folder for the episode logs (--record: the same)."""
     socket: Path = Path("out/controller.sock")
     """The Unix socket an app attaches on (this user only; its key is written beside it)."""
 
@@ -515,22 +516,35 @@ class Replay:
 
 @dataclass
 class Export:
-    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it)."""
+    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it),
+    or as an MCAP file for Foxglove (--format mcap: its 3D panel and plots, no reflexviz needed)."""
 
     file: tyro.conf.Positional[Path]
     """The episode log (JSONL) to export, or a session recorded with lcm-logger."""
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/export")
-    """Folder for index.html."""
+    """html: the folder for index.html; mcap: the file (FILE.mcap), or a folder for LOG-NAME.mcap."""
+    format: Literal["html", "mcap"] = "html"
+    """html: viser's static viewer; mcap: Foxglove's well-known schemas (FrameTransforms, SceneUpdate) and JSON plots."""
     ghost: tuple[Path, ...] = ()
-    """Logs to draw as translucent ghosts beside it."""
+    """Logs to draw as translucent ghosts beside it (html only)."""
 
     def run(self) -> int:
-        from reflexviz.app.export import export_replay
         from reflexviz.log import LogError
         from reflexviz.recording import Recording
 
+        if self.format == "mcap" and self.ghost:
+            raise BadInput("--ghost is drawn in the html viewer only; export each log to its own MCAP file")
         try:
-            path = export_replay(Recording.load(self.file), self.out, tuple(Recording.load(g) for g in self.ghost))
+            rec = Recording.load(self.file)
+            if self.format == "mcap":
+                from reflexviz.app.mcap_export import export_mcap
+
+                target = self.out if self.out.suffix == ".mcap" else self.out / f"{self.file.stem}.mcap"
+                path = export_mcap(rec, target)
+            else:
+                from reflexviz.app.export import export_replay
+
+                path = export_replay(rec, self.out, tuple(Recording.load(g) for g in self.ghost))
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -593,8 +607,8 @@ class Script:
     file: tyro.conf.Positional[Path]
     """The scenario (TOML)."""
     scene: SceneArg = None
-    port: int = 8080
-    """First port to try for the (unattended) viser server."""
+    port: int | None = None
+    """First port to try for the (unattended) viser server (default: a free one)."""
     controller: ControllerParams = ControllerParams()
     """Controller parameters the session starts with (the scenario's steps may change them)."""
     sensor: SensorParams = SensorParams()
@@ -629,8 +643,10 @@ VERBS = {
 
 
 def with_default_verb(args: list[str]) -> list[str]:
-    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app."""
-    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help")):
+    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app; the
+    help and tyro's own flags (``--tyro-print-completion bash``: the shell completion) stay the
+    program's."""
+    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help") and not args[0].startswith("--tyro-")):
         return ["app", *args]
     return args
 
@@ -686,6 +702,24 @@ def parse(args: list[str]):
     return checked(tyro.cli(Union[tuple(union)], args=args, prog="reflexviz"))  # type: ignore[arg-type]
 
 
+VERBOSITY = {"-q": logging.WARNING, "--quiet": logging.WARNING, "-v": logging.DEBUG, "--verbose": logging.DEBUG}
+
+
+def configure_logging(args: list[str]) -> list[str]:
+    """The runtime's and the bridge's messages (stdlib ``logging``, loggers ``reflexviz.*``) to
+    stderr: INFO by default, ``-q``/``--quiet`` warnings only, ``-v``/``--verbose`` everything. The
+    flags may stand anywhere before a verb's own; ``args`` without them."""
+    level = next((VERBOSITY[a] for a in reversed(args) if a in VERBOSITY), logging.INFO)
+    rest = [a for a in args if a not in VERBOSITY]
+    logger = logging.getLogger("reflexviz")
+    if not logger.handlers:  # a program embedding reflexviz routes these its own way
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+    logger.setLevel(level)
+    return rest
+
+
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args in (["--version"], ["-V"]):  # before any verb is parsed (or imported)
@@ -693,6 +727,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"reflexviz {__version__}")
         return 0
+    args = configure_logging(args)
     try:
         return parse(args).run()
     except BadInput as e:
