@@ -118,3 +118,13 @@ def test_the_viser_internals_the_app_patches_are_where_it_patches_them():
     bound = next(r for r in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
                  if r.startswith("viser"))
     assert "<" in bound, f"viser must be bounded above the version whose internals the app patches: {bound}"
+
+
+def test_no_file_carries_merge_markers():
+    """A merge left half-resolved (README once carried one for two sessions) fails here."""
+    root = Path(__file__).resolve().parent.parent
+    files = [root / "README.md", *(p for d in ("reflexviz", "tests", "scenes", "static") for p in (root / d).rglob("*")
+                                   if p.suffix in {".py", ".md", ".toml", ".xml", ".lcm", ".txt"})]
+    marked = [str(p.relative_to(root)) for p in files
+              if any(line.startswith(("<<<<<<< ", ">>>>>>> ")) for line in p.read_text(errors="replace").splitlines())]
+    assert marked == []
