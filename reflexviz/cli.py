@@ -27,7 +27,10 @@ from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, Episode
 
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
 SceneArg = Annotated[Path | None, tyro.conf.arg(
-    help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
+    help="Scene: an installed scene's name (reflexviz scenes lists them; default: table), e.g. rack for the paper's rack, "
+         "or a scene TOML file.")]
+LogSceneArg = Annotated[Path | None, tyro.conf.arg(
+    help="Read the log against this scene (a name or a TOML file) instead of the one it names.")]
 PresetArg = Annotated[Path | None, tyro.conf.arg(
     help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
 SECTIONS = ("controller", "sensor", "bridge", "episode", "view")  # a verb's typed parameters, by field name
@@ -436,6 +439,62 @@ class SimServer:
         return serve(server, self.duration)
 
 
+def _loaded(file: Path, scene: Path | None):
+    """A log's Recording, read against ``scene`` if given; a warning on stderr when its scene's
+    files are not the ones it was written with."""
+    from reflexviz.log import LogError, scene_mismatch
+    from reflexviz.recording import Recording
+    from reflexviz.robot import SceneError
+
+    try:
+        rec = Recording.load(file, scene)
+    except SceneError as e:  # an lcm-logger recording is read on the scene given
+        raise LogError(f"{file}: {e}") from None
+    if mismatch := scene_mismatch(rec.header):
+        print(f"warning: {file}: {mismatch}", file=sys.stderr)
+    return rec
+
+
+@dataclass
+class Scenes:
+    """List the installed scenes (by name, for --scene NAME): their files, robots and fingertips."""
+
+    def run(self) -> int:
+        from reflexviz.robot import installed_scenes, load_scene
+
+        for name, path in installed_scenes().items():
+            try:
+                spec = load_scene(path)
+            except ValueError as e:
+                print(f"{name:12s} {path}  (cannot be read: {e})")
+                continue
+            print(f"{name:12s} {path}  robot {spec.robot.name}, {len(spec.fingertips)} fingertips "
+                  f"({', '.join(t.name for t in spec.fingertips)}), obstacles {', '.join(spec.environment)}")
+        return 0
+
+
+@dataclass
+class Scene:
+    """Check a scene before it runs: ``reflexviz scene check FILE`` prints what is right and what
+    to fix, one line each; exit status 2 on anything that would stop an episode."""
+
+    action: tyro.conf.Positional[Literal["check"]]
+    """check: load the scene as every verb does and test it."""
+    file: tyro.conf.Positional[Path]
+    """The scene: a TOML file or an installed scene's name."""
+
+    def run(self) -> int:
+        from reflexviz.backends.scene_check import check_scene, passed
+
+        findings = check_scene(self.file)
+        for f in findings:
+            print(f.line())
+        stops = sum(1 for f in findings if not f.ok and f.stops)
+        print(f"{self.file}: " + ("passed" if passed(findings) else
+                                  f"{stops} finding{'s' if stops > 1 else ''} would stop an episode"))
+        return 0 if passed(findings) else 2
+
+
 @dataclass
 class Replay:
     """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
@@ -450,6 +509,7 @@ class Replay:
     """Logs to show as translucent ghosts beside it (e.g. the other methods of a compare run)."""
     verify: bool = False
     """Re-run a simulated episode log from its header and compare every joint position bit for bit."""
+    scene: LogSceneArg = None
 
     def run(self) -> int:
         from reflexviz.log import LogError
@@ -458,12 +518,12 @@ class Replay:
 
         try:
             if self.verify:
-                same, report = verify_replay(self.file)
+                same, report = verify_replay(self.file, self.scene)
                 print(f"{self.file}: {report}")
                 return 0 if same else 1
-            rec = Recording.load(self.file)
+            rec = _loaded(self.file, self.scene)
             for g in self.ghost:
-                Recording.load(g)
+                _loaded(g, self.scene)
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -482,14 +542,15 @@ class Export:
     """Folder for index.html."""
     ghost: tuple[Path, ...] = ()
     """Logs to draw as translucent ghosts beside it."""
+    scene: LogSceneArg = None
 
     def run(self) -> int:
         from reflexviz.app.export import export_replay
         from reflexviz.log import LogError
-        from reflexviz.recording import Recording
 
         try:
-            path = export_replay(Recording.load(self.file), self.out, tuple(Recording.load(g) for g in self.ghost))
+            path = export_replay(_loaded(self.file, self.scene), self.out,
+                                 tuple(_loaded(g, self.scene) for g in self.ghost))
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -580,6 +641,8 @@ VERBS = {
     "compare": Compare,
     "table1": Table1,
     "bench": Bench,
+    "scenes": Scenes,
+    "scene": Scene,
     "episode": Episode,
     "study": Study,
     "sweep": Sweep,

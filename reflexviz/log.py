@@ -5,7 +5,8 @@ Line-delimited so that a log cut off by a crash is readable up to its last compl
 floats are written with repr, so a replay sees bit-identical values (NaN is written as null).
 
 - Header (:func:`header`, the same shape for every writer): ``source`` (who wrote it),
-  ``backend`` (sim or lcm), ``scene``, ``config`` (the episode as asked: object spec, method,
+  ``backend`` (sim or lcm), ``scene`` (its file), ``scene_name`` and ``scene_hash`` (the
+  SHA-256 of the scene's files, :func:`reflexviz.robot.scene_hash`; absent in older logs), ``config`` (the episode as asked: object spec, method,
   reach offset, object yaw, seed), ``object`` (the parsed object), ``params``, ``sensor``,
   ``object_start``, ``q_start``, ``request`` (what opened the episode: reach or grasp,
   null when the writer does not know) and ``versions`` (of reflexviz and of MuJoCo, whose
@@ -32,8 +33,8 @@ from typing import IO, TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from reflexviz._data import scenes_dir
 from reflexviz.control.signals import TactileReading
+from reflexviz.robot.scene import SceneError, find_scene, installed_scenes, load_scene, scene_hash
 
 if TYPE_CHECKING:  # a reader of logs needs none of these
     from reflexviz.backends.objects import ObjectSpec
@@ -62,6 +63,7 @@ def header(*, source: Source, backend: Literal["sim", "lcm"], scene: Path, objec
     simulated log, to run the episode again from the same state (``sim_state``: the
     simulation's snapshot when the episode began mid-session, as the app's do)."""
     return {"format": FORMAT, "source": source, "backend": backend, "scene": str(scene),
+            "scene_name": load_scene(scene).name, "scene_hash": scene_hash(scene),
             "config": {"object": object_spec, "method": method, "offset": offset, "yaw_deg": yaw_deg, "seed": seed},
             "object": asdict(obj) if obj is not None else None, "params": asdict(params), "sensor": asdict(sensor),
             "object_start": object_start, "q_start": q_start, "request": request, "sim_state": sim_state,
@@ -177,18 +179,46 @@ def _v1_tick(t: dict) -> dict:
     return {**t, "tactile": tactile, "truth": None}
 
 
-def _moved_scene(scene: str) -> str:
-    """A built-in scene named by where it was installed on the machine that wrote the log
-    (another checkout or environment) is this installation's copy of it."""
-    path = Path(scene)
-    if not path.exists() and (scenes_dir() / path.name).is_file():
-        return str(scenes_dir() / path.name)
-    return scene
+def _logged_scene(head: dict, scene: str | Path | None, path: Path) -> str:
+    """The scene file to read a log against: ``scene`` when given (a path or an installed
+    scene's name); else the file the log names where it exists; else this installation's scene
+    of that file's name, or of the logged scene's name (a log written in another checkout or
+    environment)."""
+    if scene is not None:
+        try:
+            return str(find_scene(scene))
+        except SceneError as e:
+            raise LogError(f"{path}: --scene {e}") from None
+    logged = Path(str(head["scene"]))
+    if logged.is_file():
+        return str(logged)
+    installed = installed_scenes()
+    for name in (logged.stem, head.get("scene_name")):
+        if name in installed:
+            return str(installed[name])
+    return str(logged)
 
 
-def read_log(path: Path) -> tuple[dict, list[dict], list[dict]]:
+def scene_mismatch(head: dict) -> str:
+    """"" when the scene a log is read against has the hash the log recorded (or the log
+    recorded none); else what differs, for a warning: the robot or world may have changed."""
+    logged = head.get("scene_hash")
+    if not logged:
+        return ""
+    try:
+        now = scene_hash(head["scene"])
+    except (SceneError, OSError, ValueError) as e:
+        return f"the log's scene cannot be read ({e})"
+    if now == logged:
+        return ""
+    return (f"the scene {head['scene']} is not the one the log was written with (its files hash to "
+            f"{now[:12]}…, the log's to {logged[:12]}…): the replay shows the log's joint angles on this scene's robot")
+
+
+def read_log(path: Path, scene: str | Path | None = None) -> tuple[dict, list[dict], list[dict]]:
     """Header, ticks and events in the ``/2`` shape (a ``/1`` log is converted). A truncated last
-    line is dropped; anything else malformed, or a log without a single tick, is a LogError."""
+    line is dropped; anything else malformed, or a log without a single tick, is a LogError.
+    ``head["scene"]`` is the scene file found for it (:func:`_logged_scene`; ``scene`` overrides)."""
     path = Path(path)
     try:
         lines = path.read_text().splitlines()
@@ -221,5 +251,5 @@ def read_log(path: Path) -> tuple[dict, list[dict], list[dict]]:
     missing = [k for k in _HEADER_KEYS if k not in head] + [f"config.{k}" for k in _CONFIG_KEYS if k not in config]
     if missing:
         raise LogError(f"{path}: the header has no {', '.join(missing)}")
-    head["scene"] = _moved_scene(str(head["scene"]))
+    head["scene"] = _logged_scene(head, scene, path)
     return head, ticks, events

@@ -57,13 +57,14 @@ class Recording:
     true_angles: np.ndarray  # (ticks, m)
 
     @staticmethod
-    def load(path: Path) -> "Recording":
+    def load(path: Path, scene: str | Path | None = None) -> "Recording":
         """Read an episode log, or a session recorded with ``lcm-logger`` (LogError names the file
-        and what is wrong; a cut-off last line is dropped)."""
+        and what is wrong; a cut-off last line is dropped), against ``scene`` when given (a path
+        or an installed scene's name) rather than the one the log names."""
         from reflexviz.backends.lcm_log import is_lcm_log, read_lcm_log  # the robot model, only for LCM logs
 
         path = Path(path)
-        header, ticks, events = read_lcm_log(path) if is_lcm_log(path) else read_log(path)
+        header, ticks, events = read_lcm_log(path, scene) if is_lcm_log(path) else read_log(path, scene)
         try:
             n = len(ticks[0]["q"])
             m = len(ticks[0]["tactile"])

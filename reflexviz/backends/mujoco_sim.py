@@ -5,12 +5,14 @@ from __future__ import annotations
 
 from collections import deque
 
+import math
+
 import mujoco
 import numpy as np
 
 from reflexviz.backends.base import Display, ObjectPose
 from reflexviz.backends.objects import ObjectSpec
-from reflexviz.backends.sensor import TactileEmulator, tip_contact
+from reflexviz.backends.sensor import TactileEmulator, cap_frame, tip_contact
 from reflexviz.backends.truth import ContactTruth, contact_truth
 from reflexviz.config import SensorParams
 from reflexviz.control.signals import Command, Observation, TactileReading
@@ -55,6 +57,60 @@ def build_model(scene: SceneSpec, obj: ObjectSpec | None) -> mujoco.MjModel:
     return spec.compile()
 
 
+def _is_position_actuator(m: mujoco.MjModel, a: int) -> bool:
+    """MuJoCo's ``<position>``: force = kp·(ctrl − q) − kv·q̇, a gain kp > 0 on the control and
+    the bias −kp on the joint's position (a ``<general>`` written so counts as one)."""
+    kp = m.actuator_gainprm[a, 0]
+    return (m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED and m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
+            and kp > 0 and m.actuator_biasprm[a, 0] == 0 and math.isclose(m.actuator_biasprm[a, 1], -kp)
+            and m.actuator_biasprm[a, 2] <= 0)
+
+
+def _kind(m: mujoco.MjModel, a: int) -> str:
+    """An actuator's kind, in the MJCF's words, for a message."""
+    if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+        return f"{mujoco.mjtTrn(m.actuator_trntype[a]).name.removeprefix('mjTRN_').lower()}-driven"
+    if m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE:
+        return "motor"
+    if m.actuator_gainprm[a, 0] > 0 and m.actuator_biasprm[a, 1] == 0 and m.actuator_biasprm[a, 2] < 0:
+        return "velocity"
+    return "general"
+
+
+def joint_actuators(m: mujoco.MjModel, joints: tuple[str, ...], file: object) -> np.ndarray:
+    """Each joint's position actuator, found by what it drives (MuJoCo's transmission:
+    ``actuator_trntype`` joint, ``actuator_trnid``), whatever it is named. A joint with none, or
+    with only actuators of another kind, or with two, is a SceneError naming it and what to add."""
+    out, problems = [], []
+    for name in joints:
+        j = m.joint(name).id
+        driving = [a for a in range(m.nu) if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j]
+        position = [a for a in driving if _is_position_actuator(m, a)]
+        add = f'add <position joint="{name}" kp="…"/> to its <actuator>'
+        if len(position) == 1:
+            out.append(position[0])
+        elif len(position) > 1:
+            problems.append(f"joint '{name}' has {len(position)} position actuators "
+                            f"({', '.join(repr(m.actuator(a).name) for a in position)}): keep one")
+        elif driving:
+            problems.append(f"joint '{name}' is driven by {', '.join(f'the {_kind(m, a)} actuator {m.actuator(a).name!r}' for a in driving)}, "
+                            f"not a position actuator (reflexviz commands joint positions): {add}")
+        else:
+            problems.append(f"joint '{name}' has no actuator: {add}")
+    if problems:
+        raise SceneError(f"{file}: " + "; ".join(problems))
+    return np.array(out, dtype=int)
+
+
+def substeps(timestep: float, period: float) -> tuple[int, float]:
+    """Physics steps per control period and the timestep that makes them add up to it exactly:
+    the scene's timestep where it divides the period, else the period over the next whole number
+    of steps (a shorter timestep, never a longer one: a 2 ms scene runs a 5 ms period as 3 steps
+    of 1.667 ms, where rounding to 2 steps made the 200 Hz loop run every 4 ms)."""
+    k = max(1, math.ceil(period / timestep - 1e-9))
+    return k, (timestep if abs(k * timestep - period) <= 1e-9 * period else period / k)
+
+
 def _as_slice(index: np.ndarray) -> slice | np.ndarray:
     """A run of consecutive addresses as a slice (a view, several times cheaper to read and write)."""
     if index.size and np.array_equal(index, np.arange(index[0], index[0] + index.size)):
@@ -97,15 +153,17 @@ class MujocoSim:
         scene, robot = self.scene, self.robot
         self.object, self.start_pose = obj, start_pose
         self.model = build_model(scene, obj)
+        self.scene_timestep = float(self.model.opt.timestep)  # the MJCF's; a period it does not divide shortens it
         self.data = mujoco.MjData(self.model)
         m = self.model
         names = robot.joint_names
         self.qpos_adr = _as_slice(np.array([m.jnt_qposadr[m.joint(n).id] for n in names]))
         self.dof_adr = _as_slice(np.array([m.jnt_dofadr[m.joint(n).id] for n in names]))
+        self.act = _as_slice(joint_actuators(m, names, scene.mjcf))
         try:
-            self.act = _as_slice(np.array([m.actuator(n).id for n in names]))
-        except KeyError as e:
-            raise SceneError(f"{scene.mjcf}: every robot joint needs a position actuator of the same name ({e})") from e
+            self.caps = [cap_frame(a) for a in robot.reference_directions]
+        except ValueError as e:
+            raise SceneError(f"{scene.robot}: {e}") from None
         self.tip_geoms = [m.geom(t.geom).id for t in scene.fingertips]
         self.tip_sites = [m.site(t.centre_site).id for t in scene.fingertips]
         root = m.body_rootid[m.site_bodyid[self.tip_sites[0]]]
@@ -121,7 +179,7 @@ class MujocoSim:
         q = self.scene.home if q is None else q
         params = self.sensor.params
         self.control_period = 1.0 / params.rate_hz
-        self.substeps = max(1, int(round(self.control_period / self.model.opt.timestep)))
+        self.substeps, self.model.opt.timestep = substeps(self.scene_timestep, self.control_period)
         mujoco.mj_resetData(self.model, self.data)
         self.data.qpos[self.qpos_adr] = q
         self.target = np.array(q, dtype=float)
@@ -228,7 +286,8 @@ class MujocoSim:
         for i, (g, s) in enumerate(zip(self.tip_geoms, self.tip_sites)):
             force, point = tip_contact(self.model, d, g, self.robot_geoms)
             R = d.site_xmat[s].reshape(3, 3)
-            readings.append(self.sensor.reading(self.time, force, point, d.site_xpos[s], R, self.robot.tip_radii[i]))
+            readings.append(self.sensor.reading(self.time, force, point, d.site_xpos[s], R, self.robot.tip_radii[i],
+                                                self.caps[i]))
         tactile = self.sensor.sample(self.time, tuple(readings))
         return Observation(self.time, q, d.qvel[self.dof_adr].copy(), tactile)
 

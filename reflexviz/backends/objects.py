@@ -60,7 +60,7 @@ SHAPES = ("box", "cylinder", "ellipsoid")
 DEFAULT_OBJECT = "box:0.05x0.07x0.10"  # the study's first box: the app's, the episode's and the sim-server's object
 SIZES: dict[str, tuple[str, ...]] = {
     # The simulation study's objects (Sec. IV-C, Fig. 9). Full sizes; y is the closing
-    # direction of the hand at the reach pose.
+    # direction of the hand at the reach pose (the study turns y onto the scene's closing_direction).
     "box": ("box:0.05x0.04x0.10", "box:0.06x0.045x0.10", "box:0.07x0.05x0.10",
             "box:0.07x0.055x0.11", "box:0.08x0.06x0.12"),
     # Radius x height.

@@ -17,17 +17,40 @@ from reflexviz.config import SensorParams
 from reflexviz.control.signals import TactileReading
 
 PROBABILITY_WIDTH = 0.2  # N: how sharply the probability rises around the minimum force
-CAP_AZIMUTH_DEG = (-135.0, 45.0)  # about the tip's z axis, from its forward (x) axis
-CAP_ELEVATION_DEG = 45.0
+CAP_AZIMUTH_DEG = 90.0  # either side of the reference direction a_i, about the centre site's z axis
+CAP_ELEVATION_DEG = 45.0  # either side of the plane through a_i normal to that axis
 
 
-def in_sensing_cap(point_tip: np.ndarray) -> bool:
-    """The real sensor's valid area: ±45° in elevation and -135°..+45° in azimuth around x."""
+def cap_frame(reference_direction: np.ndarray) -> tuple[tuple[float, float, float], ...]:
+    """The sensing cap's axes in the tip frame (the centre site's), from the tip's reference
+    direction a_i (the unit direction from the centre site to the reference site): e₁ = a_i, the
+    cap's centre; e₃ the site's z axis made normal to a_i, the axis the azimuth turns about;
+    e₂ = e₃ × e₁. The built-in hand's a_i = (1, −1, 0)/√2 puts the cap at −135°…+45° of azimuth
+    from the site's x axis, ±45° of elevation, as the real sensor's. ValueError when a_i lies
+    along the site's z axis (the azimuth has no axis then)."""
+    a = np.asarray(reference_direction, dtype=float)
+    a = a / np.linalg.norm(a)
+    e3 = np.array([0.0, 0.0, 1.0]) - a[2] * a
+    if np.linalg.norm(e3) < 1e-6:
+        raise ValueError("the reference site lies on the centre site's z axis: the sensing cap's azimuth "
+                         "turns about that axis, so the reference site must lie off it")
+    e3 /= np.linalg.norm(e3)
+    return tuple(tuple(float(v) for v in e) for e in (a, np.cross(e3, a), e3))
+
+
+CAP_FRAME = cap_frame(np.array([1.0, -1.0, 0.0]))  # the built-in hand's (and the real sensor's)
+
+
+def in_sensing_cap(point_tip: np.ndarray, frame: tuple[tuple[float, float, float], ...] = CAP_FRAME) -> bool:
+    """The sensor's valid area (:func:`cap_frame`): within ±90° of azimuth of the reference
+    direction and ±45° of elevation, the real sensor's."""
     x, y, z = (float(v) for v in point_tip)  # scalar math: this runs twice per control tick
+    (a1, a2, a3), (b1, b2, b3), (c1, c2, c3) = frame
+    u, v, w = a1 * x + a2 * y + a3 * z, b1 * x + b2 * y + b3 * z, c1 * x + c2 * y + c3 * z
     r = math.sqrt(x * x + y * y + z * z)
-    azimuth = math.degrees(math.atan2(y, x))
-    elevation = math.degrees(math.asin(max(-1.0, min(1.0, z / r))))
-    return CAP_AZIMUTH_DEG[0] <= azimuth <= CAP_AZIMUTH_DEG[1] and abs(elevation) <= CAP_ELEVATION_DEG
+    azimuth = math.degrees(math.atan2(v, u))
+    elevation = math.degrees(math.asin(max(-1.0, min(1.0, w / r))))
+    return abs(azimuth) <= CAP_AZIMUTH_DEG and abs(elevation) <= CAP_ELEVATION_DEG
 
 
 def contact_probability(force: float, min_force: float) -> float:
@@ -67,7 +90,10 @@ class TactileEmulator:
         self._queue: deque[tuple[float, tuple[TactileReading, ...]]] = deque()
         self._delivered = tuple(TactileReading.none() for _ in range(num_tips))
 
-    def reading(self, stamp: float, force: float, point_world: np.ndarray, x: np.ndarray, R: np.ndarray, radius: float) -> TactileReading:
+    def reading(self, stamp: float, force: float, point_world: np.ndarray, x: np.ndarray, R: np.ndarray, radius: float,
+                cap: tuple[tuple[float, float, float], ...] = CAP_FRAME) -> TactileReading:
+        """The tip's reading of a contact at ``point_world`` (tip centre x, tip frame R), with the
+        sensing ``cap`` of :func:`cap_frame`."""
         p = self.params
         if force < p.min_force or not np.isfinite(point_world).all():
             return TactileReading(stamp, contact_probability(force, p.min_force) if force > 0 else 0.0, np.full(3, np.nan), force)
@@ -76,7 +102,7 @@ class TactileEmulator:
         if norm < 1e-9:
             return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
         local = (radius / norm) * local  # on the sphere
-        if p.cap_enabled and not in_sensing_cap(local):
+        if p.cap_enabled and not in_sensing_cap(local, cap):
             return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
         return TactileReading(stamp, contact_probability(force, p.min_force), local, force)
 

@@ -36,8 +36,6 @@ from reflexviz.grasp.estimate import ContactAverage, confidence_z, stability_bou
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
-LIFT_HEIGHT = 0.10
-LIFT_SPEED = 0.05
 GRIP_READY = 0.9  # the lift goes at full speed once the fingers' mean force is this share of the grip force
 REACH_TOLERANCE = 0.004
 PRESHAPE_TOLERANCE = 0.05  # rad: a reach arrives with every finger joint this near its home angle
@@ -169,9 +167,9 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         fingers = robot.finger_selection
         self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
-        self._home_palm = robot.kinematics(robot.spec.home, self.data).palm_pose()
-        """The palm at the scene's home: a reach turns the palm to its orientation (Sec. IV-C
-        reaches from the default pose; each grasp's adjustment and lift tilt the palm, 9° in
+        self._approach = robot.approach_rotation
+        """The palm's orientation a reach turns it to, the scene's (by default its home one: Sec.
+        IV-C reaches from the default pose; each grasp's adjustment and lift tilt the palm, 9° in
         the table scene's box, and a reach that kept the tilt compounded it grasp after grasp)."""
         self._home_fingers = robot.spec.home[robot.finger_joints]  # the hand's pre-closure shape
         # Read-only arrays for what a step reports as none (no contact, no angle) or zero (no
@@ -222,7 +220,7 @@ class ReflexController:
                 s.phase = Phase.IDLE
             case Reach(target, then_grasp):
                 s.reach_target, s.grasp_on_arrival = target, then_grasp
-                s.palm_target = pin.SE3(self._home_palm.rotation, kin.palm_position())
+                s.palm_target = pin.SE3(self._approach, kin.palm_position())
                 s.phase = Phase.REACHING
             case MovePalm(target):
                 if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
@@ -369,7 +367,7 @@ class ReflexController:
                 self._start_lift(kin)
             else:
                 s.phase = s.reflex.mode
-        if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= LIFT_HEIGHT:
+        if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= self.robot.spec.lift_height:
             s.phase = Phase.HOLDING
         if s.phase is Phase.LIFTING or s.phase is Phase.HOLDING:
             if sensed.every:
@@ -547,5 +545,5 @@ class ReflexController:
         v = (gain + weak)[:, None] * s.squeeze
         if s.phase is Phase.LIFTING:
             ready = (mean / p.grip_force - 0.5) / (GRIP_READY - 0.5)
-            v[:, 2] += LIFT_SPEED * min(max(ready, 0.0), 1.0)
+            v[:, 2] += self.robot.spec.lift_speed * min(max(ready, 0.0), 1.0)
         return v

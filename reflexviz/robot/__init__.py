@@ -3,7 +3,8 @@ model per scene, shared; one data per user, evaluated at the configuration it is
 
 from reflexviz.robot.collision import CollisionData, CollisionModel, Distances
 from reflexviz.robot.model import Kinematics, RobotData, RobotModel
-from reflexviz.robot.scene import SceneError, SceneSpec, default_scene_path, load_scene
+from reflexviz.robot.scene import (SceneError, SceneSpec, default_scene_path, find_scene, installed_scenes, load_scene,
+                                   scene_hash)
 
 __all__ = [
     "CollisionData",
@@ -15,5 +16,8 @@ __all__ = [
     "SceneError",
     "SceneSpec",
     "default_scene_path",
+    "find_scene",
+    "installed_scenes",
     "load_scene",
+    "scene_hash",
 ]

@@ -117,8 +117,30 @@ class RobotModel:
         self.finger_joints = np.array(sorted(hand))
         self.finger_selection = np.eye(self.nv)[self.finger_joints]
         """Rows selecting the finger joints' velocities (those that move a tip but not the palm)."""
-        for a in (self.q_min, self.q_max, self.reference_directions, self.tip_radii, self.finger_joints, self.finger_selection):
+        self.home_palm_rotation, self.approach_rotation, self.closing_direction = self._approach()
+        for a in (self.q_min, self.q_max, self.reference_directions, self.tip_radii, self.finger_joints, self.finger_selection,
+                  self.home_palm_rotation, self.approach_rotation, self.closing_direction):
             a.flags.writeable = False
+
+    def _approach(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The palm's rotation at home; at the end of a reach (the scene's ``approach_rpy_deg``,
+        else the home one); and the horizontal direction the fingers close along there (the
+        scene's ``closing_direction``, else the principal horizontal axis of the fingertip centres
+        at home turned as the reach turns the palm, signed with its largest component positive:
+        the line through the two tips of a two-finger hand, and the axis along which a hand's
+        fingers spread farthest otherwise)."""
+        data = self.model.createData()
+        pin.framesForwardKinematics(self.model, data, self.spec.home)
+        home = data.oMf[self.palm_frame].rotation.copy()
+        rpy = self.spec.approach_rpy_deg
+        approach = home if rpy is None else pin.rpy.rpyToMatrix(*np.radians(rpy))
+        if self.spec.closing_direction is not None:
+            return home, approach, np.array(self.spec.closing_direction)
+        x = np.array([data.oMf[f].translation for f in self.tip_frames])
+        x = (approach @ home.T @ (x - x.mean(axis=0)).T).T[:, :2]
+        _, _, axes = np.linalg.svd(x)
+        axis = axes[0] * np.sign(axes[0][np.argmax(np.abs(axes[0]))])
+        return home, approach, np.array([axis[0], axis[1], 0.0])
 
     def _supports(self, frame: int) -> set[int]:
         joint = self.model.frames[frame].parentJoint

@@ -7,8 +7,10 @@ writing files, not code.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import tomllib
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,11 +59,91 @@ class SceneSpec:
     """(x, y) in m where an object stands: the simulation's object, the robot's first reach target."""
     table_height: float
     """z in m of the table top the object stands on; no reach target lies below it."""
+    approach_rpy_deg: np.ndarray | None = None
+    """The palm's orientation at the end of a reach, roll-pitch-yaw in degrees about the world's
+    x, y, z (None: the palm's orientation at home, Sec. IV-C's reach from the default pose)."""
+    closing_direction: np.ndarray | None = None
+    """The horizontal world direction the fingers close along at the reach (unit; None: derived
+    from the home pose, :attr:`RobotModel.closing_direction`); the study's perception errors and
+    its boxes' sides are laid out along it."""
+    lift_height: float = 0.10
+    """m the palm rises once the grasp is stable."""
+    lift_speed: float = 0.05
+    """m/s it rises at."""
 
 
 def default_scene_path() -> Path:
     """The built-in table scene, found in an installed package as in a checkout."""
     return scenes_dir() / "table.toml"
+
+
+def installed_scenes() -> dict[str, Path]:
+    """The scenes installed with reflexviz, by name (a TOML file's stem: ``table``, ``rack``, …)."""
+    return {f.stem: f for f in sorted(scenes_dir().glob("*.toml"))}
+
+
+def find_scene(scene: str | Path) -> Path:
+    """The scene file named by ``scene``: a path as given (relative: to the working folder), else
+    an installed scene — by name (``rack``), or by the path relative to the installed scenes'
+    folder (``rack.toml``, ``scenes/rack.toml`` as a checkout names it). A SceneError lists the
+    installed ones when none is found."""
+    given = Path(scene)
+    if given.is_file():
+        return given
+    installed = scenes_dir()
+    if not given.is_absolute():
+        tries = [installed / given, installed / f"{given}.toml"]
+        if len(given.parts) > 1 and given.parts[0] == installed.name:
+            tries.append(installed.joinpath(*given.parts[1:]))
+        for f in tries:
+            if f.is_file():
+                return f
+    names = ", ".join(installed_scenes()) or "none"
+    raise SceneError(f"{scene}: scene file not found, in the working folder or among the installed scenes ({names})")
+
+
+def _included(xml: Path, seen: set[Path]) -> None:
+    """``xml`` and every file its ``<include>`` elements pull in, recursively, into ``seen``."""
+    xml = xml.resolve()
+    if xml in seen or not xml.is_file():
+        return
+    seen.add(xml)
+    try:
+        root = ET.parse(xml).getroot()
+    except ET.ParseError:
+        return  # an unreadable MJCF is hashed as it is; MuJoCo says what is wrong with it when it is loaded
+    for inc in root.iter("include"):
+        if inc.get("file"):
+            _included(xml.parent / inc.get("file"), seen)
+
+
+def scene_files(path: str | Path) -> list[Path]:
+    """Every file a scene is read from: its TOML (and those it extends), the MJCF files and
+    what they include, in a fixed order."""
+    file = find_scene(path)
+    tomls, raw = [], {}
+    while True:  # the extends chain; _read checks it
+        tomls.append(file.resolve())
+        text = tomllib.loads(file.read_text())
+        for key in ("mjcf", "robot"):
+            if key in text and key not in raw:
+                raw[key] = file.parent / text[key]
+        if "extends" not in text:
+            break
+        file = file.parent / text["extends"]
+    xml: set[Path] = set()
+    for f in raw.values():
+        _included(f, xml)
+    return tomls + sorted(xml, key=lambda f: f.name)
+
+
+def scene_hash(path: str | Path) -> str:
+    """SHA-256 of the scene's files (:func:`scene_files`), names and contents: the same scene
+    reads to the same hash on any machine it is installed on."""
+    h = hashlib.sha256()
+    for f in scene_files(path):
+        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def _get(table: dict, key: str, kind: type | tuple[type, ...], where: str, file: Path):
@@ -97,6 +179,37 @@ def _place(raw: dict, file: Path) -> tuple[np.ndarray, float]:
     return where, float(height)
 
 
+def _vector(raw: dict, key: str, size: int, file: Path, unit: str) -> np.ndarray | None:
+    if key not in raw:
+        return None
+    value = raw[key]
+    if not isinstance(value, list) or len(value) != size or not all(_number(v) for v in value):
+        raise SceneError(f"{file}: {key} must be {size} finite numbers ({unit}), got {value!r}")
+    out = np.array(value, dtype=float)
+    out.flags.writeable = False
+    return out
+
+
+def _positive(raw: dict, key: str, default: float, file: Path, unit: str, most: float) -> float:
+    value = raw.get(key, default)
+    if not _number(value) or not 0 < value <= most:
+        raise SceneError(f"{file}: {key} must be a number in (0, {most:g}] {unit}, got {value!r}")
+    return float(value)
+
+
+def _world(raw: dict, file: Path) -> dict:
+    """The optional keys that place the world and the motions in it (defaults: the built-in's)."""
+    closing = _vector(raw, "closing_direction", 3, file, "a horizontal direction")
+    if closing is not None:
+        if abs(closing[2]) > 1e-9 or np.linalg.norm(closing) < 1e-9:
+            raise SceneError(f"{file}: closing_direction must be horizontal and non-zero ([x, y, 0]), got {closing.tolist()}")
+        closing = closing / np.linalg.norm(closing)
+        closing.flags.writeable = False
+    return {"approach_rpy_deg": _vector(raw, "approach_rpy_deg", 3, file, "degrees"), "closing_direction": closing,
+            "lift_height": _positive(raw, "lift_height", 0.10, file, "m", 0.5),
+            "lift_speed": _positive(raw, "lift_speed", 0.05, file, "m/s", 0.5)}
+
+
 def _read(file: Path, seen: tuple[Path, ...] = ()) -> dict:
     """The file's table over the one it ``extends`` (keys replace the base's; [collision]
     merges key by key); mjcf and robot paths are resolved beside the file naming them."""
@@ -126,8 +239,9 @@ def _read(file: Path, seen: tuple[Path, ...] = ()) -> dict:
 def load_scene(path: str | Path | None = None) -> SceneSpec:
     """Read and check a scene TOML file (the built-in table scene by default).
 
-    A scene may name another with ``extends = "table.toml"`` and change only what differs."""
-    file = Path(path) if path is not None else default_scene_path()
+    ``path`` is a file or an installed scene's name (:func:`find_scene`). A scene may name
+    another with ``extends = "table.toml"`` and change only what differs."""
+    file = find_scene(path) if path is not None else default_scene_path()
     raw = _read(file)
     files = {}
     for key in ("mjcf", "robot"):
@@ -173,4 +287,5 @@ def load_scene(path: str | Path | None = None) -> SceneSpec:
         environment_links=_names(collision.get("environment_links"), "collision.environment_links", file),
         object_place=object_place,
         table_height=table_height,
+        **_world(raw, file),
     )

@@ -1,7 +1,7 @@
 """Where a reach may be sent: the bound on the fingertip centre that the reach of eq. 13 can
 bring the hand to, derived from the robot model, and the scene's table top.
 
-The reach turns the palm to its home orientation and the fingers to their home posture
+The reach turns the palm to the scene's approach orientation (its home one by default) and the fingers to their home posture
 (see ``ReflexController._reach_tasks``), so on arrival the fingertip centre x_c sits at a fixed
 offset from the wrist, the origin w of the last arm joint: x_c = w + (x_c − w)|home. Each arm
 link is rigid and each revolute joint's origin lies on its axis, so the distance between two
@@ -48,7 +48,8 @@ class ReachBound:
         revolute = all(model.joints[j].shortname().startswith("JointModelR") for j in arm)
         links = (np.linalg.norm(np.diff(np.vstack([shoulder, origins[1:]]), axis=0), axis=1).sum()
                  if revolute else math.inf)
-        return ReachBound(shoulder, kin.centre() - origins[-1], float(links), robot.spec.table_height, margin)
+        turn = robot.approach_rotation @ robot.home_palm_rotation.T  # the reach turns the palm as the scene asks
+        return ReachBound(shoulder, turn @ (kin.centre() - origins[-1]), float(links), robot.spec.table_height, margin)
 
     @property
     def radius(self) -> float:

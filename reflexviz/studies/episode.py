@@ -27,7 +27,8 @@ GRASP_TIMEOUT = 12.0
 CONTACT_TIMEOUT = 5.0  # all contact lost for this long, closing or adjusting: contact_lost
 HOLD_TIME = 2.0
 QP_FAIL_TIMEOUT = 0.5
-LIFT_SUCCESS = 0.08
+LIFT_SUCCESS = 0.8  # of the scene's lift height: the object has risen with the hand (8 cm of the built-in's 10)
+REACH_CLEARANCE = 0.03  # m above the table top: no reach brings the fingertip centre lower
 
 
 @dataclass(frozen=True)
@@ -82,8 +83,8 @@ class Outcome:
     failing for QP_FAIL_TIMEOUT ends it, and so does any motion the controller tells ended not
     as asked (its ``outcome``: a blocked reach, a close on nothing, a drop)."""
 
-    def __init__(self, simulation, start_z: float):
-        self.simulation, self.start_z = simulation, start_z
+    def __init__(self, simulation, start_z: float, lift_mark: float):
+        self.simulation, self.start_z, self.lift_mark = simulation, start_z, lift_mark
         self.outcome = ""
         self.done = False
         self.stable_time: float | None = None
@@ -135,7 +136,7 @@ class Outcome:
                 return self._end("not_stable")
         if info.phase is Phase.HOLDING:
             self.hold_start = self.hold_start if self.hold_start is not None else t
-            if self.simulation.object_position()[2] - self.start_z < LIFT_SUCCESS:
+            if self.simulation.object_position()[2] - self.start_z < self.lift_mark:
                 self.held = False  # "held" means never dropped: above the lift mark all through the hold
             if t - self.hold_start >= HOLD_TIME:
                 self._end()
@@ -172,12 +173,13 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     controller = ReflexController(sim.robot, sim.collision, params)
     if request == "reach":
         target = start + np.asarray(cfg.offset, dtype=float)
-        target[2] = max(target[2], 0.03)  # keep the fingertips off the table
+        target[2] = max(target[2], sim.robot.spec.table_height + REACH_CLEARANCE)  # keep the fingertips off the table
         first = Reach(target, then_grasp=True)
     else:
         first = Grasp()
 
-    outcome = Outcome(backend, float(start[2]))
+    spec = sim.robot.spec
+    outcome = Outcome(backend, float(start[2]), LIFT_SUCCESS * spec.lift_height)
     truth = TruthObserver(backend.simulation)
     measures = Measures(truth, backend.object_position, backend.control_period)
     loop = Loop(backend, controller, [truth, outcome, measures])
@@ -192,7 +194,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
                                                                 truth.latest)))
     changes = sorted(initial.changes, key=lambda c: c[0]) if initial else []
     requests: list = [first]
-    end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
+    end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + spec.lift_height / spec.lift_speed + HOLD_TIME + 2.0
     while backend.time < end and not outcome.done:
         while changes and changes[0][0] <= backend.time:
             _, kind, values = changes.pop(0)
@@ -203,7 +205,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         loop.tick(requests)
         requests = []
     rise = float(backend.object_position()[2] - start[2])
-    lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
+    lifted = outcome.hold_start is not None and rise >= outcome.lift_mark
     measured = measures.results()
     result = {
         "method": cfg.method,

@@ -42,14 +42,15 @@ def episode_from_header(rec: Recording) -> tuple[EpisodeConfig, InitialState, Si
     return cfg, InitialState(q, np.array(h["object_start"], dtype=float), request, h.get("sim_state"), changes), sim
 
 
-def verify_replay(path: Path) -> tuple[bool, str]:
+def verify_replay(path: Path, scene: str | Path | None = None) -> tuple[bool, str]:
     """Re-run a simulated log (``reflexviz episode``, ``study``, ``compare`` or the app's) and
     compare its joint positions tick by tick. Returns (identical, a one-line report).
 
     An episode log ends with its result: the re-run must end at the same tick. A log without one
     (the app's, which ends when its user moves on, or one cut off) is compared over the ticks
-    both have."""
-    rec = Recording.load(path)
+    both have. ``scene``: re-run on this scene (a path or an installed scene's name) rather than
+    the one the log names."""
+    rec = Recording.load(path, scene)
     if rec.header["backend"] != "sim":
         raise LogError(f"{path}: recorded on a robot (backend {rec.header['backend']}), not simulated: nothing to re-run")
     try:

@@ -18,10 +18,13 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+import math
+
 import numpy as np
 
 from reflexviz.backends.objects import SHAPES, SIZES
 from reflexviz.config import METHODS, ControllerParams, EpisodeParams, SensorParams
+from reflexviz.robot import RobotModel, load_scene
 from reflexviz.studies.curves import failures
 from reflexviz.studies.engines import Engine, Failure, LocalPool, run_all
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
@@ -52,22 +55,27 @@ ROW = tuple(f.name for f in fields(Trial) if f.name not in ("controller", "senso
 """A trial's columns in the results (the parameters, one set per study, are in its config)."""
 
 
-def perturbation(shape: str, spec: str, rng: np.random.Generator, episode: EpisodeParams = EpisodeParams()
-                 ) -> tuple[tuple[float, float, float], float]:
-    """The paper's perception errors, times ``episode.perception_scale``: yaw about the vertical
-    for boxes, a horizontal offset (across the closing direction) for cylinders, a vertical
-    offset for ellipsoids; every object also turns by ``episode.yaw_deg`` (of the same sign)."""
+def perturbation(shape: str, spec: str, rng: np.random.Generator, episode: EpisodeParams = EpisodeParams(),
+                 closing: np.ndarray = np.array([0.0, 1.0, 0.0])) -> tuple[tuple[float, float, float], float]:
+    """The paper's perception errors, times ``episode.perception_scale``, laid out along the
+    scene's ``closing`` direction (horizontal, unit; the built-in hand closes along world y): yaw
+    about the vertical for boxes, a horizontal offset across the closing direction for cylinders,
+    a vertical offset for ellipsoids; every object also turns by ``episode.yaw_deg`` (of the same
+    sign). A box's and an ellipsoid's y sides (the study's sizes name y the closing direction)
+    are first turned onto the closing direction."""
     sign = 1.0 if rng.random() < 0.5 else -1.0
     size = [float(v) for v in spec.partition(":")[2].split("x")]
     scale, yaw = episode.perception_scale, (sign * episode.yaw_deg if episode.yaw_deg else 0.0)
+    facing = math.degrees(math.atan2(closing[1], closing[0])) - 90.0  # turns y onto the closing direction
     if shape == "box":
-        return (0.0, 0.0, 0.0), scale * (sign * rng.uniform(15.0, 35.0)) + yaw
+        return (0.0, 0.0, 0.0), facing + (scale * (sign * rng.uniform(15.0, 35.0)) + yaw)
     if shape == "cylinder":
-        return (scale * (sign * rng.uniform(0.4, 0.7) * size[0]), 0.0, 0.0), yaw
+        across = scale * (sign * rng.uniform(0.4, 0.7) * size[0])
+        return (across * closing[1] + 0.0, -across * closing[0] + 0.0, 0.0), yaw  # closing × z
     if shape == "ellipsoid":
         # Upward only: the reach keeps the fingertips 3 cm above the table, which would
         # swallow a downward error on objects this small.
-        return (0.0, 0.0, scale * (rng.uniform(0.35, 0.6) * size[2])), yaw
+        return (0.0, 0.0, scale * (rng.uniform(0.35, 0.6) * size[2])), facing + yaw
     raise ValueError(f"unknown shape {shape!r}; expected one of {SHAPES}")
 
 
@@ -83,6 +91,7 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
     sizes = sorted(set(range(5) if sizes is None else sizes))
     if not sizes or not all(0 <= s < 5 for s in sizes):
         raise ValueError(f"sizes are indices 0 to 4, got {sizes}")
+    closing = RobotModel(load_scene(scene)).closing_direction
     out = []
     for shape in shapes:
         if shape not in SIZES:
@@ -92,7 +101,7 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
             for k in range(n):
                 key = zlib.crc32(f"{shape}/{s}/{k}".encode())
                 rng = np.random.default_rng([seed, key])
-                offset, yaw = perturbation(shape, spec, rng, episode)
+                offset, yaw = perturbation(shape, spec, rng, episode, closing)
                 episode_seed = int(rng.integers(2**31))
                 out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene, log_dir,
                               replace(controller, method=m), sensor, episode) for m in methods]
