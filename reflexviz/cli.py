@@ -79,18 +79,23 @@ class Table1:
     out: Path = Path("out/table1")
     """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
     figures: bool = True
-    """Write the figures."""
+    """Write the figures (of the two-finger table)."""
     literal: bool = False
     """Also run eq. 11 read literally (n₁ inside φ₂), to show that it does not reproduce Table I."""
+    fingers: Literal[2, 3] = 2
+    """3: two fingers against one, each side's normals against the line between the sides' centroids."""
 
     def run(self) -> int:
         from reflexviz.studies.table1 import convergence_table, format_table
 
         if self.trials < 1:
             raise BadInput("--trials must be at least 1")
+        if self.literal and self.fingers != 2:
+            raise BadInput("--literal is eq. 11 as printed, a two-finger field: not with --fingers 3")
         methods = ("pgd", "cfgd", "cfgd_literal") if self.literal else ("pgd", "cfgd")
-        result = convergence_table(self.trials, self.seed, methods=methods)
-        if self.figures:
+        groups = (0, 0, 1) if self.fingers == 3 else None
+        result = convergence_table(self.trials, self.seed, methods=methods, groups=groups)
+        if self.figures and groups is None:
             from reflexviz.studies.table1_figures import failures_figure, paths_figure
 
             self.out.mkdir(parents=True, exist_ok=True)

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from reflexviz.control import kernels
-from reflexviz.grasp import ANTIPODAL, cfgd_field, pgd_field, with_normal_bias
+from reflexviz.grasp import ANTIPODAL, AntipodalStability, cfgd_field, pgd_field, with_normal_bias
+from reflexviz.grasp.stability import cross_finger_mask
 from reflexviz.grasp.geometry import angle
 
 RNG = np.random.default_rng(16)
@@ -75,18 +76,24 @@ def _contacts(m: int) -> tuple[np.ndarray, np.ndarray]:
     return RNG.normal(size=(m, 3)) * 0.05, _unit(RNG.normal(size=(m, 3)))
 
 
-@pytest.mark.parametrize("m", [2, 3])
-def test_antipodal_angles_and_gradients_are_eq_10s(m):
+# The stability functions the controller runs: two fingers; three against the others' centroid;
+# two against one and two against two by side (AntipodalStability's groups).
+FUNCTIONS = [(2, ANTIPODAL), (3, ANTIPODAL), (3, AntipodalStability((0, 0, 1))), (4, AntipodalStability((0, 1, 0, 1)))]
+
+
+@pytest.mark.parametrize("m, function", FUNCTIONS)
+def test_antipodal_angles_and_gradients_are_eq_10s(m, function):
+    W = function.chain(m)
     for _ in range(300):
         c, n = _contacts(m)
-        phi, G = kernels.antipodal_angles(c, n, True)
-        phi_ref, G_ref = ANTIPODAL.angles_and_gradients(c, n)
+        phi, G = kernels.antipodal_angles(c, n, W, True)
+        phi_ref, G_ref = function.angles_and_gradients(c, n)
         np.testing.assert_allclose(phi, phi_ref, rtol=0, atol=1e-14)
         np.testing.assert_allclose(G, G_ref, rtol=1e-12, atol=1e-12)
-        angles_only, none = kernels.antipodal_angles(c, n, False)
+        angles_only, none = kernels.antipodal_angles(c, n, W, False)
         np.testing.assert_array_equal(angles_only, phi)
         assert none.size == 0
-        np.testing.assert_allclose(angles_only, ANTIPODAL.angles(c, n), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(angles_only, function.angles(c, n), rtol=0, atol=1e-14)
 
 
 def test_antipodal_edge_cases_are_the_grasp_maths_ones():
@@ -94,13 +101,13 @@ def test_antipodal_edge_cases_are_the_grasp_maths_ones():
     c = np.array([[0.0, -0.02, 0.0], [0.0, 0.02, 0.0]])
     cases = [np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0]]), np.array([[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])]
     for n in cases:
-        phi, G = kernels.antipodal_angles(c, n, True)
+        phi, G = kernels.antipodal_angles(c, n, ANTIPODAL.chain(2), True)
         phi_ref, G_ref = ANTIPODAL.angles_and_gradients(c, n)
         np.testing.assert_allclose(phi, phi_ref, atol=1e-15)
         np.testing.assert_array_equal(G, G_ref)
         assert not G.any()
     same = np.zeros((2, 3))
-    phi, G = kernels.antipodal_angles(same, cases[0], True)
+    phi, G = kernels.antipodal_angles(same, cases[0], ANTIPODAL.chain(2), True)
     np.testing.assert_array_equal(phi, [np.pi / 2, np.pi / 2])
     np.testing.assert_array_equal(phi, ANTIPODAL.angles_and_gradients(same, cases[0])[0])
     assert not G.any()
@@ -109,22 +116,23 @@ def test_antipodal_edge_cases_are_the_grasp_maths_ones():
 def test_a_nan_contact_reads_as_the_grasp_maths_read_it():
     c, n = _contacts(2)
     c[0, 1] = np.nan  # d is NaN: no direction, as for coincident contacts (π/2)
-    phi, G = kernels.antipodal_angles(c, n, True)
+    phi, G = kernels.antipodal_angles(c, n, ANTIPODAL.chain(2), True)
     np.testing.assert_array_equal(phi, ANTIPODAL.angles(c, n))
     np.testing.assert_array_equal(phi, [np.pi / 2, np.pi / 2])
     assert not G.any()
 
 
-@pytest.mark.parametrize("m", [2, 3])
+@pytest.mark.parametrize("m, function", FUNCTIONS)
 @pytest.mark.parametrize("cross_finger", [True, False])
-def test_adjustment_velocities_are_eq_11_or_4_with_eq_14(m, cross_finger):
-    field = cfgd_field if cross_finger else pgd_field
+def test_adjustment_velocities_are_eq_11_or_4_with_eq_14(m, function, cross_finger):
+    mask = cross_finger_mask(function.groups, m)
     for _ in range(200):
         c, n = _contacts(m)
-        G = ANTIPODAL.angles_and_gradients(c, n)[1]
+        G = function.angles_and_gradients(c, n)[1]
         speed, normal_speed = RNG.uniform(0, 0.01), RNG.uniform(-0.01, 0.01)
-        v = kernels.adjustment_velocities(G, n, speed, normal_speed, cross_finger)
-        expected = with_normal_bias(field(G, n, speed), n, normal_speed)
+        v = kernels.adjustment_velocities(G, n, speed, normal_speed, mask if cross_finger else np.ones((m, m)))
+        expected = with_normal_bias(cfgd_field(G, n, speed, mask) if cross_finger else pgd_field(G, n, speed), n,
+                                    normal_speed)
         np.testing.assert_allclose(v, expected, rtol=1e-12, atol=1e-15)
         # In the tangent planes but for the normal term: ẋ_i · n_i = −V_n.
         np.testing.assert_allclose(np.vecdot(v, n), -normal_speed, atol=1e-15)

@@ -176,7 +176,7 @@ class App:
         with self.tab_tune:
             self._build_tune_tab()
         with self.tab_plots:
-            self.plots = Plots(gui, METHOD_COLOURS, float(np.max(s.robot.spec.velocity_limits)))
+            self.plots = Plots(gui, METHOD_COLOURS, float(np.max(s.robot.spec.velocity_limits)), s.robot.num_fingers)
             self.btn_csv = gui.add_button("Download CSV", icon=viser.Icon.FILE_SPREADSHEET,
                                           hint="The plotted series, one row per sample (also written on the server)")
         with self.tab_replay:

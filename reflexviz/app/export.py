@@ -16,6 +16,7 @@ from reflexviz.app.overlays import Overlays
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.truth_overlay import TruthOverlay
+from reflexviz.grasp.stability import mean_angle_label
 from reflexviz.recording import Recording
 from reflexviz.studies.compare import METHOD_COLOURS
 
@@ -50,7 +51,7 @@ def summary(rec: Recording) -> str:
     sensed, true = (f"{a[lift]:.1f}°" if lift is not None and math.isfinite(a[lift]) else "–"
                     for a in (rec.mean_angle_deg(), rec.true_mean_angle_deg()))
     return (f"{rec.method} · {rec.header['config']['object']} · {rec.duration:.1f} s · "
-            f"½(φ₁+φ₂) at lift {sensed} sensed" + (f", {true} true" if rec.has_truth else "") +
+            f"{mean_angle_label(rec.angles.shape[1])} at lift {sensed} sensed" + (f", {true} true" if rec.has_truth else "") +
             f" · last mode {rec.phase[-1]}")
 
 

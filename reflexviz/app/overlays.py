@@ -255,8 +255,8 @@ class Overlays:
             self.arcs[i].visible = show
             if show:
                 phi = float(info.angles[i])
-                others = (np.sum(c, axis=0) - c[i]) / (self.m - 1)  # the side of n_i the arc opens to
-                pts = polyline_segments(arc_points(c[i], n[i], turned(n[i], others - c[i], phi)))
+                toward = frame.robot.opposition[i] @ c  # d_i, the side of n_i the arc opens to (eq. 10)
+                pts = polyline_segments(arc_points(c[i], n[i], turned(n[i], toward, phi)))
                 assign(self.arcs[i], "points", pts)
                 self.arcs[i].colors = segment_colours(pts, angle_colour(phi, threshold))
         self._caps(frame, info, math.radians(delta_deg))

@@ -20,6 +20,7 @@ import numpy as np
 import viser
 import viser.uplot
 
+from reflexviz.grasp.stability import mean_angle_label, sum_label
 from reflexviz.runtime.history import PlotSeries
 
 MAX_POINTS = 600  # per series sent to the browser: two per pixel of a plot 300 px wide
@@ -67,17 +68,20 @@ def _chart(gui: viser.GuiApi, title: str, series: list, scales: dict, axes: tupl
 class Plots:
     """The angle, f and QP plots (built in the current GUI container), and the CSV of what they show."""
 
-    def __init__(self, gui: viser.GuiApi, ghost_colours: dict[str, tuple[int, int, int]], qdot_top: float):
+    def __init__(self, gui: viser.GuiApi, ghost_colours: dict[str, tuple[int, int, int]], qdot_top: float,
+                 num_fingers: int = 2):
         self.methods = tuple(ghost_colours)
-        self.qdot_top = qdot_top
-        self.angle = _chart(gui, "½(φ₁+φ₂) (deg), Fig. 11", [
-            _dots("½(φ₁+φ₂) sensed", ANGLE_COLOUR), _dots("true", TRUE_COLOUR, 1.8),
+        self.qdot_top, self.num_fingers = qdot_top, num_fingers
+        mean = mean_angle_label(num_fingers)
+        self.angle = _chart(gui, f"{mean} (deg), Fig. 11", [
+            _dots(f"{mean} sensed", ANGLE_COLOUR), _dots("true", TRUE_COLOUR, 1.8),
             _dots("averaged", AVERAGED_COLOUR, 2.2),
             _line("threshold", THRESHOLD_COLOUR, 1.5, [6, 4]), _dots("lift below", THRESHOLD_COLOUR, 1.2),
             _dots("tuning", "#000000", 8.0), _line("now", CURSOR_COLOUR),
             *(_dots(m, _hex(rgb), 2.0) for m, rgb in ghost_colours.items())], {"y": {"range": (0.0, ANGLE_TOP)}})
-        self.f = _chart(gui, "f = φ₁+φ₂ (deg), eq. 10", [
-            _dots("f", F_COLOUR), _line("2·threshold", THRESHOLD_COLOUR, 1.5, [6, 4]), _line("now", CURSOR_COLOUR)],
+        self.f = _chart(gui, f"f = {sum_label(num_fingers)} (deg), eq. 10", [
+            _dots("f", F_COLOUR), _line(f"{num_fingers}·threshold", THRESHOLD_COLOUR, 1.5, [6, 4]),
+            _line("now", CURSOR_COLOUR)],
             {"y": {"range": (0.0, F_TOP)}})
         self.qp = _chart(gui, "QP: solve time (µs, left), output (rad/s, right)", [
             _dots("solve", QP_COLOUR, 2.0, "us"), _line("max|q̇|", QDOT_COLOUR, 1.2, scale="qd"),
@@ -112,7 +116,7 @@ class Plots:
         self.angle.data = (t, top(mean, ANGLE_TOP), top(true, ANGLE_TOP), top(averaged, ANGLE_TOP),
                            top(thr, ANGLE_TOP), top(lift, ANGLE_TOP), tuning, now,
                            *(top(c, ANGLE_TOP) for c in curves))
-        self.f.data = (t, top(f, F_TOP), top(2 * thr, F_TOP), now)
+        self.f.data = (t, top(f, F_TOP), top(self.num_fingers * thr, F_TOP), now)
         self.qp.data = (t, top(qp, QP_TOP), top(qdot, self.qdot_top), now)
         self.last = (t, mean, true, averaged, thr, lift, f, qp, qdot, *by_method.values())
         self.last_labels = ("t_s", "mean_angle_deg_sensed", "mean_angle_deg_true", "mean_angle_deg_averaged",

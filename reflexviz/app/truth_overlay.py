@@ -12,6 +12,7 @@ import viser
 
 from reflexviz.app.changes import assign
 from reflexviz.backends.truth import ContactTruth
+from reflexviz.grasp.stability import mean_angle_label
 from reflexviz.runtime.session import Frame
 
 COLOUR = (0, 200, 220)  # cyan: the sensed overlays are yellow
@@ -37,7 +38,7 @@ def angle_text(frame: Frame) -> str:
     """½(φ₁+φ₂) sensed (one sample), averaged (the stability decision's, when it averages) and
     true side by side, for its label ("–" where not every tip touches)."""
     sensed = f"{math.degrees(frame.info.mean_angle):.1f}°" if _sensed_angle(frame) else "–"
-    text = f"½(φ₁+φ₂) = {sensed} sensed"
+    text = f"{mean_angle_label(frame.robot.num_fingers)} = {sensed} sensed"
     if frame.info is not None and frame.info.estimated_angles is not None:
         averaged = frame.info.estimated_mean_angle
         text += f" · {math.degrees(averaged):.1f}° averaged" if _sensed_angle(frame) and math.isfinite(averaged) \

@@ -226,7 +226,8 @@ class MujocoSim:
 
     def truth(self) -> ContactTruth:
         d = self.data
-        return contact_truth(self.model, d, self.tip_geoms, d.site_xpos[self.tip_sites], self.object_geoms)
+        return contact_truth(self.model, d, self.tip_geoms, d.site_xpos[self.tip_sites], self.object_geoms,
+                             self.robot.opposition)
 
     # Snapshots: an episode begun mid-session can be run again exactly ----------------------------
     def snapshot(self) -> dict:

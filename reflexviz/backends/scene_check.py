@@ -125,7 +125,7 @@ def _actuators(robot: RobotModel, m: mujoco.MjModel, spec: SceneSpec) -> Finding
         return Finding(False, "actuators", str(e))
     renamed = [f"{j} → {m.actuator(int(a)).name}" for j, a in zip(robot.joint_names, act) if m.actuator(int(a)).name != j]
     return Finding(True, "actuators", f"a position actuator drives each of the {robot.nv} joints"
-                   + (f" ({', '.join(renamed)})" if renamed else ""))
+                   + (f" ({len(renamed)} named otherwise, e.g. {renamed[0]})" if renamed else ""))
 
 
 def _timestep(m: mujoco.MjModel) -> Finding:
@@ -143,13 +143,16 @@ def _timestep(m: mujoco.MjModel) -> Finding:
 def _home(robot: RobotModel, collision: CollisionModel, spec: SceneSpec) -> list[Finding]:
     kin = robot.kinematics(spec.home, robot.create_data())
     x = kin.x
-    opening = np.linalg.norm(x - x.mean(axis=0), axis=1) - robot.tip_radii
+    # How far each tip stands off the grasp centre along the closing direction (turned to home).
+    closing = robot.home_palm_rotation @ robot.approach_rotation.T @ robot.closing_direction
+    opening = np.abs((x - kin.centre()) @ closing) - robot.tip_radii
     obj = parse_object(DEFAULT_OBJECT)
     half_width = max(obj.size[0], obj.size[1]) / 2
     narrow = [spec.fingertips[i].name for i in np.flatnonzero(opening < half_width)]
     lo, hi = (f"{v * 1000:.0f}" for v in (opening.min(), opening.max()))
     out = [Finding(not narrow, "home open",
-                   f"the fingertips {lo if lo == hi else f'{lo}–{hi}'} mm from their centre, the default box "
+                   f"the fingertips {lo if lo == hi else f'{lo}–{hi}'} mm from the grasp centre along the closing "
+                   f"direction, the default box "
                    f"({DEFAULT_OBJECT}) {half_width * 1000:.0f} mm wide of its centre" +
                    (f": open {', '.join(narrow)} wider at home" if narrow else ": it fits between them"))]
     margin = ControllerParams().safety_margin

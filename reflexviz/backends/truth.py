@@ -44,8 +44,9 @@ class ContactTruth:
 
 
 def contact_truth(m: mujoco.MjModel, d: mujoco.MjData, tip_geoms: list[int], tip_centres: np.ndarray,
-                  is_object: np.ndarray) -> ContactTruth:
-    """Each tip's true contact with the object's geoms (``is_object``: (ngeom,) bool).
+                  is_object: np.ndarray, opposition: np.ndarray | None = None) -> ContactTruth:
+    """Each tip's true contact with the object's geoms (``is_object``: (ngeom,) bool), and the
+    true φ_i with the robot's ``opposition`` of its fingers (:func:`stability_angles`).
 
     MuJoCo puts a contact at the midpoint between the two surfaces, its frame normal pointing
     from geom1 to geom2 and ``dist`` < 0 in penetration, so the object's own surface point is
@@ -86,19 +87,31 @@ def contact_truth(m: mujoco.MjModel, d: mujoco.MjData, tip_geoms: list[int], tip
             contacts.append(nan)
             normals.append(nan)
     forces = [acc[3] for acc in sums]
-    angles = stability_angles(contacts, normals) if min(forces) > 0 else [math.nan] * len(sums)
+    angles = stability_angles(contacts, normals, opposition) if min(forces) > 0 else [math.nan] * len(sums)
     return ContactTruth(np.array(contacts), np.array(normals), np.array(angles), np.array(forces))
 
 
-def stability_angles(c: list[list[float]], n: list[list[float]]) -> list[float]:
+def stability_angles(c: list[list[float]], n: list[list[float]], opposition: np.ndarray | None = None) -> list[float]:
     """φ_i of eq. 10 as :class:`reflexviz.grasp.AntipodalStability` defines them — the angle between
-    n_i and the direction to the centroid of the other contacts, π/2 where they coincide — on
-    plain floats (a tenth of the numpy form's cost on two points; a test holds them equal)."""
+    n_i and d_i, π/2 where the contacts coincide — on plain floats (a tenth of the numpy form's
+    cost on two points; a test holds them equal). For the robot's ``opposition`` W of more than
+    two fingers, against n̄_i, the unit mean of the normals of i's side (W[i, k] < 0), with
+    d_i = Σ_k W[i, k] c_k; else against n_i with the direction to the centroid of the others (for
+    two fingers the same, c_other − c_i)."""
     m = len(c)
     total = [sum(p[j] for p in c) for j in range(3)]
+    W = opposition.tolist() if opposition is not None and m > 2 else None
     out = []
-    for p, (a, b, e) in zip(c, n):
-        x, y, z = ((total[j] - p[j]) / (m - 1) - p[j] for j in range(3))
+    for i, (p, (a, b, e)) in enumerate(zip(c, n)):
+        if W is None:
+            x, y, z = ((total[j] - p[j]) / (m - 1) - p[j] for j in range(3))
+        else:
+            x, y, z = (sum(W[i][k] * c[k][j] for k in range(m)) for j in range(3))
+            side = [k for k in range(m) if W[i][k] < 0]
+            if len(side) > 1:
+                mean = [sum(n[k][j] for k in side) for j in range(3)]
+                norm = max(math.sqrt(sum(v * v for v in mean)), 1e-300)
+                a, b, e = (v / norm for v in mean)
         cross = math.sqrt((b * z - e * y) ** 2 + (e * x - a * z) ** 2 + (a * y - b * x) ** 2)
         coincident = math.sqrt(x * x + y * y + z * z) <= COINCIDENT
         out.append(math.pi / 2 if coincident else math.atan2(cross, a * x + b * y + e * z))

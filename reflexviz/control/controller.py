@@ -314,7 +314,7 @@ class ReflexController:
             return contacts
         contacts.theta = kernels.angles(self.robot.reference_directions, contacts.directions)
         gradients = self.state.phase is Phase.CLOSING or self.state.phase is Phase.ADJUSTING
-        contacts.angles, G = kernels.antipodal_angles(contacts.c, contacts.n, gradients)
+        contacts.angles, G = kernels.antipodal_angles(contacts.c, contacts.n, self.robot.opposition, gradients)
         contacts.angle_gradients = G if gradients else None
         return contacts
 
@@ -354,13 +354,16 @@ class ReflexController:
                 self._end(CLOSED_ON_NOTHING, f"closed on nothing at t = {now:.2f} s: no contact on "
                           f"{self._untouched_fingers(sensed)}, the fingertips stopped", kin, Phase.RELEASING)
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
-            threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
-            f = math.fsum(sensed.angles.tolist()) if sensed.every else math.nan
+            # The stable test on the mean of the m angles φ_i (½(φ₁+φ₂) < threshold for two fingers,
+            # f = φ₁ + φ₂ < 2·threshold as the paper writes it; a sum against twice the threshold
+            # held three fingers to a mean of ⅔ of it).
+            threshold = math.inf if p.method == "vanilla" else math.radians(p.stable_threshold_deg)
+            m = self.robot.num_fingers
+            f = math.fsum(sensed.angles.tolist()) / m if sensed.every else math.nan
             if p.stability_window_ms > 0 and p.method != "vanilla":  # vanilla lifts on contact, judging nothing
                 estimate = self._averaged(kin, sensed, now)
-                if sensed.every:  # the decision's f: the averaged f's upper bound (inf until the average is warm)
-                    f = math.fsum(estimate[0].tolist()) + self.robot.num_fingers * estimate[1] \
-                        if math.isfinite(estimate[1]) else math.inf
+                if sensed.every:  # the decision's mean: the averaged mean's upper bound (inf until the average is warm)
+                    f = math.fsum(estimate[0].tolist()) / m + estimate[1] if math.isfinite(estimate[1]) else math.inf
             dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
             s.reflex = s.reflex.update(sensed.touch, sensed.n, f, threshold, now, p.contact_debounce_ms / 1000.0, dwell)
             if s.reflex.mode is Phase.STABLE:
@@ -410,7 +413,7 @@ class ReflexController:
         if not sensed.every:
             return self._no_angles, math.nan
         touch, _, n, c = kernels.tip_contacts(s.average.direction, self._touching, kin.R, kin.x, self.robot.tip_radii)
-        phi, G = kernels.antipodal_angles(c, n, True)
+        phi, G = kernels.antipodal_angles(c, n, self.robot.opposition, True)
         if not s.average.warm(now, tau):
             return phi, math.nan
         return phi, confidence_z(p.stability_confidence) * stability_bound(G, n, s.average, self.robot.tip_radii) / m
@@ -468,7 +471,8 @@ class ReflexController:
         if phase is Phase.ADJUSTING:
             return self._adjusting(kin, sensed)
         if phase is Phase.CLOSING:
-            linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
+            linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals,  # eq. 2, 3
+                                   kin.centre())
         elif phase in (Phase.LIFTING, Phase.HOLDING):
             linear = self._lift_velocities(sensed.force)
         else:
@@ -508,7 +512,7 @@ class ReflexController:
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
         linear = kernels.adjustment_velocities(sensed.angle_gradients, sensed.n, p.adjust_speed, p.normal_speed,
-                                               p.method == "cfgd")  # n unit by construction (_tactile)
+                                               self.robot.cross_mask if p.method == "cfgd" else self.robot.all_fingers)  # n unit by construction (_tactile)
         delta = math.radians(p.delta_deg)
         past = sensed.theta > delta
         if not past.any():  # every contact inside the valid sensing area: no rotation task

@@ -74,21 +74,40 @@ def angles(a, b):
     return out
 
 
-@njit(nt.Tuple((result(1), result(3)))(arg(2), arg(2), nt.boolean), cache=True)
-def antipodal_angles(c, n, gradients):
-    """φ_j = ∠(n_j, d_j), d_j the mean of the other contacts less c_j (eq. 10), and, if
+@njit(nt.Tuple((result(1), result(3)))(arg(2), arg(2), arg(2), nt.boolean), cache=True)
+def antipodal_angles(c, n, W, gradients):
+    """φ_j = ∠(n̄_j, d_j), d_j = Σ_i W[j, i] c_i (eq. 10; W the robot's opposition of its fingers,
+    :func:`reflexviz.grasp.stability.opposition`: for two fingers d₁ = c₂ − c₁), n̄_j the unit mean
+    of the normals of j's side (the i with W[j, i] < 0; n_j on a side of one), and, if
     ``gradients``, G[j, i] = ∇_{c_i} φ_j = W[j, i] (x_j × d_j) / (‖d_j‖² ‖x_j‖) with x_j = n_j × d_j
-    and W[j, i] = −1 if i = j else 1/(m − 1) (else G is left empty, (0, 0, 0)):
+    (else G is left empty, (0, 0, 0)):
     :meth:`reflexviz.grasp.stability.AntipodalStability.angles_and_gradients`. Coincident
     contacts give φ = π/2; where the gradient is undefined (sin φ ≤ 1e-9, or coincident contacts) it is zero."""
     m = c.shape[0]
     phi = np.empty(m)
     G = np.zeros((m, m, 3)) if gradients else np.zeros((0, 0, 0))
-    w = 1.0 / (m - 1)
+    nbar = np.empty((m, 3))
     for j in range(m):
-        d0, d1, d2 = -c[j, 0], -c[j, 1], -c[j, 2]
+        side = 0
+        s0 = s1 = s2 = 0.0
+        for i in range(m):
+            if W[j, i] < 0.0:
+                side += 1
+                s0 += n[i, 0]
+                s1 += n[i, 1]
+                s2 += n[i, 2]
+        if side == 1:
+            nbar[j, 0], nbar[j, 1], nbar[j, 2] = n[j, 0], n[j, 1], n[j, 2]
+        else:
+            norm = max(math.sqrt(s0 * s0 + s1 * s1 + s2 * s2), 1e-300)
+            nbar[j, 0], nbar[j, 1], nbar[j, 2] = s0 / norm, s1 / norm, s2 / norm
+    n = nbar
+    for j in range(m):
+        w = W[j, j]
+        d0, d1, d2 = w * c[j, 0], w * c[j, 1], w * c[j, 2]
         for i in range(m):
             if i != j:
+                w = W[j, i]
                 d0 += w * c[i, 0]
                 d1 += w * c[i, 1]
                 d2 += w * c[i, 2]
@@ -103,22 +122,24 @@ def antipodal_angles(c, n, gradients):
             k = dd * s
             g0, g1, g2 = (x1 * d2 - x2 * d1) / k, (x2 * d0 - x0 * d2) / k, (x0 * d1 - x1 * d0) / k
             for i in range(m):
-                wi = -1.0 if i == j else w
+                wi = W[j, i]
                 G[j, i, 0], G[j, i, 1], G[j, i, 2] = wi * g0, wi * g1, wi * g2
     return phi, G
 
 
-@njit(result(2)(arg(3), arg(2), nt.float64, nt.float64, nt.boolean), cache=True)
-def adjustment_velocities(G, n, speed, normal_speed, cross_finger):
-    """ẋ_i = −V_a (I − n_i n_iᵀ) g_i − V_n n_i (eq. 14), g_i = Σ_{j≠i} G[j, i] for CFGD (eq. 11)
-    or Σ_j G[j, i] = ∇_{c_i} f for PGD (eq. 4): :func:`reflexviz.grasp.cfgd_field` /
-    :func:`~reflexviz.grasp.pgd_field`, then :func:`~reflexviz.grasp.with_normal_bias`, for unit normals."""
+@njit(result(2)(arg(3), arg(2), nt.float64, nt.float64, arg(2)), cache=True)
+def adjustment_velocities(G, n, speed, normal_speed, mask):
+    """ẋ_i = −V_a (I − n_i n_iᵀ) g_i − V_n n_i (eq. 14), g_i = Σ_j M[j, i] G[j, i] with ``mask`` M
+    the cross-finger selection for CFGD (eq. 11, :func:`reflexviz.grasp.stability.cross_finger_mask`:
+    the other finger for two) or all ones for PGD, g_i = ∇_{c_i} f (eq. 4):
+    :func:`reflexviz.grasp.cfgd_field` / :func:`~reflexviz.grasp.pgd_field`, then
+    :func:`~reflexviz.grasp.with_normal_bias`, for unit normals."""
     m = n.shape[0]
     v = np.empty((m, 3))
     for i in range(m):
         g0 = g1 = g2 = 0.0
         for j in range(m):
-            if j != i or not cross_finger:
+            if mask[j, i] != 0.0:
                 g0 += G[j, i, 0]
                 g1 += G[j, i, 1]
                 g2 += G[j, i, 2]

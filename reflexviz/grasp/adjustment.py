@@ -13,7 +13,7 @@ import numpy as np
 
 from reflexviz.grasp._checks import contacts_and_normals, finite_scalar
 from reflexviz.grasp.geometry import tangent_projection
-from reflexviz.grasp.stability import ANTIPODAL, StabilityFunction
+from reflexviz.grasp.stability import ANTIPODAL, StabilityFunction, cross_finger_mask
 
 
 def pgd_velocities(c: object, n: object, speed: float, function: StabilityFunction = ANTIPODAL) -> np.ndarray:
@@ -39,23 +39,31 @@ def cfgd_velocities(c: object, n: object, speed: float, function: StabilityFunct
     each finger's own angle (∠(n₁, c₁ − c₂) = π − φ₁). ``reflexviz table1`` runs
     both: this reading reproduces Table I (CFGD ≈ 100 %), the literal one does not
     (see ``reflexviz.studies.table1.cfgd_literal_velocities``). For m > 2 fingers
-    finger i descends the sum of all the other fingers' angles.
+    finger i descends the angles of the fingers on the other side of the hand when ``function``
+    has finger groups (:class:`~reflexviz.grasp.AntipodalStability`), of every other finger
+    otherwise: Σ_j M[j, i] ∇_{c_i} φ_j with :func:`~reflexviz.grasp.stability.cross_finger_mask`.
     """
     c_, n_ = contacts_and_normals(c, n)
-    return cfgd_field(function.angle_gradients(c_, n_), n_, finite_scalar("speed", speed))
+    mask = cross_finger_mask(getattr(function, "groups", None), c_.shape[-2])
+    return cfgd_field(function.angle_gradients(c_, n_), n_, finite_scalar("speed", speed), mask)
 
 
-def cfgd_field(gradients: np.ndarray, n: np.ndarray, speed: float) -> np.ndarray:
+def cfgd_field(gradients: np.ndarray, n: np.ndarray, speed: float, mask: np.ndarray | None = None) -> np.ndarray:
     """eq. 11 from the gradients G[..., j, i] = ∇_{c_i} φ_j at hand: finger i descends
-    Σ_{j≠i} G[j, i] (unchecked: unit normals and a finite speed)."""
-    others = (gradients * _others(gradients.shape[-2])).sum(axis=-3)
+    Σ_j M[j, i] G[j, i], M = ``mask`` (default: every j ≠ i; unchecked: unit normals and a finite speed)."""
+    others = (gradients * _mask(gradients.shape[-2], mask)).sum(axis=-3)
     return -speed * tangent_projection(others, n)
+
+
+def _mask(m: int, mask: np.ndarray | None) -> np.ndarray:
+    """(m, m, 1) selecting G[j, i] for finger i's sum."""
+    return _others(m) if mask is None else np.asarray(mask, dtype=float)[..., None]
 
 
 @functools.cache
 def _others(m: int) -> np.ndarray:
     """(m, m, 1): 1 where j ≠ i, selecting G[j, i] for finger i's sum over the other fingers."""
-    mask = 1.0 - np.eye(m)[..., None]
+    mask = cross_finger_mask(None, m)[..., None]
     mask.flags.writeable = False
     return mask
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from reflexviz.grasp.stability import AntipodalStability, cross_finger_mask
 from reflexviz.robot.scene import SceneError, SceneSpec
 
 WORLD = pin.LOCAL_WORLD_ALIGNED
@@ -63,8 +64,13 @@ class Kinematics:
         return self._data.pin
 
     def centre(self) -> np.ndarray:
-        """The fingertip centroid x_c (eq. 2)."""
-        return self.x.sum(axis=0) / self.x.shape[0]
+        """The grasp centre the reach brings to its target (eq. 13) and the tips close to (eq. 2):
+        the midpoint between the centroids of the hand's two sides — the fingertip centroid x_c
+        of eq. 2 for two fingers, or sides of equal size; for two tips against one it lies
+        between the pair and the one, where the centroid sat a third of the way from the pair."""
+        if self.robot.side_weights is None:
+            return self.x.sum(axis=0) / self.x.shape[0]
+        return self.robot.side_weights @ self.x
 
     def palm_pose(self) -> pin.SE3:
         """The palm frame in the world (a copy)."""
@@ -118,9 +124,45 @@ class RobotModel:
         self.finger_selection = np.eye(self.nv)[self.finger_joints]
         """Rows selecting the finger joints' velocities (those that move a tip but not the palm)."""
         self.home_palm_rotation, self.approach_rotation, self.closing_direction = self._approach()
+        self.finger_groups = self._groups()
+        """Each fingertip's side of the hand (0, 1): the scene's ``group``, else the side of the
+        tips' centre it lies on along the closing direction at home."""
+        self.stability = AntipodalStability(self.finger_groups)
+        """φ_j and f (eq. 10) for this hand: each finger against the other side's centroid."""
+        self.opposition = self.stability.chain(self.num_fingers)
+        """W (m, m): d_j = Σ_i W[j, i] c_i, from the centroid of j's side to the other side's."""
+        self.cross_mask = cross_finger_mask(self.finger_groups, self.num_fingers)
+        """M (m, m): finger i descends φ_j in CFGD (eq. 11) where M[j, i] = 1, j on the other side."""
+        sides = np.array(self.finger_groups)
+        size = np.array([(sides == g).sum() for g in sides])
+        self.side_weights = None if len(set(size.tolist())) == 1 else 0.5 / size
+        if self.side_weights is not None:
+            self.side_weights.flags.writeable = False
+        """w_i = 1 / (2 |side of i|), the grasp centre Σ w_i x_i (None: sides of equal size, the centroid)."""
+        self.all_fingers = np.ones((self.num_fingers, self.num_fingers))
+        """PGD's selection (eq. 4): every φ_j."""
         for a in (self.q_min, self.q_max, self.reference_directions, self.tip_radii, self.finger_joints, self.finger_selection,
-                  self.home_palm_rotation, self.approach_rotation, self.closing_direction):
+                  self.home_palm_rotation, self.approach_rotation, self.closing_direction, self.all_fingers):
             a.flags.writeable = False
+
+    def _groups(self) -> tuple[int, ...]:
+        named = [t.group for t in self.spec.fingertips]
+        if all(g is not None for g in named):
+            groups = tuple(named)
+        elif any(g is not None for g in named):
+            raise SceneError(f"{self.spec.path}: name every fingertip's group or none")
+        elif self.num_fingers == 2:
+            groups = (0, 1)
+        else:
+            data = self.model.createData()
+            pin.framesForwardKinematics(self.model, data, self.spec.home)
+            x = np.array([data.oMf[f].translation for f in self.tip_frames])
+            along = (self.approach_rotation @ self.home_palm_rotation.T @ (x - x.mean(axis=0)).T).T @ self.closing_direction
+            groups = tuple(int(v > 0) for v in along)
+        if set(groups) != {0, 1}:
+            raise SceneError(f"{self.spec.path}: the fingertips must oppose one another, some on each side of the "
+                             f"hand; their groups are {list(groups)} (name each fingertip's group = 0 or 1)")
+        return tuple(g ^ groups[0] for g in groups)  # finger 1's side is side 0
 
     def _approach(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The palm's rotation at home; at the end of a reach (the scene's ``approach_rpy_deg``,

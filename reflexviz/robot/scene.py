@@ -29,6 +29,8 @@ class FingertipSpec:
     geom: str
     centre_site: str
     reference_site: str
+    group: int | None = None
+    """Its side of the hand, 0 or 1 (the thumb's against the fingers'); None: from the home pose."""
 
 
 @dataclass(frozen=True)
@@ -261,8 +263,11 @@ def load_scene(path: str | Path | None = None) -> SceneSpec:
         where = f"fingertips[{k}]"
         if not isinstance(tip, dict):
             raise SceneError(f"{file}: {where} must be a table with name, geom, centre_site, reference_site")
+        group = tip.get("group")
+        if group is not None and (group not in (0, 1) or isinstance(group, bool)):
+            raise SceneError(f"{file}: {where}.group must be 0 or 1 (the fingertip's side of the hand), got {group!r}")
         tips.append(FingertipSpec(*(_get(tip, key, str, where, file)
-                                    for key in ("name", "geom", "centre_site", "reference_site"))))
+                                    for key in ("name", "geom", "centre_site", "reference_site")), group))
     if len(tips) < 2:
         raise SceneError(f"{file}: fingertips must list at least two fingertips, got {len(tips)}")
     collision = _get(raw, "collision", dict, "the scene", file)

@@ -17,7 +17,7 @@ import numpy as np
 
 from reflexviz.grasp import cfgd_velocities, pgd_velocities, stability_angles
 from reflexviz.grasp.geometry import tangent_projection
-from reflexviz.grasp.stability import ANTIPODAL
+from reflexviz.grasp.stability import ANTIPODAL, AntipodalStability
 from reflexviz.studies.surfaces import Surface, random_surfaces
 
 SHAPES = ("ellipsoid", "superquadric", "torus")
@@ -75,19 +75,27 @@ def descend(
     method: str,
     settings: DescentSettings = DescentSettings(),
     keep_paths: bool = False,
+    function: AntipodalStability = ANTIPODAL,
 ) -> DescentResult:
-    """Move both contacts along ``method``'s field, projecting onto ``surface`` each step.
+    """Move the m contacts ``c0`` (T, m, 3) along ``method``'s field of ``function`` (eq. 10's
+    for two; for more, the opposition of two sides of the hand), projecting onto ``surface``
+    each step. The step's width is ‖d₁‖, the distance from finger 1's side's centroid to the other
+    side's (‖c₂ − c₁‖ for two fingers).
 
     Only the trials still running are computed: converged and stalled ones are frozen.
     """
     velocity = METHODS[method]
+    m = c0.shape[-2]
+    if method == "cfgd_literal" and m != 2:
+        raise ValueError("eq. 11 read literally is a two-finger field")
+    chain = function.chain(m)
     c_all, _ = surface.project(c0)
     trials = c_all.shape[0]
     converged = np.zeros(trials, dtype=bool)
     iterations = np.full(trials, settings.max_iterations)
     final = np.zeros(trials)
     threshold = np.deg2rad(settings.threshold_deg)
-    paths = np.empty((settings.max_iterations + 1, trials, 2, 3)) if keep_paths else None
+    paths = np.empty((settings.max_iterations + 1, trials, m, 3)) if keep_paths else None
     active = np.arange(trials)
     shape = surface
     c, outward = surface.project(c0)
@@ -98,15 +106,16 @@ def descend(
             c_all[active] = c
             paths[k] = c_all
         n = -outward
-        mean_angle = np.mean(stability_angles(c, n), axis=-1)
+        mean_angle = np.mean(stability_angles(c, n, function), axis=-1)
         final[active] = mean_angle
         gain = mean_angle < best[active] - PROGRESS
         best[active[gain]] = mean_angle[gain]
         last_gain[active[gain]] = k
         if k == settings.max_iterations:
             break
-        width = np.linalg.norm(c[:, 1] - c[:, 0], axis=-1)[:, None, None]
-        moved, moved_out = shape.project(c + settings.step * width**2 * velocity(c, n, 1.0))
+        width = np.linalg.norm(c[:, 1] - c[:, 0] if m == 2 else chain[0] @ c, axis=-1)[:, None, None]
+        v = velocity(c, n, 1.0) if m == 2 else velocity(c, n, 1.0, function)
+        moved, moved_out = shape.project(c + settings.step * width**2 * v)
         stalled = k - last_gain[active] > PATIENCE
         hit = mean_angle < threshold
         stop = hit | stalled
@@ -127,22 +136,30 @@ def convergence_table(
     seed: int = 0,
     settings: DescentSettings = DescentSettings(),
     methods: tuple[str, ...] = ("pgd", "cfgd"),
+    groups: tuple[int, ...] | None = None,
 ) -> dict:
-    """Convergence rates per method and shape, with the same shapes and starts for every method."""
+    """Convergence rates per method and shape, with the same shapes and starts for every method:
+    two fingers, or with ``groups`` (each finger's side, e.g. (0, 0, 1): two against one) that
+    many fingers under :class:`~reflexviz.grasp.AntipodalStability` of those sides."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(seed)
+    function = ANTIPODAL if groups is None else AntipodalStability(groups)
+    m = 2 if groups is None else len(groups)
     rates: dict[str, dict[str, float]] = {m: {} for m in methods}
     for shape in SHAPES:
         surface = random_surfaces(shape, rng, trials)
-        c0 = surface.random_points(rng, 2)
+        c0 = surface.random_points(rng, m)
         for method in methods:
-            rates[method][shape] = float(np.mean(descend(surface, c0, method, settings).converged))
-    return {"convergence": rates, "trials": trials, "seed": seed, "seconds": time.perf_counter() - t0}
+            rates[method][shape] = float(np.mean(descend(surface, c0, method, settings, function=function).converged))
+    return {"convergence": rates, "trials": trials, "seed": seed, "seconds": time.perf_counter() - t0,
+            "groups": list(groups) if groups is not None else None}
 
 
 def format_table(result: dict) -> str:
     """The measured rates beside the paper's Table I."""
-    lines = [f"Table I: antipodal convergence over {result['trials']} random trials (seed {result['seed']})",
+    hand = "" if not result.get("groups") else (
+        f", {len(result['groups'])} fingers by side {result['groups']} (the paper's is two fingers)")
+    lines = [f"Table I: antipodal convergence over {result['trials']} random trials (seed {result['seed']}){hand}",
              f"{'':14s}" + "".join(f"{s:>22s}" for s in SHAPES),
              f"{'':14s}" + "".join(f"{'here   (paper)':>22s}" for _ in SHAPES)]
     for method, row in result["convergence"].items():

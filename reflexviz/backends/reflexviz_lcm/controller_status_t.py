@@ -51,7 +51,7 @@ class controller_status_t(object):
         """ LCM Type: double """
         self.state_utime = 0
         """
-        ½(φ₁+φ₂) in rad that the step read, NaN without two contacts
+        the mean of φᵢ in rad that the step read (½(φ₁+φ₂) for two fingers), NaN unless every finger touches
         LCM Type: int64_t
         """
 
