@@ -450,3 +450,36 @@ def test_an_exported_replay_opens_from_a_file_and_renders(pw, tmp_path):
     # The robot (light grey links) is in the picture, not only the table.
     grey = (np.abs(shot - np.array([191, 191, 199])).max(axis=2) < 40).mean()
     assert grey > 0.003
+
+
+def test_the_three_finger_robot_shows_three_finger_labels_and_the_mean_of_their_angles(pw, tmp_path):
+    """The second built-in robot (scenes/arm6.toml) in the page: a grasp on it shows a label at
+    each of its three tips, φ1 φ2 φ3, and the mean of φᵢ under them."""
+    session = Session.simulated(scene="arm6", record_dir=None)
+    app = App(session, port=8460, presets_dir=tmp_path / "presets")
+    app.start()
+    ctx = pw.chromium.launch_persistent_context(str(tmp_path / "chromium"), executable_path=CHROMIUM, args=FLAGS,
+                                                headless=True, viewport={"width": WIDTH, "height": HEIGHT})
+    try:
+        page = ctx.new_page()
+        page.add_init_script(LABEL_PROBE)
+        page.goto(app.url)
+        page.wait_for_selector("#reflexviz-mode", timeout=60_000)
+        _scene_canvas(page)
+        session.start()
+        page.get_by_role("button", name="Reach + grasp").click()
+        assert wait(lambda: session.frame.info is not None and session.frame.info.in_contact.all(), 30), \
+            session.frame.phase
+        seen: set[str] = set()
+        means = 0
+        end = time.monotonic() + 45
+        while time.monotonic() < end and (len(seen) < 3 or not means):
+            shown = page.evaluate(LABELS_SHOWN)
+            seen |= {m.group(1) for text in shown["labels"] for m in PHI.finditer(text)}
+            means += sum("meanofφ" in text.replace(" ", "") for text in shown["labels"])
+            time.sleep(0.2)
+        assert seen == {"1", "2", "3"} and means, (seen, means)
+    finally:
+        ctx.close()
+        app.close()
+        session.close()
