@@ -128,7 +128,7 @@ class Bench:
 
 @dataclass
 class Episode:
-    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift 10 cm, hold 2 s)."""
+    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift (10 cm on the built-in scenes), hold 2 s)."""
 
     object: ObjectArg = DEFAULT_OBJECT
     offset: str = "0,0,0"

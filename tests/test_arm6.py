@@ -74,3 +74,16 @@ def test_the_app_starts_on_it_with_three_finger_labels_and_the_mean_of_the_angle
     finally:
         app.close()
         session.close()
+
+
+@pytest.mark.slow
+def test_a_pair_finger_fading_during_the_lift_is_no_drop_while_its_side_still_holds(sim, tmp_path):
+    """A wide box yawed 25°: the thumb and the index carry it (about 10 N each) and the middle
+    finger's contact fades to nothing during the lift. The object is still held between the
+    hand's two sides; read as a drop (any finger's contact lost), the lift stopped 4 mm up."""
+    log = tmp_path / "e.jsonl"
+    result = run_episode(EpisodeConfig(object="box:0.08x0.06x0.12", method="cfgd", yaw_deg=25, log=log), sim)
+    assert result["outcome"] == "lifted" and result["held"] and result["object_rise_m"] > 0.08, result
+    _, ticks, _ = read_log(log)
+    lifting = [t for t in ticks if t["phase"] in ("lifting", "holding")]
+    assert any(t["tactile"][2]["probability"] < 0.5 for t in lifting)  # the middle finger lost

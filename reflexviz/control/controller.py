@@ -376,6 +376,8 @@ class ReflexController:
             if sensed.every:
                 s.lost_since = math.nan
                 s.gripped = s.gripped or math.fsum(sensed.force.tolist()) >= 0.5 * p.grip_force * self.robot.num_fingers
+            elif s.gripped and self._sides_touch(sensed):  # a finger off, its side still on: held
+                s.lost_since = math.nan
             elif s.gripped:
                 s.lost_since = s.lost_since if math.isfinite(s.lost_since) else now
                 if now - s.lost_since >= p.contact_debounce_ms / 1000.0 - 1e-9:
@@ -430,6 +432,14 @@ class ReflexController:
         binding = (self.binding(kin) or unbound) if kin is not None else ""
         s.outcome, s.reason = outcome, f"{message}: {binding}" if binding else message
         s.phase, s.palm_target = then, None
+
+    def _sides_touch(self, sensed: Sensed) -> bool:
+        """Both sides of a hand of more than two fingers keep a finger in sensed contact (the
+        object is still held between them; with two fingers, each finger is a side)."""
+        if self.robot.num_fingers == 2:
+            return False
+        touching = {g for g, t in zip(self.robot.finger_groups, sensed.touch.tolist()) if t}
+        return len(touching) == 2
 
     @staticmethod
     def _untouched_fingers(sensed: Sensed) -> str:
