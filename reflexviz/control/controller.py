@@ -10,7 +10,8 @@ Every motion ends in a told outcome, decided on what the controller senses (the 
 encoders and the tactile readings, never the simulator's truth): a reach arrives or is
 blocked, a close touches with every finger or closes on nothing (its fingertips stalled, or
 its budget spent: the fingers open again, then idle), a lift or hold that loses the sensed
-contact on a finger past the debounce has dropped the object (the fingers stop), a release
+contact on a finger (on three or more, on a side of the hand) past the debounce has dropped the
+object (the fingers stop), a release
 opens the fingers to the home posture, a home arrives or is blocked. A blocked motion names
 what binds: the joints at a limit, the collision pairs at the margin.
 """
