@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 import time
 import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-
-import math
 
 import numpy as np
 
@@ -130,7 +129,8 @@ def run_trial(trial: Trial) -> dict:
                         mass=trial.episode.mass, friction=trial.episode.friction)
     result = run_episode(cfg, _SIMS[trial.scene])
     row = {k: getattr(trial, k) for k in ROW}
-    return {**row, **{k: v for k, v in result.items() if k not in row}, "log": result.get("log")}
+    # The loop's timers are a bench figure (wall time, not the trial's): a record is its trial's.
+    return {**row, **{k: v for k, v in result.items() if k not in row and k != "tick_times_s"}, "log": result.get("log")}
 
 
 def failed_row(trial: Trial, failure: Failure) -> dict:
