@@ -28,7 +28,10 @@ from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, Episode
 
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
 SceneArg = Annotated[Path | None, tyro.conf.arg(
-    help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
+    help="Scene: an installed scene's name (reflexviz scenes lists them; default: table), e.g. rack for the paper's rack, "
+         "or a scene TOML file.")]
+LogSceneArg = Annotated[Path | None, tyro.conf.arg(
+    help="Read the log against this scene (a name or a TOML file) instead of the one it names.")]
 PresetArg = Annotated[Path | None, tyro.conf.arg(
     help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
 SECTIONS = ("controller", "sensor", "bridge", "episode", "view")  # a verb's typed parameters, by field name
@@ -77,18 +80,23 @@ class Table1:
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/table1")
     """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
     figures: bool = True
-    """Write the figures."""
+    """Write the figures (of the two-finger table)."""
     literal: bool = False
     """Also run eq. 11 read literally (n₁ inside φ₂), to show that it does not reproduce Table I."""
+    fingers: Literal[2, 3] = 2
+    """3: two fingers against one, each side's normals against the line between the sides' centroids."""
 
     def run(self) -> int:
         from reflexviz.studies.table1 import convergence_table, format_table
 
         if self.trials < 1:
             raise BadInput("--trials must be at least 1")
+        if self.literal and self.fingers != 2:
+            raise BadInput("--literal is eq. 11 as printed, a two-finger field: not with --fingers 3")
         methods = ("pgd", "cfgd", "cfgd_literal") if self.literal else ("pgd", "cfgd")
-        result = convergence_table(self.trials, self.seed, methods=methods)
-        if self.figures:
+        groups = (0, 0, 1) if self.fingers == 3 else None
+        result = convergence_table(self.trials, self.seed, methods=methods, groups=groups)
+        if self.figures and groups is None:
             from reflexviz.studies.table1_figures import failures_figure, paths_figure
 
             self.out.mkdir(parents=True, exist_ok=True)
@@ -121,7 +129,7 @@ class Bench:
 
 @dataclass
 class Episode:
-    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift 10 cm, hold 2 s)."""
+    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift (10 cm on the built-in scenes), hold 2 s)."""
 
     object: ObjectArg = DEFAULT_OBJECT
     offset: str = "0,0,0"
@@ -478,6 +486,62 @@ class SimServer:
         return serve(server, self.duration)
 
 
+def _loaded(file: Path, scene: Path | None):
+    """A log's Recording, read against ``scene`` if given; a warning on stderr when its scene's
+    files are not the ones it was written with."""
+    from reflexviz.log import LogError, scene_mismatch
+    from reflexviz.recording import Recording
+    from reflexviz.robot import SceneError
+
+    try:
+        rec = Recording.load(file, scene)
+    except SceneError as e:  # an lcm-logger recording is read on the scene given
+        raise LogError(f"{file}: {e}") from None
+    if mismatch := scene_mismatch(rec.header):
+        print(f"warning: {file}: {mismatch}", file=sys.stderr)
+    return rec
+
+
+@dataclass
+class Scenes:
+    """List the installed scenes (by name, for --scene NAME): their files, robots and fingertips."""
+
+    def run(self) -> int:
+        from reflexviz.robot import installed_scenes, load_scene
+
+        for name, path in installed_scenes().items():
+            try:
+                spec = load_scene(path)
+            except ValueError as e:
+                print(f"{name:12s} {path}  (cannot be read: {e})")
+                continue
+            print(f"{name:12s} {path}  robot {spec.robot.name}, {len(spec.fingertips)} fingertips "
+                  f"({', '.join(t.name for t in spec.fingertips)}), obstacles {', '.join(spec.environment)}")
+        return 0
+
+
+@dataclass
+class Scene:
+    """Check a scene before it runs: ``reflexviz scene check FILE`` prints what is right and what
+    to fix, one line each; exit status 2 on anything that would stop an episode."""
+
+    action: tyro.conf.Positional[Literal["check"]]
+    """check: load the scene as every verb does and test it."""
+    file: tyro.conf.Positional[Path]
+    """The scene: a TOML file or an installed scene's name."""
+
+    def run(self) -> int:
+        from reflexviz.backends.scene_check import check_scene, passed
+
+        findings = check_scene(self.file)
+        for f in findings:
+            print(f.line())
+        stops = sum(1 for f in findings if not f.ok and f.stops)
+        print(f"{self.file}: " + ("passed" if passed(findings) else
+                                  f"{stops} finding{'s' if stops > 1 else ''} would stop an episode"))
+        return 0 if passed(findings) else 2
+
+
 @dataclass
 class Replay:
     """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
@@ -492,6 +556,7 @@ class Replay:
     """Logs to show as translucent ghosts beside it (e.g. the other methods of a compare run)."""
     verify: bool = False
     """Re-run a simulated episode log from its header and compare every joint position bit for bit."""
+    scene: LogSceneArg = None
 
     def run(self) -> int:
         from reflexviz.log import LogError
@@ -500,12 +565,12 @@ class Replay:
 
         try:
             if self.verify:
-                same, report = verify_replay(self.file)
+                same, report = verify_replay(self.file, self.scene)
                 print(f"{self.file}: {report}")
                 return 0 if same else 1
-            rec = Recording.load(self.file)
+            rec = _loaded(self.file, self.scene)
             for g in self.ghost:
-                Recording.load(g)
+                _loaded(g, self.scene)
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -527,15 +592,15 @@ class Export:
     """html: viser's static viewer; mcap: Foxglove's well-known schemas (FrameTransforms, SceneUpdate) and JSON plots."""
     ghost: tuple[Path, ...] = ()
     """Logs to draw as translucent ghosts beside it (html only)."""
+    scene: LogSceneArg = None
 
     def run(self) -> int:
         from reflexviz.log import LogError
-        from reflexviz.recording import Recording
 
         if self.format == "mcap" and self.ghost:
             raise BadInput("--ghost is drawn in the html viewer only; export each log to its own MCAP file")
         try:
-            rec = Recording.load(self.file)
+            rec = _loaded(self.file, self.scene)
             if self.format == "mcap":
                 from reflexviz.app.mcap_export import export_mcap
 
@@ -544,7 +609,7 @@ class Export:
             else:
                 from reflexviz.app.export import export_replay
 
-                path = export_replay(rec, self.out, tuple(Recording.load(g) for g in self.ghost))
+                path = export_replay(rec, self.out, tuple(_loaded(g, self.scene) for g in self.ghost))
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -636,6 +701,8 @@ VERBS = {
     "compare": Compare,
     "table1": Table1,
     "bench": Bench,
+    "scenes": Scenes,
+    "scene": Scene,
     "episode": Episode,
     "study": Study,
     "sweep": Sweep,

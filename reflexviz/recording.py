@@ -62,13 +62,14 @@ class Recording:
     qp_iterations: np.ndarray  # (ticks,) OSQP's iterations, NaN in older logs
 
     @staticmethod
-    def load(path: Path) -> "Recording":
+    def load(path: Path, scene: str | Path | None = None) -> "Recording":
         """Read an episode log, or a session recorded with ``lcm-logger`` (LogError names the file
-        and what is wrong; a cut-off last line is dropped)."""
+        and what is wrong; a cut-off last line is dropped), against ``scene`` when given (a path
+        or an installed scene's name) rather than the one the log names."""
         from reflexviz.backends.lcm_log import is_lcm_log, read_lcm_log  # the robot model, only for LCM logs
 
         path = Path(path)
-        return Recording.from_records(path, *(read_lcm_log(path) if is_lcm_log(path) else read_log(path)))
+        return Recording.from_records(path, *(read_lcm_log(path, scene) if is_lcm_log(path) else read_log(path, scene)))
 
     @staticmethod
     def from_records(path: Path | None, header: dict, ticks: list[dict] | tuple[dict, ...],
