@@ -39,8 +39,8 @@ def sim():
 def test_cfgd_closes_on_the_object_together_then_lifts_and_holds_it(sim, spec, tmp_path):
     log = tmp_path / "e.jsonl"
     result = run_episode(EpisodeConfig(object=spec, method="cfgd", log=log), sim)
-    assert result["outcome"] == "lifted" and result["held"] and result["stable"], result
-    assert result["true_angle_at_lift_deg"] < 10 and result["object_rise_m"] > 0.08, result
+    assert result.outcome == "lifted" and result.held and result.stable, result
+    assert result.true_angle_at_lift_deg < 10 and result.object_rise_m > 0.08, result
     # The three tips reach the object together: it has hardly moved when the last one touches
     # (8.5 mm on the cylinder, and the box and ellipsoid reaches blocked, when every tip closed at
     # one speed on the tips' centroid).
@@ -83,7 +83,7 @@ def test_a_pair_finger_fading_during_the_lift_is_no_drop_while_its_side_still_ho
     hand's two sides; read as a drop (any finger's contact lost), the lift stopped 4 mm up."""
     log = tmp_path / "e.jsonl"
     result = run_episode(EpisodeConfig(object="box:0.08x0.06x0.12", method="cfgd", yaw_deg=25, log=log), sim)
-    assert result["outcome"] == "lifted" and result["held"] and result["object_rise_m"] > 0.08, result
+    assert result.outcome == "lifted" and result.held and result.object_rise_m > 0.08, result
     _, ticks, _ = read_log(log)
     lifting = [t for t in ticks if t["phase"] in ("lifting", "holding")]
     assert any(t["tactile"][2]["probability"] < 0.5 for t in lifting)  # the middle finger lost

@@ -320,7 +320,7 @@ def test_an_episode_reaches_with_the_scenes_approach_and_lifts_its_height(tmp_pa
     closing = robot.closing_direction  # derived: the home tips' line, turned with the palm
     assert math.degrees(math.atan2(-closing[0], closing[1])) == pytest.approx(15.0, abs=0.1)
     result = run_episode(EpisodeConfig(object="cylinder:0.03x0.12", log=tmp_path / "e.jsonl", scene=toml), sim)
-    assert result["outcome"] == "lifted" and 0.04 < result["object_rise_m"] < 0.06, result
+    assert result.outcome == "lifted" and 0.04 < result.object_rise_m < 0.06, result
     _, ticks, _ = read_log(tmp_path / "e.jsonl")
     arrived = next(t for t in ticks if t["phase"] == "closing")
     kin = robot.kinematics(np.array(arrived["q"]), robot.create_data())
