@@ -28,29 +28,43 @@ class Deadline:
             self.reset()
 
 
+SLACK = 0.1
+"""How far past its nominal time (in periods) a tick waits for a sample before it runs on the one
+held: 0.5 ms at 200 Hz, so that a lost sample leaves the period at 1.1 periods, not longer."""
+
+
 class OnSample:
     """Call ``wait(period)`` once per iteration: it returns as the robot's next sample arrives, so
     each tick reads a sample the moment it is here, at the sensor's rate and phase rather than a
     clock of this side's (two free-running clocks of one period meet at an arbitrary phase: the
     input is then up to a period old, and their drift makes a tick read one sample twice or skip
     one). ``arrived(timeout_s)`` blocks until a sample newer than the last read is there (True) or
-    the time is up (False). Not sooner than ``period / 2`` after the iteration before (a sensor
-    faster than the period does not drive the loop faster than twice its rate), not later than
-    ``latest`` (in periods) after it: with no sample the tick still runs, and holds or faults by
-    the input's age."""
+    the time is up (False).
 
-    def __init__(self, arrived: Callable[[float], bool], latest: float):
-        if not latest >= 0.5:
-            raise ValueError(f"a tick's latest time must be at least half a period after the last, got {latest}")
-        self.arrived, self.latest = arrived, latest
+    A tick's nominal time is one period after the tick before. It runs on a sample arriving from
+    half a period after the tick before (a sensor faster than the period does not drive the loop
+    faster than twice its rate) to ``slack`` periods past its nominal time; with none by then it
+    runs on the sample held (the backend counts it, a *late tick*; the watchdog holds or faults by
+    the input's age), and the next nominal time is one period after this one's, so that lost
+    samples neither stretch the period past ``1 + slack`` periods nor shift the ticks' phase. A
+    tick held up beyond a period starts afresh. ``clock`` and ``sleep`` are injected for tests."""
+
+    def __init__(self, arrived: Callable[[float], bool], slack: float = SLACK,
+                 clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep):
+        if not 0 <= slack < 0.5:
+            raise ValueError(f"a tick's slack past its nominal time must be 0 to half a period, got {slack}")
+        self.arrived, self.slack, self.clock, self.sleep = arrived, slack, clock, sleep
         self.reset()
 
     def reset(self) -> None:
-        self.began = time.perf_counter()
+        self.began = self.ticked = self.clock()  # the tick before: its nominal time, its time
 
     def wait(self, period: float) -> None:
-        earliest = self.began + period / 2 - time.perf_counter()
+        nominal = self.began + period
+        earliest = self.ticked + period / 2 - self.clock()
         if earliest > 0:
-            time.sleep(earliest)
-        self.arrived(max(0.0, self.began + self.latest * period - time.perf_counter()))  # False: the tick runs late
-        self.reset()
+            self.sleep(earliest)
+        new = self.arrived(max(0.0, nominal + self.slack * period - self.clock()))
+        self.ticked = now = self.clock()
+        # on the sample's phase; held up beyond a period, afresh; else on the sample held, at the nominal phase
+        self.began = now if new or now - nominal > period else nominal

@@ -1,9 +1,10 @@
 """The loops' pacing: a fixed rate drops a backlog and counts it; a robot's sensor paces a tick
-on each sample, within half a period and ``latest`` periods of the tick before."""
+on each sample, from half a period after the tick before to a tenth of a period past its
+nominal time (the sensor on an injected clock: no timed assertions)."""
 
-import threading
 import time
 
+import numpy as np
 import pytest
 
 from reflexviz._pacing import Deadline, OnSample
@@ -24,52 +25,100 @@ def test_a_late_loop_catches_up_a_short_lag_and_counts_the_periods_of_a_long_one
     assert time.perf_counter() - start >= 0.005
 
 
-class Samples:
-    """A sensor stand-in: ``arrive()`` delivers a sample; ``wait`` is what a backend offers."""
+class Sensor:
+    """A robot's sensor on an injected clock: samples arrive at the given times; ``arrived`` is what
+    a backend offers the pacing (a sample newer than the last a tick took, or the time up), ``take``
+    what a tick does."""
 
-    def __init__(self):
-        self.new = threading.Event()
-        self.timeouts: list[float] = []
-        self.late = 0  # waits that ran out
+    def __init__(self, arrivals):
+        self.now = 0.0
+        self.arrivals = sorted(arrivals)
+        self.taken = 0  # arrivals a tick has taken (those before it, read or skipped)
 
-    def arrive(self) -> None:
-        self.new.set()
+    def clock(self) -> float:
+        return self.now
 
-    def wait(self, timeout_s: float) -> bool:
-        self.timeouts.append(timeout_s)
-        arrived = self.new.wait(timeout_s)
-        self.new.clear()  # the tick reads it
-        self.late += not arrived
-        return arrived
+    def sleep(self, s: float) -> None:
+        self.now += s
+
+    def arrived(self, timeout_s: float) -> bool:
+        if self.taken < len(self.arrivals) and self.arrivals[self.taken] <= self.now + timeout_s:
+            self.now = max(self.now, self.arrivals[self.taken])
+            return True
+        self.now += timeout_s
+        return False
+
+    def take(self) -> bool:
+        """A tick: True if it read a new sample."""
+        before = self.taken
+        while self.taken < len(self.arrivals) and self.arrivals[self.taken] <= self.now:
+            self.taken += 1
+        return self.taken > before
+
+    def ticks(self, period: float, n: int):
+        """The times of ``n`` ticks and whether each read a new sample."""
+        pace = OnSample(self.arrived, clock=self.clock, sleep=self.sleep)
+        out = []
+        for _ in range(n):
+            pace.wait(period)
+            out.append((self.now, self.take()))
+        return pace, np.array(out)
+
+
+P = 0.005
 
 
 def test_a_tick_runs_as_its_sample_arrives_not_on_a_clock_of_its_own():
-    samples, period = Samples(), 0.05
-    pace = OnSample(samples.wait, latest=1.5)
-    timer = threading.Timer(0.04, samples.arrive)  # the sensor's phase: 40 ms into a 50 ms period
-    start = time.perf_counter()
-    timer.start()
-    pace.wait(period)
-    waited = time.perf_counter() - start
-    assert 0.04 <= waited < 0.075  # at the sample, before the wait would have run out
-    assert samples.late == 0
-    timer.join()
+    sensor = Sensor([0.004])  # the sensor's phase: 4 ms into a 5 ms period
+    _, ticks = sensor.ticks(P, 1)
+    assert ticks[0, 0] == pytest.approx(0.004) and ticks[0, 1]
 
 
-def test_no_sooner_than_half_a_period_and_no_later_than_latest_without_a_sample():
-    samples, period = Samples(), 0.04
-    pace = OnSample(samples.wait, latest=1.5)
-    samples.arrive()  # already there: a sensor faster than the period waits for half of it
-    start = time.perf_counter()
-    pace.wait(period)
-    assert time.perf_counter() - start >= period / 2 and samples.late == 0
-    start = time.perf_counter()
-    pace.wait(period)  # none arrives: the tick runs 1.5 periods after the one before, late
-    assert time.perf_counter() - start >= 1.5 * period - 1e-3
-    assert samples.late == 1
-    assert samples.timeouts[-1] <= 1.5 * period
+def test_no_sooner_than_half_a_period_after_the_tick_before():
+    sensor = Sensor([0.0, 0.001, 0.002])  # a sensor faster than the period: already there
+    _, ticks = sensor.ticks(P, 1)
+    assert ticks[0, 0] == pytest.approx(P / 2) and ticks[0, 1]
 
 
-def test_the_latest_tick_must_leave_room_for_the_earliest():
+def test_a_lost_sample_runs_the_tick_a_tenth_of_a_period_late_on_the_one_held_at_the_sensors_phase():
+    sensor = Sensor([0.010, 0.0152])  # the samples of 5 ms lost (and the next, 10 ms, on time)
+    _, ticks = sensor.ticks(P, 4)
+    # 5.5 ms on the held sample; 10 ms on its own; 15.2 ms on its (0.2 ms later than nominal);
+    # none at 20 ms: 20.7 ms, a tenth past the nominal time 20.2 ms
+    assert ticks[:, 0] == pytest.approx([0.0055, 0.010, 0.0152, 0.0207])
+    assert list(ticks[:, 1]) == [False, True, True, False]
+
+
+def test_a_silent_link_ticks_once_a_period_on_the_held_sample_never_later():
+    _, ticks = Sensor([]).ticks(P, 5)
+    assert ticks[:, 0] == pytest.approx([0.0055, 0.0105, 0.0155, 0.0205, 0.0255])
+
+
+def test_a_tick_held_up_beyond_a_period_starts_afresh():
+    sensor = Sensor([])
+    pace = OnSample(sensor.arrived, clock=sensor.clock, sleep=sensor.sleep)
+    sensor.now = 0.030  # the tick took 30 ms (the machine stalled)
+    pace.wait(P)
+    assert sensor.now == pytest.approx(0.030) and pace.began == pace.ticked == pytest.approx(0.030)
+    pace.wait(P)
+    assert sensor.now == pytest.approx(0.0355)
+
+
+def test_at_ten_ms_of_jitter_and_five_percent_loss_no_period_exceeds_a_tenth_past_one():
+    rng = np.random.default_rng(0)
+    sent = np.arange(4000) * P  # 20 s of a 200 Hz sensor, each sample lost with 5 %, delayed 0–10 ms
+    arrivals = (sent + rng.uniform(0, 0.010, sent.size))[rng.random(sent.size) >= 0.05]
+    # the backend keeps a sample only if it is newer than any before it (else superseded)
+    order = np.argsort(arrivals)  # the kept samples, in sending order, taken in arrival order
+    fresh = arrivals[order][np.diff(np.maximum.accumulate(order), prepend=-1) > 0]
+    _, ticks = Sensor(fresh).ticks(P, 3500)
+    period = np.diff(ticks[:, 0])
+    assert period.max() <= 1.1 * P + 1e-9 and period.min() >= P / 2 - 1e-9
+    # the late ticks on a held sample come on top of the sensor's rate (a sample just after one
+    # runs a tick half a period after it): 4.0 ms at the mean here, 64 % of the ticks on a new sample
+    assert 0.75 * P < period.mean() < P and ticks[:, 1].mean() > 0.55
+
+
+def test_the_slack_must_leave_room_for_the_earliest_tick():
     with pytest.raises(ValueError, match="half a period"):
-        OnSample(lambda _t: True, latest=0.25)
+        OnSample(lambda _t: True, slack=0.5)

@@ -122,8 +122,9 @@ class SafetyStatus:
     skipped: int
     """Tactile samples a newer one replaced before any tick read them (this side fell behind)."""
     late: int
-    """Ticks that began without a new tactile sample while the link was not lost (none came within
-    1.5 periods, or the hold age, of the tick before): each read the newest it had, or held."""
+    """Ticks that began without a new tactile sample while the link was not lost (none came by a
+    tenth of a period past the tick's nominal time, a period after the tick before): each read the
+    newest it had, or held."""
     superseded: int
     """Messages older than the newest already received (reordered by the network): not used."""
     malformed: int
