@@ -28,9 +28,10 @@ class Deadline:
             self.reset()
 
 
-SLACK = 0.1
+SLACK = 0.05
 """How far past its nominal time (in periods) a tick waits for a sample before it runs on the one
-held: 0.5 ms at 200 Hz, so that a lost sample leaves the period at 1.1 periods, not longer."""
+held: 0.25 ms at 200 Hz, so that a lost sample leaves the period at 1.05 periods, not longer
+(the thread's wake-up on a loaded machine adds 0.5–1 ms at p90–p99 to a tick that waited out)."""
 
 
 class OnSample:
@@ -38,10 +39,12 @@ class OnSample:
     each tick reads a sample the moment it is here, at the sensor's rate and phase rather than a
     clock of this side's (two free-running clocks of one period meet at an arbitrary phase: the
     input is then up to a period old, and their drift makes a tick read one sample twice or skip
-    one). ``arrived(timeout_s)`` blocks until a sample newer than the last read is there (True) or
-    the time is up (False).
+    one). ``arrived(timeout_s)`` blocks until a sample newer than the last read is there (its
+    arrival time on ``clock``) or the time is up (None).
 
-    A tick's nominal time is one period after the tick before. It runs on a sample arriving from
+    A tick's nominal time is one period after the tick before's: its sample's arrival (not when
+    the tick woke to it, so that a late wake-up does not push the next deadline out), or its own
+    nominal time. It runs on a sample arriving from
     half a period after the tick before (a sensor faster than the period does not drive the loop
     faster than twice its rate) to ``slack`` periods past its nominal time; with none by then it
     runs on the sample held (the backend counts it, a *late tick*; the watchdog holds or faults by
@@ -49,8 +52,8 @@ class OnSample:
     samples neither stretch the period past ``1 + slack`` periods nor shift the ticks' phase. A
     tick held up beyond a period starts afresh. ``clock`` and ``sleep`` are injected for tests."""
 
-    def __init__(self, arrived: Callable[[float], bool], slack: float = SLACK,
-                 clock: Callable[[], float] = time.perf_counter, sleep: Callable[[float], None] = time.sleep):
+    def __init__(self, arrived: Callable[[float], float | None], slack: float = SLACK,
+                 clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep):
         if not 0 <= slack < 0.5:
             raise ValueError(f"a tick's slack past its nominal time must be 0 to half a period, got {slack}")
         self.arrived, self.slack, self.clock, self.sleep = arrived, slack, clock, sleep
@@ -64,7 +67,9 @@ class OnSample:
         earliest = self.ticked + period / 2 - self.clock()
         if earliest > 0:
             self.sleep(earliest)
-        new = self.arrived(max(0.0, nominal + self.slack * period - self.clock()))
+        arrival = self.arrived(max(0.0, nominal + self.slack * period - self.clock()))
         self.ticked = now = self.clock()
-        # on the sample's phase; held up beyond a period, afresh; else on the sample held, at the nominal phase
-        self.began = now if new or now - nominal > period else nominal
+        if now - nominal > period:  # held up beyond a period: afresh
+            self.began = now
+        else:  # on the sample's phase (never before the tick before), or on the sample held at the nominal phase
+            self.began = nominal if arrival is None else min(now, max(arrival, self.began))

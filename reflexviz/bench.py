@@ -1069,8 +1069,8 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "hw_stall": ("the app process SIGSTOPped 2 s mid-hold, then killed: the loop in the app's process beside "
                  "its own control process (longest command gap ms, period ms, still holding; kill → zero "
                  "command, → control process gone ms)", _app_stalls),
-    "hw_soak": ("reflexviz hw + Chromium at 10 ms jitter, 5 % loss, a CPU hog, 10 minutes of grasps; the page "
-                "stopped 10 s, the app 2 s (control period ms, faults, grasps holding)", lambda: _soak(600.0)),
+    "hw_soak": ("reflexviz hw + Chromium at 10 ms jitter, 5 % loss, a CPU hog, 30 minutes of grasps; the page "
+                "stopped 10 s, the app 2 s (control period ms, faults, grasps holding)", lambda: _soak(1800.0)),
     "hold": ("creep over a 60 s hold, box / cylinder / ellipsoid (mm; target ≤ 1 over 600 s), × real time", _hold),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
     "engines": ("episodes/s: 1 and 2 local workers, 2-worker Dask LocalCluster (and start-up s)", _engines),

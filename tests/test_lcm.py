@@ -354,24 +354,24 @@ def test_after_a_loss_a_sender_with_an_earlier_clock_is_heard_again(robot):
 def test_each_tick_waits_for_a_new_tactile_sample_and_samples_never_read_are_counted(bridge, robot):
     """And the ticks that begin with the link up but no new sample since the last: late."""
     hw, lc, s, _, _ = bridge
-    assert not hw.wait_for_sample(0.02)  # the robot has not spoken
+    assert None is hw.wait_for_sample(0.02)  # the robot has not spoken
     t = wall_utime()
     lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t).encode())
     lc.publish(s.channel(TACTILE), tactile_msg(utime=t).encode())
-    assert hw.wait_for_sample(2.0)
+    assert None is not hw.wait_for_sample(2.0)
     assert hw.observe() is not None and hw.read_utimes == (t, t)
-    assert not hw.wait_for_sample(0.02)  # read: the next tick waits for the next sample
+    assert None is hw.wait_for_sample(0.02)  # read: the next tick waits for the next sample
     lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t + 1).encode())
     for k in range(1, 4):  # three samples arrive before the next tick
         lc.publish(s.channel(TACTILE), tactile_msg(utime=t + k).encode())
     assert wait(lambda: hw.received == 6)
-    assert hw.wait_for_sample(0.0)
+    assert None is not hw.wait_for_sample(0.0)
     assert hw.observe() is not None and hw.read_utimes == (t + 1, t + 3)  # the newest; two never read
     assert hw.skipped == 2 and hw.status().skipped == 2
-    assert not hw.wait_for_sample(0.02)
+    assert None is hw.wait_for_sample(0.02)
     lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=t + 5).encode())
     assert wait(lambda: hw.received == 7)
-    assert not hw.wait_for_sample(0.02)  # a joint state alone is no new sample: touch paces the reflex
+    assert None is hw.wait_for_sample(0.02)  # a joint state alone is no new sample: touch paces the reflex
     assert hw.late == 0  # every tick above read a new sample
     hw.observe()  # a tick whose wait ran out: the newest sample it has is one it had read (held, if past the hold age)
     assert hw.late == 1 and hw.status().late == 1

@@ -1,5 +1,5 @@
 """The loops' pacing: a fixed rate drops a backlog and counts it; a robot's sensor paces a tick
-on each sample, from half a period after the tick before to a tenth of a period past its
+on each sample, from half a period after the tick before to a twentieth of a period past its
 nominal time (the sensor on an injected clock: no timed assertions)."""
 
 import time
@@ -30,8 +30,8 @@ class Sensor:
     a backend offers the pacing (a sample newer than the last a tick took, or the time up), ``take``
     what a tick does."""
 
-    def __init__(self, arrivals):
-        self.now = 0.0
+    def __init__(self, arrivals, wake: float = 0.0):
+        self.now, self.wake = 0.0, wake  # wake: how late the waiting thread runs after its wait ends
         self.arrivals = sorted(arrivals)
         self.taken = 0  # arrivals a tick has taken (those before it, read or skipped)
 
@@ -41,12 +41,14 @@ class Sensor:
     def sleep(self, s: float) -> None:
         self.now += s
 
-    def arrived(self, timeout_s: float) -> bool:
+    def arrived(self, timeout_s: float) -> float | None:
         if self.taken < len(self.arrivals) and self.arrivals[self.taken] <= self.now + timeout_s:
             self.now = max(self.now, self.arrivals[self.taken])
-            return True
-        self.now += timeout_s
-        return False
+            newest = max(a for a in self.arrivals[self.taken:] if a <= self.now)
+            self.now += self.wake
+            return newest
+        self.now += timeout_s + self.wake
+        return None
 
     def take(self) -> bool:
         """A tick: True if it read a new sample."""
@@ -80,18 +82,24 @@ def test_no_sooner_than_half_a_period_after_the_tick_before():
     assert ticks[0, 0] == pytest.approx(P / 2) and ticks[0, 1]
 
 
-def test_a_lost_sample_runs_the_tick_a_tenth_of_a_period_late_on_the_one_held_at_the_sensors_phase():
+def test_a_lost_sample_runs_the_tick_a_twentieth_of_a_period_late_on_the_one_held_at_the_sensors_phase():
     sensor = Sensor([0.010, 0.0152])  # the samples of 5 ms lost (and the next, 10 ms, on time)
     _, ticks = sensor.ticks(P, 4)
-    # 5.5 ms on the held sample; 10 ms on its own; 15.2 ms on its (0.2 ms later than nominal);
-    # none at 20 ms: 20.7 ms, a tenth past the nominal time 20.2 ms
-    assert ticks[:, 0] == pytest.approx([0.0055, 0.010, 0.0152, 0.0207])
+    # 5.25 ms on the held sample; 10 ms on its own; 15.2 ms on its (0.2 ms later than nominal);
+    # none at 20 ms: 20.45 ms, a twentieth past the nominal time 20.2 ms
+    assert ticks[:, 0] == pytest.approx([0.00525, 0.010, 0.0152, 0.02045])
     assert list(ticks[:, 1]) == [False, True, True, False]
+
+
+def test_a_late_wake_up_does_not_push_the_next_deadline_out():
+    _, ticks = Sensor([0.004], wake=0.0003).ticks(P, 3)  # the thread runs 0.3 ms after each wait ends
+    # on the sample at 4.3 ms; held at 9.55 (its deadline 9.25 from the sample's arrival, not its wake-up), 14.55
+    assert ticks[:, 0] == pytest.approx([0.0043, 0.00955, 0.01455])
 
 
 def test_a_silent_link_ticks_once_a_period_on_the_held_sample_never_later():
     _, ticks = Sensor([]).ticks(P, 5)
-    assert ticks[:, 0] == pytest.approx([0.0055, 0.0105, 0.0155, 0.0205, 0.0255])
+    assert ticks[:, 0] == pytest.approx([0.00525, 0.01025, 0.01525, 0.02025, 0.02525])
 
 
 def test_a_tick_held_up_beyond_a_period_starts_afresh():
@@ -101,10 +109,10 @@ def test_a_tick_held_up_beyond_a_period_starts_afresh():
     pace.wait(P)
     assert sensor.now == pytest.approx(0.030) and pace.began == pace.ticked == pytest.approx(0.030)
     pace.wait(P)
-    assert sensor.now == pytest.approx(0.0355)
+    assert sensor.now == pytest.approx(0.03525)
 
 
-def test_at_ten_ms_of_jitter_and_five_percent_loss_no_period_exceeds_a_tenth_past_one():
+def test_at_ten_ms_of_jitter_and_five_percent_loss_no_period_exceeds_a_twentieth_past_one():
     rng = np.random.default_rng(0)
     sent = np.arange(4000) * P  # 20 s of a 200 Hz sensor, each sample lost with 5 %, delayed 0–10 ms
     arrivals = (sent + rng.uniform(0, 0.010, sent.size))[rng.random(sent.size) >= 0.05]
@@ -113,12 +121,12 @@ def test_at_ten_ms_of_jitter_and_five_percent_loss_no_period_exceeds_a_tenth_pas
     fresh = arrivals[order][np.diff(np.maximum.accumulate(order), prepend=-1) > 0]
     _, ticks = Sensor(fresh).ticks(P, 3500)
     period = np.diff(ticks[:, 0])
-    assert period.max() <= 1.1 * P + 1e-9 and period.min() >= P / 2 - 1e-9
+    assert period.max() <= 1.05 * P + 1e-9 and period.min() >= P / 2 - 1e-9
     # the late ticks on a held sample come on top of the sensor's rate (a sample just after one
-    # runs a tick half a period after it): 4.0 ms at the mean here, 64 % of the ticks on a new sample
-    assert 0.75 * P < period.mean() < P and ticks[:, 1].mean() > 0.55
+    # runs a tick half a period after it): 3.7 ms at the mean here, 61 % of the ticks on a new sample
+    assert 0.7 * P < period.mean() < P and ticks[:, 1].mean() > 0.55
 
 
 def test_the_slack_must_leave_room_for_the_earliest_tick():
     with pytest.raises(ValueError, match="half a period"):
-        OnSample(lambda _t: True, slack=0.5)
+        OnSample(lambda _t: 0.0, slack=0.5)

@@ -9,6 +9,7 @@ what kind of backend they hold.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol
@@ -123,7 +124,7 @@ class SafetyStatus:
     """Tactile samples a newer one replaced before any tick read them (this side fell behind)."""
     late: int
     """Ticks that began without a new tactile sample while the link was not lost (none came by a
-    tenth of a period past the tick's nominal time, a period after the tick before): each read the
+    twentieth of a period past the tick's nominal time, a period after the tick before): each read the
     newest it had, or held."""
     superseded: int
     """Messages older than the newest already received (reordered by the network): not used."""
@@ -142,6 +143,8 @@ class Safety(Protocol):
 
     hold_age_s: float
     """Input older than this holds the robot still for the tick."""
+    clock: Callable[[], float]
+    """The monotonic clock (s) its arrival stamps are on."""
 
     def status(self) -> SafetyStatus: ...
 
@@ -162,9 +165,10 @@ class Safety(Protocol):
 
     def publish_status(self, mode: str, reason: str, mean_angle: float, outcome: str = "") -> None: ...
 
-    def wait_for_sample(self, timeout_s: float) -> bool:
-        """Block until a tactile sample newer than the one the last tick read has arrived (True),
-        or ``timeout_s`` has passed (False): the robot's sensor paces the control loop."""
+    def wait_for_sample(self, timeout_s: float) -> float | None:
+        """Block until a tactile sample newer than the one the last tick read has arrived (its
+        arrival stamp on the backend's monotonic clock), or ``timeout_s`` has passed (None): the
+        robot's sensor paces the control loop."""
         ...
 
 

@@ -239,11 +239,13 @@ class Transport:
                 self._tactile_taken += 1
                 self._arrived.notify_all()
 
-    def wait_for_sample(self, timeout_s: float) -> bool:
-        """Block until a tactile sample newer than the one the last tick read has arrived (True),
-        or ``timeout_s`` has passed (False)."""
+    def wait_for_sample(self, timeout_s: float) -> float | None:
+        """Block until a tactile sample newer than the one the last tick read has arrived (its
+        arrival stamp), or ``timeout_s`` has passed (None)."""
         with self._arrived:
-            return self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s)
+            if self._arrived.wait_for(lambda: self._tactile_taken != self._tactile_read, timeout_s):
+                return self.tactile.arrival
+            return None
 
     def latest(self) -> tuple[Received | None, Received | None]:
         """The newest joint state and tactile message."""
@@ -487,9 +489,9 @@ class HardwareBackend:
     def malformed_total(self) -> int:
         return self.transport.counts()[1]
 
-    def wait_for_sample(self, timeout_s: float) -> bool:
-        """Block until a tactile sample newer than the one the last tick read has arrived (True),
-        or ``timeout_s`` has passed (False). The reflex acts on touch (Sec. III): a tick runs on
+    def wait_for_sample(self, timeout_s: float) -> float | None:
+        """Block until a tactile sample newer than the one the last tick read has arrived (its
+        arrival stamp on :attr:`clock`), or ``timeout_s`` has passed (None). The reflex acts on touch (Sec. III): a tick runs on
         each tactile sample, with the newest joint state beside it."""
         return self.transport.wait_for_sample(timeout_s)
 

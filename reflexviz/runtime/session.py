@@ -177,10 +177,10 @@ class Session:
         self.requests: RequestQueue[Request | _Action] = RequestQueue()
         self._params_lock = threading.RLock()  # one read-modify-write of params at a time
         safety = backend.safety
-        # A robot's sensor paces the loop (each tick on a fresh sample, at most a tenth of a period late);
+        # A robot's sensor paces the loop (each tick on a fresh sample, at most a twentieth of a period late);
         # a simulation runs at real time, dropping a backlog rather than running fast.
         self.pace = Deadline(max_lag=0.1) if safety is None else \
-            OnSample(safety.wait_for_sample)
+            OnSample(safety.wait_for_sample, clock=safety.clock)
         """The control thread's pacing (``Deadline.dropped``: periods dropped with a backlog; a
         robot's ticks that began without a new sample are counted by its backend's ``observe``)."""
         self.runner = Runner(self.tick, backend.control_period, self.pace, self._tick_failed,
