@@ -44,9 +44,9 @@ class OnSample:
 
     A tick's nominal time is one period after the tick before's: its sample's arrival (not when
     the tick woke to it, so that a late wake-up does not push the next deadline out), or its own
-    nominal time. It runs on a sample arriving from
-    half a period after the tick before (a sensor faster than the period does not drive the loop
-    faster than twice its rate) to ``slack`` periods past its nominal time; with none by then it
+    nominal time. It runs on a sample arriving from half a period after the last tick on a new
+    sample (a sensor faster than the period does not drive the loop faster than twice its rate;
+    a sample just after a late tick is read at once) to ``slack`` periods past its nominal time; with none by then it
     runs on the sample held (the backend counts it, a *late tick*; the watchdog holds or faults by
     the input's age), and the next nominal time is one period after this one's, so that lost
     samples neither stretch the period past ``1 + slack`` periods nor shift the ticks' phase. A
@@ -60,7 +60,7 @@ class OnSample:
         self.reset()
 
     def reset(self) -> None:
-        self.began = self.ticked = self.clock()  # the tick before: its nominal time, its time
+        self.began = self.ticked = self.clock()  # the tick before: its nominal time; the last on a new sample: its time
 
     def wait(self, period: float) -> None:
         nominal = self.began + period
@@ -68,8 +68,10 @@ class OnSample:
         if earliest > 0:
             self.sleep(earliest)
         arrival = self.arrived(max(0.0, nominal + self.slack * period - self.clock()))
-        self.ticked = now = self.clock()
+        now = self.clock()
         if now - nominal > period:  # held up beyond a period: afresh
-            self.began = now
-        else:  # on the sample's phase (never before the tick before), or on the sample held at the nominal phase
-            self.began = nominal if arrival is None else min(now, max(arrival, self.began))
+            self.began = self.ticked = now
+        elif arrival is None:  # on the sample held, at the nominal phase
+            self.began = nominal
+        else:  # on the sample's phase (never before the tick before)
+            self.began, self.ticked = min(now, max(arrival, self.began)), now

@@ -20,6 +20,7 @@ import pytest
 
 from dataclasses import replace
 
+from reflexviz._pacing import Deadline
 from reflexviz.app.safety_panel import counts_text, link_html
 from reflexviz.backends.base import SafetyState
 from reflexviz.runtime.loop import Loop
@@ -111,11 +112,12 @@ class RobotSide:
         self.thread.start()
 
     def _run(self):
+        clock = Deadline(max_lag=0.1)  # 200 Hz on average, as a robot's sensor
         while not self._stop.is_set():
             if self.live.is_set():
                 self.lc.publish(self.s.channel(STATE), state_msg(self.q).encode())
                 self.lc.publish(self.s.channel(TACTILE), tactile_msg().encode())
-            time.sleep(0.005)
+            clock.wait(0.005)
 
     def close(self):
         self._stop.set()

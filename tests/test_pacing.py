@@ -76,7 +76,7 @@ def test_a_tick_runs_as_its_sample_arrives_not_on_a_clock_of_its_own():
     assert ticks[0, 0] == pytest.approx(0.004) and ticks[0, 1]
 
 
-def test_no_sooner_than_half_a_period_after_the_tick_before():
+def test_no_sooner_than_half_a_period_after_the_last_tick_on_a_new_sample():
     sensor = Sensor([0.0, 0.001, 0.002])  # a sensor faster than the period: already there
     _, ticks = sensor.ticks(P, 1)
     assert ticks[0, 0] == pytest.approx(P / 2) and ticks[0, 1]
@@ -95,6 +95,11 @@ def test_a_late_wake_up_does_not_push_the_next_deadline_out():
     _, ticks = Sensor([0.004], wake=0.0003).ticks(P, 3)  # the thread runs 0.3 ms after each wait ends
     # on the sample at 4.3 ms; held at 9.55 (its deadline 9.25 from the sample's arrival, not its wake-up), 14.55
     assert ticks[:, 0] == pytest.approx([0.0043, 0.00955, 0.01455])
+
+
+def test_a_sample_just_after_a_late_tick_is_read_at_once():
+    _, ticks = Sensor([0.0053, 0.0101]).ticks(P, 3)  # 0.05 ms after the deadline
+    assert ticks[:, 0] == pytest.approx([0.00525, 0.0053, 0.0101]) and list(ticks[:, 1]) == [False, True, True]
 
 
 def test_a_silent_link_ticks_once_a_period_on_the_held_sample_never_later():
@@ -121,7 +126,8 @@ def test_at_ten_ms_of_jitter_and_five_percent_loss_no_period_exceeds_a_twentieth
     fresh = arrivals[order][np.diff(np.maximum.accumulate(order), prepend=-1) > 0]
     _, ticks = Sensor(fresh).ticks(P, 3500)
     period = np.diff(ticks[:, 0])
-    assert period.max() <= 1.05 * P + 1e-9 and period.min() >= P / 2 - 1e-9
+    assert period.max() <= 1.05 * P + 1e-9
+    assert np.diff(ticks[ticks[:, 1] == 1, 0]).min() >= P / 2 - 1e-9  # new samples drive it at most at twice the rate
     # the late ticks on a held sample come on top of the sensor's rate (a sample just after one
     # runs a tick half a period after it): 3.7 ms at the mean here, 61 % of the ticks on a new sample
     assert 0.7 * P < period.mean() < P and ticks[:, 1].mean() > 0.55
