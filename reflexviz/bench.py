@@ -760,15 +760,19 @@ def _kill_figures(kills: list[tuple[float, float, float]], tries: int) -> dict:
             "fault_decision_to_painted_ms": {"median": float(np.median(k[:, 2])), "max": float(np.max(k[:, 2]))}}
 
 
-def _hardware(seconds: float) -> dict:
-    """The app on the hardware path — ``reflexviz sim-server`` in its own process, one headless
-    Chromium on the page (its own process, as a user's browser is) — doing repeated grasps for
-    ``seconds``: the control thread's period, the input age at each tick (sensed: since arrival,
-    on the receiving side's clock; true: since the sim-server stamped it, on the same host's
-    clock), the share of ticks that read a sample no tick had read, the samples no tick read, the
-    ticks held and the faults, the page's 3D frames per second; then, ``KILLS`` times, the sim-server
-    killed while armed and still (those timed: a kill whose robot did not come home and arm is not): kill → the server's fault decision, and decision → the banner's
-    FAULT in the page's DOM and painted (median / max)."""
+def _hardware(seconds: float, in_process: bool = False) -> dict:
+    """The app on the hardware path as ``reflexviz hw`` runs it — its loop in a control process of
+    its own (``in_process``: in the app's process, as ``--in-process`` has it), ``reflexviz
+    sim-server`` in its own process, one headless Chromium on the page (its own process, as a
+    user's browser is) — doing repeated grasps for ``seconds``. As an independent LCM subscriber
+    of the loop's status (published and stamped every tick) sees it: the period, the true input
+    age (the status's stamp less the sim-server's stamp of the older input the tick read, one
+    host's clock), the share of ticks that read a sample no tick had read, the faults; from the
+    Safety counts, the samples no tick read and the ticks held; in the app's process only, the
+    input age sensed at each tick (since arrival, on the receiving side's clock); the page's 3D
+    frames per second; then, ``KILLS`` times, the sim-server killed while armed and still (those
+    timed: a kill whose robot did not come home and arm is not): kill → the loop's fault decision
+    (its status), and decision → the banner's FAULT in the page's DOM and painted (median / max)."""
     import os
     import shutil
     import subprocess
@@ -778,25 +782,40 @@ def _hardware(seconds: float) -> dict:
 
     from playwright.sync_api import sync_playwright
 
+    import threading
+
+    from reflexviz._realtime import above
     from reflexviz.app.app import App
-    from reflexviz.backends.base import SafetyState
-    from reflexviz.backends.lcm_bridge import on_new_samples
+    from reflexviz.backends.lcm_bridge import STATUS, LcmLink, on_new_samples
+    from reflexviz.backends.reflexviz_lcm import controller_status_t
     from reflexviz.config import BridgeSettings
+    from reflexviz.runtime.control_process import ControlOptions, ControlProcess
     from reflexviz.runtime.session import Session
 
     bridge = BridgeSettings(channel_prefix=f"BENCHHW{os.getpid()}_")
     server = subprocess.Popen([sys.executable, "-m", "reflexviz.cli", "sim-server", "--bridge.channel-prefix",
                                bridge.channel_prefix], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    session = Session.on_robot(record_dir=None, bridge=bridge)
-    hw = session.backend
+    statuses: list[tuple[int, int, int, str]] = []  # each tick's stamp, the state and tactile stamps read, mode
+    decided: list[float] = []  # when the loop decided a fault (wall clock, its status's stamp)
+
+    def heard(data: bytes) -> None:
+        m = controller_status_t.decode(data)
+        statuses.append((m.utime, m.state_utime, m.tactile_utime, m.mode))
+        if m.mode == "fault" and not decided and watching.is_set():
+            decided.append(m.utime * 1e-6)
+
+    watching = threading.Event()  # the kills are under way
+    listener = LcmLink(bridge.url)
+    listener.subscribe(bridge.channel(STATUS), heard)
+    listener.start(above(bridge.priority, 2))  # as the robot side's
+    sensed: list[float] = []  # in the app's process: the input age at each tick, since arrival
+    if in_process:
+        session = Session.on_robot(record_dir=None, bridge=bridge)
+        hw = session.backend
+        session.on_frame(lambda f: sensed.append(hw.input_age_s))
+    else:
+        session = ControlProcess(ControlOptions(bridge=bridge, record_dir=None))
     app = App(session, port=8520)
-    ticks: list[tuple[float, float, float, int]] = []  # time, input age sensed / true, the tactile sample read
-    states: list[SafetyState] = []  # each tick's safety state: a fault is an entry into FAULT
-    session.on_frame(lambda f: ticks.append((time.perf_counter(), hw.input_age_s,  # a held tick has no sender age
-                                             hw.input_sender_age_s if f.info is not None else math.nan,
-                                             hw.read_utimes[1])))
-    session.on_frame(lambda f: states.append(f.safety.state))
-    decided: list[float] = []  # when the server decided a fault (wall clock)
     kills: list[tuple[float, float, float]] = []
     session.start()
     app.start()
@@ -816,16 +835,16 @@ def _hardware(seconds: float) -> dict:
                 time.sleep(3.0)  # the page has the scene
                 page = _cdp_page(pw, Path(profile))
                 page.evaluate(PAGE_PROBE)
-                holds0, skipped0 = session.frame.safety.holds, hw.skipped
-                ticks.clear()
-                states.clear()
+                holds0, skipped0 = session.frame.safety.holds, session.frame.safety.skipped
+                statuses.clear()
+                sensed.clear()
                 drawn0, t0 = page.evaluate("window.__drawn"), time.perf_counter()
                 grasps = repeated_grasps(session, seconds)
                 page_hz = (page.evaluate("window.__drawn") - drawn0) / (time.perf_counter() - t0)
-                holds, skipped = session.frame.safety.holds - holds0, hw.skipped - skipped0
-                grasp_ticks, grasp_states = list(ticks), list(states)
-                session.on_frame(lambda f: decided.append(time.time()) if f.safety.state is SafetyState.FAULT
-                                 and not decided else None)
+                safety = session.frame.safety
+                holds, skipped = safety.holds - holds0, safety.skipped - skipped0
+                grasp_ticks, grasp_sensed = list(statuses), list(sensed)
+                watching.set()
                 for _ in range(KILLS):
                     server = _fault_seen(server, session, page, decided, kills)
             finally:
@@ -837,17 +856,24 @@ def _hardware(seconds: float) -> dict:
         session.close()
         server.terminate()
         server.wait(timeout=10)
-    t, age, sender, sample = (np.array(x) for x in zip(*grasp_ticks))
-    period = np.diff(t) * 1e3
-    new_sample = on_new_samples(sample)
-    faults = sum(b is SafetyState.FAULT and a is not SafetyState.FAULT for a, b in zip(grasp_states, grasp_states[1:]))
+        listener.close()
+    stamp, state, tactile = (np.array(x, dtype=np.int64) for x in list(zip(*grasp_ticks))[:3])
+    modes = [m for *_, m in grasp_ticks]
+    period = np.diff(stamp) * 1e-3
+    read = tactile > 0  # a held tick read nothing
+    true_age = (stamp[read] - np.minimum(state, tactile)[read]) * 1e-3
+    new_sample = on_new_samples(tactile)
+    faults = sum(b == "fault" and a != "fault" for a, b in zip(modes, modes[1:]))
 
     def stats(x: np.ndarray) -> dict[str, float]:
         x = x[np.isfinite(x)]
+        if not x.size:
+            return {"median": math.nan, "p99": math.nan, "max": math.nan}
         return {"median": float(np.median(x)), "p99": float(np.percentile(x, 99)), "max": float(np.max(x))}
 
-    return {"control_period_ms": stats(period), "input_age_ms_sensed": stats(age * 1e3),
-            "input_age_ms_true": stats(sender * 1e3), "ticks_on_a_new_sample_pct": float(100 * new_sample.mean()),
+    return {"loop": "the app's process" if in_process else "a control process",
+            "control_period_ms": stats(period), "input_age_ms_sensed": stats(np.array(grasp_sensed) * 1e3),
+            "input_age_ms_true": stats(true_age), "ticks_on_a_new_sample_pct": float(100 * new_sample.mean()),
             "samples_skipped": skipped, "hold_ticks": holds, "faults": faults,
             "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds, "page_frames_hz": page_hz,
             **_kill_figures(kills, KILLS), "load": _load()}
@@ -1062,10 +1088,12 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "app": ("web app with one browser (server draws Hz, real-time factor; page frames/s and KiB/s moving / still; "
             "click → mode in the DOM, painted ms)", _app),
     "lcm": ("LCM round trip (µs) and hardware-path control period (ms) against sim-server", _lcm),
-    "hw": ("hardware path + Chromium, 60 s of grasps (period, input age sensed/true ms; new-sample ticks, skipped; holds, "
-           "faults; page frames/s; sim-server killed: kill → fault decision → DOM, painted ms)",
+    "hw": ("reflexviz hw (its control process) + Chromium, 60 s of grasps (period, input age true ms; new-sample "
+           "ticks, skipped; holds, faults; page frames/s; sim-server killed: kill → fault decision → DOM, painted ms)",
            lambda: {**_hardware(60.0), "app_stalled": _app_stalls()}),
-    "hw_5min": ("the same for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
+    "hw_in_process": ("the same with the loop in the app's process, as --in-process (also input age sensed)",
+                      lambda: _hardware(60.0, in_process=True)),
+    "hw_5min": ("the same as hw for 5 minutes (opt-in: --only hw_5min)", lambda: _hardware(300.0)),
     "hw_stall": ("the app process SIGSTOPped 2 s mid-hold, then killed: the loop in the app's process beside "
                  "its own control process (longest command gap ms, period ms, still holding; kill → zero "
                  "command, → control process gone ms)", _app_stalls),
@@ -1077,7 +1105,7 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
 }
 
 
-OPT_IN = {"hw_5min", "hw_stall", "hw_soak"}  # long rows, run only when named
+OPT_IN = {"hw_in_process", "hw_5min", "hw_stall", "hw_soak"}  # long rows, run only when named
 
 
 def run_bench(only: list[str], as_json: bool) -> int:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from reflexviz.backends.base import SafetyState
+from reflexviz.backends.lcm_bridge import wall_utime
 from reflexviz.config import BridgeSettings
 from reflexviz.grasp import Phase
 from reflexviz.runtime.control_process import ControlOptions, ControlProcess, serve_headless
@@ -86,6 +87,7 @@ def test_the_control_process_answers_requests_sends_frames_and_its_death_is_show
 APP = """
 import sys, time
 import numpy as np
+import pinocchio as pin
 from reflexviz.config import BridgeSettings
 from reflexviz.runtime.control_process import ControlOptions, ControlProcess
 
@@ -99,8 +101,9 @@ if __name__ == "__main__":
             break
         except ValueError:
             time.sleep(0.05)
-    control.move_palm(control.frame.palm)
-    print(control.process.pid, flush=True)
+    palm = control.frame.palm
+    control.move_palm(pin.SE3(palm.rotation, palm.translation + np.array([0.0, 0.0, 0.05])))  # the robot
+    print(control.process.pid, flush=True)  # side stands still: the arm is commanded to move, every tick
     time.sleep(60)
 """
 
@@ -113,22 +116,28 @@ def test_when_the_app_dies_the_control_process_stops_the_robot_and_exits(robot_s
     app = subprocess.Popen([sys.executable, str(script), s.url, s.channel_prefix], stdout=subprocess.PIPE, text=True)
     try:
         child = int(app.stdout.readline())
-        assert sub.until(lambda c: len(c) > 5, timeout=20)  # armed, holding the pose: commands each tick
+        assert sub.until(lambda c: len(c) > 5 and _moving(c[-1]), timeout=20)  # armed, moving: commands each tick
         app.send_signal(signal.SIGSTOP)  # an app alive but stopped: the loop carries on
         try:
             n = len(sub.commands)
             assert sub.until(lambda c: len(c) > n + 40, timeout=10)  # 40 periods of commands meanwhile
         finally:
             app.send_signal(signal.SIGCONT)
+        assert sub.until(lambda c: _moving(c[-1]))  # resumed, still moving
+        killed = wall_utime()
         app.send_signal(signal.SIGKILL)
         app.wait(timeout=5)
         assert wait(lambda: not Path(f"/proc/{child}").exists() or _zombie(child), timeout=5), "the control process lives on"
-        sub.until(lambda c: False, timeout=0.2)  # take what arrived
-        last = sub.commands[-1]
-        assert np.all(np.asarray(last.qdot_des) == 0)  # the last word was the zero command
+        sub.drain()  # it is gone: all it sent is here
+        last = sub.commands[-1]  # (a held tick's command is zero too: only the last word tells the stop)
+        assert last.utime > killed and not _moving(last), "the last word after the app's death was not the zero command"
     finally:
         if app.poll() is None:
             app.kill()
+
+
+def _moving(command) -> bool:
+    return bool(np.any(np.asarray(command.qdot_des) != 0))
 
 
 def _zombie(pid: int) -> bool:

@@ -166,7 +166,7 @@ def serve_app(session: Session, conn: Connection, priority: int = 0) -> None:
                 series_at = now
 
     sender = threading.Thread(target=frames, name="reflexviz-frames", daemon=True)
-    sender.start()
+    sender.start()  # not waited for at the end: it ends at its next frame (the channel closed)
     try:
         while True:
             ask = conn.recv()
@@ -185,12 +185,13 @@ def serve_app(session: Session, conn: Connection, priority: int = 0) -> None:
         gone.set()
         session.estop()  # zero command at once, then every period; disarmed
         conn.close()
-        sender.join(timeout=1.0)
 
 
 def run_control_process(conn: Connection, options: ControlOptions) -> None:
     """The child of ``reflexviz hw``: the session on the robot, served to the app on ``conn``; exits
-    when the app's end closes, after stopping the robot."""
+    when the app's end closes, as soon as the robot is stopped and the episode log flushed (the
+    request reader is blocked on the channel, so it sees the end close as the kernel closes it:
+    kill → zero command is the app's own teardown and a few ms)."""
     session = Session.on_robot(options.scene, options.bridge, options.params, options.sensor, options.record_dir)
     gc.collect()
     gc.freeze()  # what was built stays out of the collector's passes (prioritise freezes again on the loop's thread)
@@ -202,10 +203,10 @@ def run_control_process(conn: Connection, options: ControlOptions) -> None:
     except Exception:
         traceback.print_exc()
     finally:
-        session.close()  # the episode log closed and flushed, the link's threads ended
+        session.halt("the app's end closed")  # zero command, the loop ended, the episode log flushed
         sys.stdout.flush()
         sys.stderr.flush()
-        os._exit(code)  # at once: the interpreter's teardown of the models would hold the process longer
+        os._exit(code)  # at once: the link's threads and the interpreter's teardown would hold the process longer
 
 
 def key_path(socket: Path) -> Path:

@@ -656,6 +656,14 @@ class Session:
         self._close_log("closed")
         self.backend.close()
 
+    def halt(self, reason: str) -> None:
+        """For a process about to exit at once: the robot stopped (the zero command now, and every
+        period until the process ends), the loop ended after its tick, the episode log closed and
+        flushed; the link's threads and sockets are left to the process's exit."""
+        self.estop()
+        self.runner.close()
+        self._close_log(reason)
+
     def run_until(self, predicate: Callable[[Frame], bool], timeout_s: float) -> bool:
         """Without the loop thread: tick until ``predicate`` or ``timeout_s`` of the backend's time
         (a simulation's, as fast as it computes; a robot's, paced as the thread paces it)."""
