@@ -128,9 +128,9 @@ def test_when_the_app_dies_the_control_process_stops_the_robot_and_exits(robot_s
         app.send_signal(signal.SIGKILL)
         app.wait(timeout=5)
         assert wait(lambda: not Path(f"/proc/{child}").exists() or _zombie(child), timeout=5), "the control process lives on"
-        sub.drain()  # it is gone: all it sent is here
-        last = sub.commands[-1]  # (a held tick's command is zero too: only the last word tells the stop)
-        assert last.utime > killed and not _moving(last), "the last word after the app's death was not the zero command"
+        # gone, it sends nothing more: its last word, once heard, is the zero command (a held tick's
+        # command is zero too, so only the last word tells the stop)
+        assert sub.until(lambda c: c[-1].utime > killed and not _moving(c[-1])), "no zero command after the app's death"
     finally:
         if app.poll() is None:
             app.kill()

@@ -137,11 +137,6 @@ class Subscriber:
     def until(self, predicate, timeout: float = 5.0) -> bool:
         return wait(lambda: (self.lc.handle_timeout(5) or True) and predicate(self.commands), timeout=timeout, every=0)
 
-    def drain(self) -> None:
-        """Take every command waiting (on loopback, a command sent is in this socket as its send returns)."""
-        while self.lc.handle_timeout(0) > 0:
-            pass
-
 
 @pytest.fixture()
 def armed_robot(robot):
