@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import signal
 import sys
@@ -27,7 +28,10 @@ from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, Episode
 
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
 SceneArg = Annotated[Path | None, tyro.conf.arg(
-    help="Scene TOML (default: the built-in table); e.g. scenes/rack.toml for the paper's rack.")]
+    help="Scene: an installed scene's name (reflexviz scenes lists them; default: table), e.g. rack for the paper's rack, "
+         "or a scene TOML file.")]
+LogSceneArg = Annotated[Path | None, tyro.conf.arg(
+    help="Read the log against this scene (a name or a TOML file) instead of the one it names.")]
 PresetArg = Annotated[Path | None, tyro.conf.arg(
     help="Parameters from a preset file (TOML, as the app's Presets panel saves); flags given beside it win.")]
 SECTIONS = ("controller", "sensor", "bridge", "episode", "view")  # a verb's typed parameters, by field name
@@ -73,21 +77,26 @@ class Table1:
     """Seed of the random shapes and start points."""
     json: bool = False
     """Print one JSON object instead of the table."""
-    out: Path = Path("out/table1")
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/table1")
     """Folder for the figures (paths like Fig. 5, CFGD failures like Fig. 6)."""
     figures: bool = True
-    """Write the figures."""
+    """Write the figures (of the two-finger table)."""
     literal: bool = False
     """Also run eq. 11 read literally (n₁ inside φ₂), to show that it does not reproduce Table I."""
+    fingers: Literal[2, 3] = 2
+    """3: two fingers against one, each side's normals against the line between the sides' centroids."""
 
     def run(self) -> int:
         from reflexviz.studies.table1 import convergence_table, format_table
 
         if self.trials < 1:
             raise BadInput("--trials must be at least 1")
+        if self.literal and self.fingers != 2:
+            raise BadInput("--literal is eq. 11 as printed, a two-finger field: not with --fingers 3")
         methods = ("pgd", "cfgd", "cfgd_literal") if self.literal else ("pgd", "cfgd")
-        result = convergence_table(self.trials, self.seed, methods=methods)
-        if self.figures:
+        groups = (0, 0, 1) if self.fingers == 3 else None
+        result = convergence_table(self.trials, self.seed, methods=methods, groups=groups)
+        if self.figures and groups is None:
             from reflexviz.studies.table1_figures import failures_figure, paths_figure
 
             self.out.mkdir(parents=True, exist_ok=True)
@@ -120,7 +129,7 @@ class Bench:
 
 @dataclass
 class Episode:
-    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift 10 cm, hold 2 s)."""
+    """Run one simulated reflexive-grasp episode (reach, close, adjust, lift (10 cm on the built-in scenes), hold 2 s)."""
 
     object: ObjectArg = DEFAULT_OBJECT
     offset: str = "0,0,0"
@@ -136,8 +145,8 @@ class Episode:
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
     json: bool = False
     """Print the result as one JSON object (full precision) instead of a rounded table."""
-    log: Path = Path("out/episode.jsonl")
-    """Where the episode log (replayable) is written."""
+    log: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--log"))] = Path("out/episode.jsonl")
+    """Where the episode log (replayable) is written (--log: the same)."""
     scene: SceneArg = None
 
     def run(self) -> int:
@@ -147,7 +156,7 @@ class Episode:
                             yaw_deg=self.yaw, seed=self.seed, controller=self.controller, sensor=self.sensor,
                             scene=self.scene, log=self.log)
         try:
-            result = run_episode(cfg)
+            result = run_episode(cfg, trajectory=False).as_dict()
         except ValueError as e:
             raise BadInput(str(e)) from None
         if self.json:
@@ -200,7 +209,7 @@ class Study(Engines):
     preset: PresetArg = None
     ideal_sensor: bool = False
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
-    out: Path = Path("out/study")
+    out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/study")
     """Folder for results.json, results.csv and fig9.png."""
     json: bool = False
     """Print the per-shape summary as one JSON object instead of tables."""
@@ -285,7 +294,7 @@ class Sweep(Engines):
     preset: PresetArg = None
     ideal_sensor: bool = False
     """Start the sensor from no noise, latency, dropouts or sensing cap (over a preset's; --sensor.* flags still win)."""
-    out: Path | None = None
+    out: Annotated[Path | None, tyro.conf.arg(aliases=("-o",))] = None
     """Folder for trials.jsonl, results.json, results.csv and curves.png (default: out/sweep/NAME or out/sweep/PARAM)."""
     resume: bool = False
     """Carry on from OUT/trials.jsonl: skip the trials already there (it must be the same sweep)."""
@@ -379,8 +388,8 @@ class App:
     controller: ControllerParams = ControllerParams()
     sensor: SensorParams = SensorParams()
     preset: PresetArg = None
-    record: Path = Path("out/app")
-    """Folder for the episode logs of the session."""
+    record: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--record"))] = Path("out/app")
+    """Folder for the episode logs of the session (--record: the same)."""
     backend: Literal["sim", "lcm"] = "sim"
     """sim: the built-in MuJoCo simulation; lcm: whatever robot answers on the LCM channels (arm to move)."""
     bridge: BridgeSettings = BridgeSettings()
@@ -414,8 +423,8 @@ class Controller:
     controller: ControllerParams = ControllerParams()
     sensor: SensorParams = SensorParams()
     bridge: BridgeSettings = BridgeSettings()
-    record: Path = Path("out/app")
-    """Folder for the episode logs."""
+    record: Annotated[Path, tyro.conf.arg(name="out", aliases=("-o", "--record"))] = Path("out/app")
+    """Folder for the episode logs (--record: the same)."""
     socket: Path = Path("out/controller.sock")
     """The Unix socket an app attaches on (this user only; its key is written beside it)."""
 
@@ -477,6 +486,62 @@ class SimServer:
         return serve(server, self.duration)
 
 
+def _loaded(file: Path, scene: Path | None):
+    """A log's Recording, read against ``scene`` if given; a warning on stderr when its scene's
+    files are not the ones it was written with."""
+    from reflexviz.log import LogError, scene_mismatch
+    from reflexviz.recording import Recording
+    from reflexviz.robot import SceneError
+
+    try:
+        rec = Recording.load(file, scene)
+    except SceneError as e:  # an lcm-logger recording is read on the scene given
+        raise LogError(f"{file}: {e}") from None
+    if mismatch := scene_mismatch(rec.header):
+        print(f"warning: {file}: {mismatch}", file=sys.stderr)
+    return rec
+
+
+@dataclass
+class Scenes:
+    """List the installed scenes (by name, for --scene NAME): their files, robots and fingertips."""
+
+    def run(self) -> int:
+        from reflexviz.robot import installed_scenes, load_scene
+
+        for name, path in installed_scenes().items():
+            try:
+                spec = load_scene(path)
+            except ValueError as e:
+                print(f"{name:12s} {path}  (cannot be read: {e})")
+                continue
+            print(f"{name:12s} {path}  robot {spec.robot.name}, {len(spec.fingertips)} fingertips "
+                  f"({', '.join(t.name for t in spec.fingertips)}), obstacles {', '.join(spec.environment)}")
+        return 0
+
+
+@dataclass
+class Scene:
+    """Check a scene before it runs: ``reflexviz scene check FILE`` prints what is right and what
+    to fix, one line each; exit status 2 on anything that would stop an episode."""
+
+    action: tyro.conf.Positional[Literal["check"]]
+    """check: load the scene as every verb does and test it."""
+    file: tyro.conf.Positional[Path]
+    """The scene: a TOML file or an installed scene's name."""
+
+    def run(self) -> int:
+        from reflexviz.backends.scene_check import check_scene, passed
+
+        findings = check_scene(self.file)
+        for f in findings:
+            print(f.line())
+        stops = sum(1 for f in findings if not f.ok and f.stops)
+        print(f"{self.file}: " + ("passed" if passed(findings) else
+                                  f"{stops} finding{'s' if stops > 1 else ''} would stop an episode"))
+        return 0 if passed(findings) else 2
+
+
 @dataclass
 class Replay:
     """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
@@ -491,6 +556,7 @@ class Replay:
     """Logs to show as translucent ghosts beside it (e.g. the other methods of a compare run)."""
     verify: bool = False
     """Re-run a simulated episode log from its header and compare every joint position bit for bit."""
+    scene: LogSceneArg = None
 
     def run(self) -> int:
         from reflexviz.log import LogError
@@ -499,12 +565,12 @@ class Replay:
 
         try:
             if self.verify:
-                same, report = verify_replay(self.file)
+                same, report = verify_replay(self.file, self.scene)
                 print(f"{self.file}: {report}")
                 return 0 if same else 1
-            rec = Recording.load(self.file)
+            rec = _loaded(self.file, self.scene)
             for g in self.ghost:
-                Recording.load(g)
+                _loaded(g, self.scene)
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -515,22 +581,35 @@ class Replay:
 
 @dataclass
 class Export:
-    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it)."""
+    """Write an episode log's replay as a self-contained HTML viewer (no Python needed to open it),
+    or as an MCAP file for Foxglove (--format mcap: its 3D panel and plots, no reflexviz needed)."""
 
     file: tyro.conf.Positional[Path]
     """The episode log (JSONL) to export, or a session recorded with lcm-logger."""
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("out/export")
-    """Folder for index.html."""
+    """html: the folder for index.html; mcap: the file (FILE.mcap), or a folder for LOG-NAME.mcap."""
+    format: Literal["html", "mcap"] = "html"
+    """html: viser's static viewer; mcap: Foxglove's well-known schemas (FrameTransforms, SceneUpdate) and JSON plots."""
     ghost: tuple[Path, ...] = ()
-    """Logs to draw as translucent ghosts beside it."""
+    """Logs to draw as translucent ghosts beside it (html only)."""
+    scene: LogSceneArg = None
 
     def run(self) -> int:
-        from reflexviz.app.export import export_replay
         from reflexviz.log import LogError
-        from reflexviz.recording import Recording
 
+        if self.format == "mcap" and self.ghost:
+            raise BadInput("--ghost is drawn in the html viewer only; export each log to its own MCAP file")
         try:
-            path = export_replay(Recording.load(self.file), self.out, tuple(Recording.load(g) for g in self.ghost))
+            rec = _loaded(self.file, self.scene)
+            if self.format == "mcap":
+                from reflexviz.app.mcap_export import export_mcap
+
+                target = self.out if self.out.suffix == ".mcap" else self.out / f"{self.file.stem}.mcap"
+                path = export_mcap(rec, target)
+            else:
+                from reflexviz.app.export import export_replay
+
+                path = export_replay(rec, self.out, tuple(_loaded(g, self.scene) for g in self.ghost))
         except LogError as e:
             print(f"error: {e}", file=sys.stderr)
             return 2
@@ -593,8 +672,8 @@ class Script:
     file: tyro.conf.Positional[Path]
     """The scenario (TOML)."""
     scene: SceneArg = None
-    port: int = 8080
-    """First port to try for the (unattended) viser server."""
+    port: int | None = None
+    """First port to try for the (unattended) viser server (default: a free one)."""
     controller: ControllerParams = ControllerParams()
     """Controller parameters the session starts with (the scenario's steps may change them)."""
     sensor: SensorParams = SensorParams()
@@ -622,6 +701,8 @@ VERBS = {
     "compare": Compare,
     "table1": Table1,
     "bench": Bench,
+    "scenes": Scenes,
+    "scene": Scene,
     "episode": Episode,
     "study": Study,
     "sweep": Sweep,
@@ -629,8 +710,10 @@ VERBS = {
 
 
 def with_default_verb(args: list[str]) -> list[str]:
-    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app."""
-    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help")):
+    """`reflexviz` alone, or with only options (`reflexviz --port 8081`), starts the app; the
+    help and tyro's own flags (``--tyro-print-completion bash``: the shell completion) stay the
+    program's."""
+    if not args or (args[0].startswith("-") and args[0] not in ("-h", "--help") and not args[0].startswith("--tyro-")):
         return ["app", *args]
     return args
 
@@ -686,6 +769,24 @@ def parse(args: list[str]):
     return checked(tyro.cli(Union[tuple(union)], args=args, prog="reflexviz"))  # type: ignore[arg-type]
 
 
+VERBOSITY = {"-q": logging.WARNING, "--quiet": logging.WARNING, "-v": logging.DEBUG, "--verbose": logging.DEBUG}
+
+
+def configure_logging(args: list[str]) -> list[str]:
+    """The runtime's and the bridge's messages (stdlib ``logging``, loggers ``reflexviz.*``) to
+    stderr: INFO by default, ``-q``/``--quiet`` warnings only, ``-v``/``--verbose`` everything. The
+    flags may stand anywhere before a verb's own; ``args`` without them."""
+    level = next((VERBOSITY[a] for a in reversed(args) if a in VERBOSITY), logging.INFO)
+    rest = [a for a in args if a not in VERBOSITY]
+    logger = logging.getLogger("reflexviz")
+    if not logger.handlers:  # a program embedding reflexviz routes these its own way
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("%(message)s"))
+        logger.addHandler(handler)
+    logger.setLevel(level)
+    return rest
+
+
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if args in (["--version"], ["-V"]):  # before any verb is parsed (or imported)
@@ -693,6 +794,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"reflexviz {__version__}")
         return 0
+    args = configure_logging(args)
     try:
         return parse(args).run()
     except BadInput as e:

@@ -28,15 +28,15 @@ def _truth(ticks: list[dict], key: str, shape: tuple[int, ...]) -> np.ndarray:
 
 
 def _tactile(ticks: list[dict], name: str) -> np.ndarray:
-    """One named field of every tip's reading, (ticks, m)."""
-    return np.array([[r[name] for r in t["tactile"]] for t in ticks], dtype=float)
+    """One named field of every tip's reading, (ticks, m, *its shape); None → NaN."""
+    return np.array([[np.array(r[name], dtype=float) for r in t["tactile"]] for t in ticks], dtype=float)
 
 
 @dataclass
 class Recording:
     """One episode log as arrays (index = control tick)."""
 
-    path: Path
+    path: Path | None  # None: an episode's trajectory in memory (reflexviz.studies.episode.EpisodeResult)
     header: dict
     events: list[dict]
     t: np.ndarray
@@ -52,18 +52,31 @@ class Recording:
     object_quat: np.ndarray
     probability: np.ndarray
     force: np.ndarray
+    stamp: np.ndarray  # (ticks, m): each reading's time
+    point_tip: np.ndarray  # (ticks, m, 3): each reading's contact point in its tip's frame
     true_contacts: np.ndarray  # (ticks, m, 3): the simulator's, NaN where none
     true_normals: np.ndarray
     true_angles: np.ndarray  # (ticks, m)
+    estimated_angles: np.ndarray  # (ticks, m): φ̂ᵢ the stability decision judged, NaN without its window (and in older logs)
+    qp_status: list[str]  # the QP's status per tick ("" where a log has none: LCM recordings)
+    qp_iterations: np.ndarray  # (ticks,) OSQP's iterations, NaN in older logs
 
     @staticmethod
-    def load(path: Path) -> "Recording":
+    def load(path: Path, scene: str | Path | None = None) -> "Recording":
         """Read an episode log, or a session recorded with ``lcm-logger`` (LogError names the file
-        and what is wrong; a cut-off last line is dropped)."""
+        and what is wrong; a cut-off last line is dropped), against ``scene`` when given (a path
+        or an installed scene's name) rather than the one the log names."""
         from reflexviz.backends.lcm_log import is_lcm_log, read_lcm_log  # the robot model, only for LCM logs
 
         path = Path(path)
-        header, ticks, events = read_lcm_log(path) if is_lcm_log(path) else read_log(path)
+        return Recording.from_records(path, *(read_lcm_log(path, scene) if is_lcm_log(path) else read_log(path, scene)))
+
+    @staticmethod
+    def from_records(path: Path | None, header: dict, ticks: list[dict] | tuple[dict, ...],
+                     events: list[dict] | tuple[dict, ...]) -> "Recording":
+        """The records of a log (as :func:`reflexviz.log.read_log` returns them) as arrays; ``path``:
+        the file they came from (None: an episode's own, in memory)."""
+        events = list(events)
         try:
             n = len(ticks[0]["q"])
             m = len(ticks[0]["tactile"])
@@ -76,8 +89,10 @@ class Recording:
                 linear=_array(ticks, "linear", (m, 3)), qdot_cmd=_array(ticks, "qdot_cmd", (n,)),
                 object_position=_array(ticks, "object", (3,)), object_quat=_array(ticks, "object_quat", (4,)),
                 probability=_tactile(ticks, "probability"), force=_tactile(ticks, "force"),
+                stamp=_tactile(ticks, "stamp"), point_tip=_tactile(ticks, "point_tip"),
                 true_contacts=_truth(ticks, "contacts", (m, 3)), true_normals=_truth(ticks, "normals", (m, 3)),
-                true_angles=_truth(ticks, "angles", (m,)),
+                true_angles=_truth(ticks, "angles", (m,)), estimated_angles=_array(ticks, "estimated_angles", (m,)),
+                qp_status=[str(t.get("qp", "")) for t in ticks], qp_iterations=_array(ticks, "qp_iterations", ()),
             )
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise LogError(f"{path}: a tick record is malformed ({type(e).__name__}: {e})") from None

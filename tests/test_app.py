@@ -22,21 +22,16 @@ from reflexviz.control.controller import Phase
 
 from conftest import wait
 
-SCENARIOS = __import__("pathlib").Path(__file__).parent / "scenarios"
 
 
 @pytest.fixture()
-def session():
-    s = Session.simulated(record_dir=None)
-    yield s
-    s.close()
+def session(reflexviz_session):
+    return reflexviz_session  # the plugin's (reflexviz.testing): recording into tmp_path
 
 
 @pytest.fixture()
-def app(session, tmp_path):
-    a = App(session, port=8300, presets_dir=tmp_path / "presets")  # the page's output folder: tmp_path
-    yield a
-    a.close()
+def app(reflexviz_ui):
+    return reflexviz_ui.app  # the plugin's, on a free port; the page's output folder: tmp_path
 
 
 def test_requests_apply_at_the_next_tick_and_bad_values_are_refused(session):
@@ -181,9 +176,8 @@ def test_the_palm_gizmo_moves_the_arm_through_the_qp(app, session):
     assert np.all(np.abs(session.frame.q - session.robot.spec.home) < 1.0)
 
 
-def test_scenario_file_passes_and_a_failing_one_says_why(tmp_path):
-    report = run_scenario_file(SCENARIOS / "cfgd_rotated_box.toml", port=8310)
-    assert report.ok, report.text()
+def test_a_failing_scenario_says_why(tmp_path):
+    """(The passing one, scenarios/cfgd_rotated_box.toml, is a test item of its own: the plugin collects it.)"""
     bad = tmp_path / "fail.toml"
     bad.write_text('name = "wrong"\n[[step]]\npause = true\n[[step]]\npress = "grasp"\n'
                    '[[step]]\nwait_s = 0.1\n[[step]]\nexpect_mode = "holding"\n')

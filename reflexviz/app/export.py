@@ -4,7 +4,6 @@ client in one HTML file that opens from disk or any static web host, with no Pyt
 from __future__ import annotations
 
 import math
-import socket
 from pathlib import Path
 from string import Template
 
@@ -12,10 +11,12 @@ import viser
 
 from reflexviz._data import static_dir
 from reflexviz.app._quiet import quiet_viser
+from reflexviz.app.access import free_port
 from reflexviz.app.overlays import Overlays
 from reflexviz.app.replay import ReplayScene
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.truth_overlay import TruthOverlay
+from reflexviz.grasp.stability import mean_angle_label
 from reflexviz.recording import Recording
 from reflexviz.studies.compare import METHOD_COLOURS
 
@@ -39,18 +40,12 @@ def add_ghost(server: viser.ViserServer, scene: ReplayScene, k: int) -> MujocoSc
     return view
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def summary(rec: Recording) -> str:
     lift = next((i for i, p in enumerate(rec.phase) if p == "lifting"), None)
     sensed, true = (f"{a[lift]:.1f}°" if lift is not None and math.isfinite(a[lift]) else "–"
                     for a in (rec.mean_angle_deg(), rec.true_mean_angle_deg()))
     return (f"{rec.method} · {rec.header['config']['object']} · {rec.duration:.1f} s · "
-            f"½(φ₁+φ₂) at lift {sensed} sensed" + (f", {true} true" if rec.has_truth else "") +
+            f"{mean_angle_label(rec.angles.shape[1])} at lift {sensed} sensed" + (f", {true} true" if rec.has_truth else "") +
             f" · last mode {rec.phase[-1]}")
 
 
@@ -58,7 +53,7 @@ def export_replay(main: Recording, out: Path, ghosts: tuple[Recording, ...] = ()
                   title: str | None = None) -> Path:
     """Write ``out/index.html``; ``ghosts`` are drawn translucent beside ``main``, in sync."""
     with quiet_viser():
-        server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+        server = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
         try:
             server.scene.set_up_direction("+z")
             server.initial_camera.position = (1.05, -0.55, 0.55)

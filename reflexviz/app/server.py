@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import signal
 import socket
 import sys
@@ -15,6 +16,8 @@ from reflexviz.config import validated
 from reflexviz.log import LogError
 from reflexviz.runtime.control_process import ControlOptions, ControlProcess
 from reflexviz.runtime.session import Session
+
+log = logging.getLogger(__name__)
 
 
 def host_warning(host: str) -> str | None:
@@ -65,7 +68,7 @@ def serve_replay(args, rec) -> int:
     """The app on the log's scene and object, paused, with the log open in the timeline."""
     warning = host_warning(args.host)
     if warning:
-        print(warning, file=sys.stderr, flush=True)
+        log.warning(warning)
     try:
         session = RecordingSource(rec)  # the log, and nothing live behind it
     except LogError as e:  # its scene or object cannot be rebuilt
@@ -83,7 +86,7 @@ def serve_replay(args, rec) -> int:
 def serve(args) -> int:
     warning = host_warning(args.host)
     if warning:
-        print(warning, file=sys.stderr, flush=True)
+        log.warning(warning)
     try:
         session = build_session(args)
     except ValueError as e:  # bad scene or object spec

@@ -10,7 +10,8 @@ Every motion ends in a told outcome, decided on what the controller senses (the 
 encoders and the tactile readings, never the simulator's truth): a reach arrives or is
 blocked, a close touches with every finger or closes on nothing (its fingertips stalled, or
 its budget spent: the fingers open again, then idle), a lift or hold that loses the sensed
-contact on a finger past the debounce has dropped the object (the fingers stop), a release
+contact on a finger (on three or more, on a side of the hand) past the debounce has dropped the
+object (the fingers stop), a release
 opens the fingers to the home posture, a home arrives or is blocked. A blocked motion names
 what binds: the joints at a limit, the collision pairs at the margin.
 """
@@ -36,8 +37,6 @@ from reflexviz.grasp.estimate import AngleAverage
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
-LIFT_HEIGHT = 0.10
-LIFT_SPEED = 0.05
 GRIP_READY = 0.9  # the lift goes at full speed once the fingers' mean force is this share of the grip force
 REACH_TOLERANCE = 0.004
 PRESHAPE_TOLERANCE = 0.05  # rad: a reach arrives with every finger joint this near its home angle
@@ -75,6 +74,7 @@ class StepInfo:
     qp_status: str = "idle"
     qp_time_s: float = 0.0
     qp_iterations: int = 0  # OSQP's iterations; 0 when the unconstrained minimiser was feasible
+    qp_osqp: tuple[bool, float, float] = (False, 0.0, 0.0)  # OSQP set up anew?, its set-up or update and its solve (s), inside qp_time_s
     reason: str = ""
     outcome: str = ""  # how the last motion ended when not as asked (controller.OUTCOMES), else ""
     estimated_angles: np.ndarray | None = None  # φ̂_j at the averaged contacts (m,), None without the window
@@ -169,9 +169,9 @@ class ReflexController:
         self.qp = TrackingQP(robot, collision)
         fingers = robot.finger_selection
         self._fingers_still = VelocityTask(fingers, np.zeros(fingers.shape[0]))
-        self._home_palm = robot.kinematics(robot.spec.home, self.data).palm_pose()
-        """The palm at the scene's home: a reach turns the palm to its orientation (Sec. IV-C
-        reaches from the default pose; each grasp's adjustment and lift tilt the palm, 9° in
+        self._approach = robot.approach_rotation
+        """The palm's orientation a reach turns it to, the scene's (by default its home one: Sec.
+        IV-C reaches from the default pose; each grasp's adjustment and lift tilt the palm, 9° in
         the table scene's box, and a reach that kept the tilt compounded it grasp after grasp)."""
         self._home_fingers = robot.spec.home[robot.finger_joints]  # the hand's pre-closure shape
         # Read-only arrays for what a step reports as none (no contact, no angle) or zero (no
@@ -222,7 +222,7 @@ class ReflexController:
                 s.phase = Phase.IDLE
             case Reach(target, then_grasp):
                 s.reach_target, s.grasp_on_arrival = target, then_grasp
-                s.palm_target = pin.SE3(self._home_palm.rotation, kin.palm_position())
+                s.palm_target = pin.SE3(self._approach, kin.palm_position())
                 s.phase = Phase.REACHING
             case MovePalm(target):
                 if s.phase is Phase.IDLE:  # the gizmo moves the robot only when it is idle
@@ -283,6 +283,7 @@ class ReflexController:
         res = self.qp.solve(kin, targets.tasks, d, p.horizon, p.safety_margin, p.velocity_scale, p.damping,
                             p.collision_activation)
         info.qp_status, info.qp_time_s, info.qp_iterations = res.status, res.solve_time_s, res.iterations
+        info.qp_osqp = (res.osqp_set_up, res.osqp_prepare_s, res.osqp_solve_s)
         return Command(obs.stamp, res.qdot), info
 
     def sense(self, obs: Observation, kin: Kinematics) -> Sensed:
@@ -316,7 +317,7 @@ class ReflexController:
             return contacts
         contacts.theta = kernels.angles(self.robot.reference_directions, contacts.directions)
         gradients = self.state.phase is Phase.CLOSING or self.state.phase is Phase.ADJUSTING
-        contacts.angles, G = kernels.antipodal_angles(contacts.c, contacts.n, gradients)
+        contacts.angles, G = kernels.antipodal_angles(contacts.c, contacts.n, self.robot.opposition, gradients)
         contacts.angle_gradients = G if gradients else None
         return contacts
 
@@ -356,25 +357,33 @@ class ReflexController:
                 self._end(CLOSED_ON_NOTHING, f"closed on nothing at t = {now:.2f} s: no contact on "
                           f"{self._untouched_fingers(sensed)}, the fingertips stopped", kin, Phase.RELEASING)
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
-            threshold = math.inf if p.method == "vanilla" else 2 * math.radians(p.stable_threshold_deg)
-            f = math.fsum(sensed.angles.tolist()) if sensed.every else math.nan
+            # The stable test on the mean of the m angles φ_i (½(φ₁+φ₂) < threshold for two fingers,
+            # f = φ₁ + φ₂ < 2·threshold as the paper writes it; a sum against twice the threshold
+            # held three fingers to a mean of ⅔ of it).
+            threshold = math.inf if p.method == "vanilla" else math.radians(p.stable_threshold_deg)
+            m = self.robot.num_fingers
+            f = math.fsum(sensed.angles.tolist()) / m if sensed.every else math.nan
             if p.stability_window_ms > 0 and p.method != "vanilla":  # vanilla lifts on contact, judging nothing
                 estimate = self._averaged(sensed, now)
-                if sensed.every:  # the decision's f: the averaged f's upper bound (inf until the average is warm)
-                    f = math.fsum(estimate[0].tolist()) + self.robot.num_fingers * estimate[1] \
-                        if math.isfinite(estimate[1]) else math.inf
+                if sensed.every:  # the decision's mean: the averaged mean's upper bound (inf until the average is warm)
+                    f = math.fsum(estimate[0].tolist()) / m + estimate[1] if math.isfinite(estimate[1]) else math.inf
             dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
             s.reflex = s.reflex.update(sensed.touch, sensed.n, f, threshold, now, p.contact_debounce_ms / 1000.0, dwell)
             if s.reflex.mode is Phase.STABLE:
                 self._start_lift(kin)
             else:
                 s.phase = s.reflex.mode
-        if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= LIFT_HEIGHT:
+        if s.phase is Phase.LIFTING and kin.palm_position()[2] - s.lift_start_z >= self.robot.spec.lift_height:
             s.phase = Phase.HOLDING
         if s.phase is Phase.LIFTING or s.phase is Phase.HOLDING:
+            # A finger still pressing with half the grip force holds the object although its sensor
+            # places no contact: the contact has left the valid sensing area (a small box lifted at
+            # θ = 45°, the cap's edge, read as a drop with 4 N on both fingers, 10 cm up).
+            felt = sensed.every or all((sensed.touch | (sensed.force >= 0.5 * p.grip_force)).tolist())
             if sensed.every:
-                s.lost_since = math.nan
                 s.gripped = s.gripped or math.fsum(sensed.force.tolist()) >= 0.5 * p.grip_force * self.robot.num_fingers
+            if felt or self._sides_touch(sensed):  # on three or more fingers, a finger off with its side on: held
+                s.lost_since = math.nan
             elif s.gripped:
                 s.lost_since = s.lost_since if math.isfinite(s.lost_since) else now
                 if now - s.lost_since >= p.contact_debounce_ms / 1000.0 - 1e-9:
@@ -430,6 +439,14 @@ class ReflexController:
         s.outcome, s.reason = outcome, f"{message}: {binding}" if binding else message
         s.phase, s.palm_target = then, None
 
+    def _sides_touch(self, sensed: Sensed) -> bool:
+        """Both sides of a hand of more than two fingers keep a finger in sensed contact (the
+        object is still held between them; with two fingers, each finger is a side)."""
+        if self.robot.num_fingers == 2:
+            return False
+        touching = {g for g, t in zip(self.robot.finger_groups, sensed.touch.tolist()) if t}
+        return len(touching) == 2
+
     @staticmethod
     def _untouched_fingers(sensed: Sensed) -> str:
         """"finger 2", "fingers 1 and 2", "fingers 1, 2 and 3": those without sensed contact."""
@@ -467,7 +484,8 @@ class ReflexController:
         if phase is Phase.ADJUSTING:
             return self._adjusting(kin, sensed)
         if phase is Phase.CLOSING:
-            linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals)  # eq. 2, 3
+            linear = closing_field(kin.x, self.params.closing_speed, self.state.reflex.retained_normals,  # eq. 2, 3
+                                   kin.centre())
         elif phase in (Phase.LIFTING, Phase.HOLDING):
             linear = self._lift_velocities(sensed.force)
         else:
@@ -507,7 +525,7 @@ class ReflexController:
         and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
         linear = kernels.adjustment_velocities(sensed.angle_gradients, sensed.n, p.adjust_speed, p.normal_speed,
-                                               p.method == "cfgd")  # n unit by construction (_tactile)
+                                               self.robot.cross_mask if p.method == "cfgd" else self.robot.all_fingers)  # n unit by construction (_tactile)
         delta = math.radians(p.delta_deg)
         past = sensed.theta > delta
         if not past.any():  # every contact inside the valid sensing area: no rotation task
@@ -544,5 +562,5 @@ class ReflexController:
         v = (gain + weak)[:, None] * s.squeeze
         if s.phase is Phase.LIFTING:
             ready = (mean / p.grip_force - 0.5) / (GRIP_READY - 0.5)
-            v[:, 2] += LIFT_SPEED * min(max(ready, 0.0), 1.0)
+            v[:, 2] += self.robot.spec.lift_speed * min(max(ready, 0.0), 1.0)
         return v

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -16,7 +17,8 @@ from reflexviz.config import ControllerParams, Method, SensorParams, validated
 from reflexviz.control.controller import ReflexController
 from reflexviz.control.requests import Grasp, Reach, SetParams
 from reflexviz.grasp import Phase
-from reflexviz.log import EpisodeLog, Request, header, tick_record
+from reflexviz.log import EpisodeLog, Request, header, plain, tick_record
+from reflexviz.recording import Recording
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.truth import TruthObserver
@@ -27,7 +29,8 @@ GRASP_TIMEOUT = 12.0
 CONTACT_TIMEOUT = 5.0  # all contact lost for this long, closing or adjusting: contact_lost
 HOLD_TIME = 2.0
 QP_FAIL_TIMEOUT = 0.5
-LIFT_SUCCESS = 0.08
+LIFT_SUCCESS = 0.8  # of the scene's lift height: the object has risen with the hand (8 cm of the built-in's 10)
+REACH_CLEARANCE = 0.03  # m above the table top: no reach brings the fingertip centre lower
 
 
 @dataclass(frozen=True)
@@ -82,8 +85,8 @@ class Outcome:
     failing for QP_FAIL_TIMEOUT ends it, and so does any motion the controller tells ended not
     as asked (its ``outcome``: a blocked reach, a close on nothing, a drop)."""
 
-    def __init__(self, simulation, start_z: float):
-        self.simulation, self.start_z = simulation, start_z
+    def __init__(self, simulation, start_z: float, lift_mark: float):
+        self.simulation, self.start_z, self.lift_mark = simulation, start_z, lift_mark
         self.outcome = ""
         self.done = False
         self.stable_time: float | None = None
@@ -135,16 +138,17 @@ class Outcome:
                 return self._end("not_stable")
         if info.phase is Phase.HOLDING:
             self.hold_start = self.hold_start if self.hold_start is not None else t
-            if self.simulation.object_position()[2] - self.start_z < LIFT_SUCCESS:
+            if self.simulation.object_position()[2] - self.start_z < self.lift_mark:
                 self.held = False  # "held" means never dropped: above the lift mark all through the hold
             if t - self.hold_start >= HOLD_TIME:
                 self._end()
 
 
-def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None) -> dict:
-    """Run to an outcome; failure is a named outcome, never an exception.
+@dataclass(frozen=True)
+class EpisodeResult:
+    """How an episode ended and what it measured (:func:`run_episode`), with its trajectory.
 
-    The result: ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
+    ``outcome``; ``stable`` (the reflex passed its threshold; never for vanilla);
     ``mean_angle_at_lift_deg``, the *sensed* ½(φ₁+φ₂) on the tick that decided to lift (it passed
     the threshold on that one noisy sample under the paper's rule, so it is biased low),
     ``estimated_angle_at_lift_deg``, the averaged one the stability decision judged (None under the
@@ -156,7 +160,69 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     adjusting before the lift), ``max_theta_deg`` (the largest sensed θ_i while adjusting) and
     ``object_shift_m`` (the object's horizontal displacement at the lift); then ``lifted``, ``held``
     (above the lift mark all through the hold), ``object_rise_m``, ``steps`` and the times. Times
-    are whole control periods; angles None where they do not apply."""
+    are whole control periods; angles None where they do not apply.
+
+    ``trajectory``: every tick as arrays (a :class:`~reflexviz.recording.Recording` with no file;
+    None when :func:`run_episode` was asked for none); :meth:`to_log` writes it as an episode log.
+    """
+
+    method: str
+    object: str
+    outcome: str
+    stable: bool
+    mean_angle_at_lift_deg: float | None
+    estimated_angle_at_lift_deg: float | None
+    mean_angle_last_deg: float | None
+    time_to_stable_s: float | None
+    adjust_time_s: float | None
+    true_angle_at_lift_deg: float | None
+    true_angle_hold_deg: float | None
+    true_angle_last_deg: float | None
+    mode_switches: int
+    max_theta_deg: float | None
+    object_shift_m: float
+    lifted: bool
+    held: bool
+    object_rise_m: float
+    steps: int
+    sim_time_s: float
+    wall_time_s: float
+    seed: int
+    tick_times_s: dict[str, float] = field(default_factory=dict, compare=False)
+    """Wall time the episode's loop spent in each part of its ticks (a bench figure, not the episode's)."""
+    log: Path | None = None
+    """The episode log written as it ran (EpisodeConfig.log), else None."""
+    trajectory: Recording | None = field(default=None, repr=False, compare=False)
+    _records: tuple[dict, tuple[dict, ...], tuple[dict, ...]] | None = field(default=None, repr=False, compare=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The results as JSON has them (``reflexviz episode --json``, a study's rows): no trajectory."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("trajectory", "_records")}
+        out["log"] = str(self.log) if self.log is not None else None
+        return out
+
+    def to_log(self, path: Path) -> Path:
+        """Write the episode as an episode log (the same file EpisodeConfig.log would have had):
+        it opens in ``reflexviz replay``, ``export`` and ``replay --verify``."""
+        if self._records is None:
+            raise ValueError("this episode was run with trajectory=False: run it again with a trajectory, or with "
+                             "EpisodeConfig.log, to have its log")
+        head, ticks, events = self._records
+        log = EpisodeLog(Path(path), head)
+        for t in ticks:
+            log.tick(t)
+        for e in events:
+            log.event(e)
+        log.close()
+        return Path(path)
+
+
+def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: InitialState | None = None, *,
+                trajectory: bool = True) -> EpisodeResult:
+    """Run to an outcome (:class:`EpisodeResult`); failure is a named outcome, never an exception
+    (a bad configuration is a ValueError before anything runs). ``trajectory``: keep every tick in
+    memory (the result's ``trajectory`` and :meth:`EpisodeResult.to_log`); a study that needs only
+    the results runs without."""
     t_wall = time.perf_counter()
     sim = sim or Simulation.for_scene(cfg.scene)
     params = validated(replace(cfg.controller, method=cfg.method))
@@ -172,27 +238,36 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     controller = ReflexController(sim.robot, sim.collision, params)
     if request == "reach":
         target = start + np.asarray(cfg.offset, dtype=float)
-        target[2] = max(target[2], 0.03)  # keep the fingertips off the table
+        target[2] = max(target[2], sim.robot.spec.table_height + REACH_CLEARANCE)  # keep the fingertips off the table
         first = Reach(target, then_grasp=True)
     else:
         first = Grasp()
 
-    outcome = Outcome(backend, float(start[2]))
-    truth = TruthObserver(backend.simulation, None if cfg.log else measured)  # a log records every tick
+    spec = sim.robot.spec
+    outcome = Outcome(backend, float(start[2]), LIFT_SUCCESS * spec.lift_height)
+    truth = TruthObserver(backend.simulation, None if cfg.log or trajectory else measured)  # a log and a trajectory record every tick
     measures = Measures(truth, backend.object_position, backend.control_period)
     loop = Loop(backend, controller, [truth, outcome, measures])
-    log = EpisodeLog(cfg.log, header(
+    head = plain(header(
         source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
         seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
         sensor=cfg.sensor, object_start=start, q_start=q_start, request=request,
-        sim_state=initial.sim_state if initial else None)) if cfg.log else None
-    if log:
-        loop.observers.append(lambda tick: log.tick(tick_record(tick.observation, tick.command, tick.info,
-                                                                backend.object_position(), backend.object_quat(),
-                                                                truth.latest)))
+        sim_state=initial.sim_state if initial else None)) if cfg.log or trajectory else None
+    log = EpisodeLog(cfg.log, head) if cfg.log else None
+    ticks: list[dict] = []
+    if head is not None:
+        def record(tick: Tick) -> None:
+            r = plain(tick_record(tick.observation, tick.command, tick.info, backend.object_position(),
+                                  backend.object_quat(), truth.latest))
+            if trajectory:
+                ticks.append({"type": "tick", **r})
+            if log:
+                log.tick(r)
+
+        loop.observers.append(record)
     changes = sorted(initial.changes, key=lambda c: c[0]) if initial else []
     requests: list = [first]
-    end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + 6.0
+    end = backend.time + REACH_TIMEOUT + GRASP_TIMEOUT + spec.lift_height / spec.lift_speed + HOLD_TIME + 2.0
     while backend.time < end and not outcome.done:
         while changes and changes[0][0] <= backend.time:
             _, kind, values = changes.pop(0)
@@ -203,28 +278,22 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
         loop.tick(requests)
         requests = []
     rise = float(backend.object_position()[2] - start[2])
-    lifted = outcome.hold_start is not None and rise >= LIFT_SUCCESS
-    results = measures.results()
-    result = {
-        "method": cfg.method,
-        "object": cfg.object,
-        "outcome": outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
-        "stable": outcome.stable_time is not None and cfg.method != "vanilla",
-        "mean_angle_at_lift_deg": outcome.angle_at_lift,
-        "estimated_angle_at_lift_deg": outcome.estimated_angle_at_lift,
-        "mean_angle_last_deg": outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
-        **results,
-        "lifted": bool(lifted),
-        "held": bool(outcome.held and lifted),
-        "object_rise_m": rise,
-        "steps": outcome.steps,
-        "sim_time_s": backend.time,
-        "wall_time_s": time.perf_counter() - t_wall,
-        "tick_times_s": {**loop.times.as_dict(), "mujoco_step": backend.stepping_s},
-        "seed": cfg.seed,
-    }
+    lifted = outcome.hold_start is not None and rise >= outcome.lift_mark
+    result = EpisodeResult(
+        method=cfg.method, object=cfg.object,
+        outcome=outcome.outcome or ("lifted" if lifted else ("dropped" if outcome.hold_start is not None else "timeout")),
+        stable=outcome.stable_time is not None and cfg.method != "vanilla",
+        mean_angle_at_lift_deg=outcome.angle_at_lift, estimated_angle_at_lift_deg=outcome.estimated_angle_at_lift,
+        mean_angle_last_deg=outcome.angle_at_lift if outcome.angle_at_lift is not None else outcome.last_angle,
+        **measures.results(), lifted=bool(lifted), held=bool(outcome.held and lifted), object_rise_m=rise,
+        steps=outcome.steps, sim_time_s=backend.time, wall_time_s=time.perf_counter() - t_wall, seed=cfg.seed,
+        tick_times_s={**loop.times.as_dict(), "mujoco_step": backend.stepping_s},
+        log=Path(cfg.log) if cfg.log else None)
+    events = [plain({"result": {k: v for k, v in result.as_dict().items() if k != "log"}})]
     if log:
-        log.event({"result": result})
+        log.event(events[0])
         log.close()
-        result["log"] = str(cfg.log)
-    return result
+    if not trajectory:
+        return result
+    records = (head, tuple(ticks), tuple(events))
+    return replace(result, trajectory=Recording.from_records(None, *records), _records=records)

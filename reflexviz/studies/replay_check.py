@@ -8,7 +8,6 @@ bits between releases, and a grasp's contacts make such differences grow)."""
 
 from __future__ import annotations
 
-import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -42,24 +41,23 @@ def episode_from_header(rec: Recording) -> tuple[EpisodeConfig, InitialState, Si
     return cfg, InitialState(q, np.array(h["object_start"], dtype=float), request, h.get("sim_state"), changes), sim
 
 
-def verify_replay(path: Path) -> tuple[bool, str]:
+def verify_replay(path: Path, scene: str | Path | None = None) -> tuple[bool, str]:
     """Re-run a simulated log (``reflexviz episode``, ``study``, ``compare`` or the app's) and
     compare its joint positions tick by tick. Returns (identical, a one-line report).
 
     An episode log ends with its result: the re-run must end at the same tick. A log without one
     (the app's, which ends when its user moves on, or one cut off) is compared over the ticks
-    both have."""
-    rec = Recording.load(path)
+    both have. ``scene``: re-run on this scene (a path or an installed scene's name) rather than
+    the one the log names."""
+    rec = Recording.load(path, scene)
     if rec.header["backend"] != "sim":
         raise LogError(f"{path}: recorded on a robot (backend {rec.header['backend']}), not simulated: nothing to re-run")
     try:
         cfg, initial, sim = episode_from_header(rec)
     except (KeyError, TypeError, ValueError) as e:
         raise LogError(f"{path}: the header does not describe an episode that can be run again ({type(e).__name__}: {e})") from None
-    with tempfile.TemporaryDirectory() as tmp:
-        again_path = Path(tmp) / "again.jsonl"
-        result = run_episode(replace(cfg, log=again_path), sim, initial)
-        again = Recording.load(again_path)
+    result = run_episode(replace(cfg, log=None), sim, initial)
+    again = result.trajectory
     ended = any("result" in e for e in rec.events)
     n = min(len(rec.t), len(again.t))
     if ended and len(again.t) != len(rec.t):
@@ -81,7 +79,7 @@ def verify_replay(path: Path) -> tuple[bool, str]:
                        f"max |Δq| = {np.max(np.abs(again.q[i] - rec.q[i])):.3g}{late}")
     if n < len(rec.t):
         return True, (f"{n} ticks re-run, every joint position identical, bit for bit, until the simulated episode "
-                      f"ends ({result['outcome']}); the log goes on for {len(rec.t) - n} more")
+                      f"ends ({result.outcome}); the log goes on for {len(rec.t) - n} more")
     if ended:
         return True, f"{n} ticks re-run: every joint position identical, bit for bit"
     return True, f"{n} ticks re-run (the log ends before a result): every joint position identical, bit for bit"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import sys
 import time
 import zlib
@@ -22,6 +23,7 @@ import numpy as np
 
 from reflexviz.backends.objects import SHAPES, SIZES
 from reflexviz.config import METHODS, ControllerParams, EpisodeParams, SensorParams
+from reflexviz.robot import RobotModel, load_scene
 from reflexviz.studies.curves import failures
 from reflexviz.studies.engines import Engine, Failure, LocalPool, run_all
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
@@ -52,22 +54,27 @@ ROW = tuple(f.name for f in fields(Trial) if f.name not in ("controller", "senso
 """A trial's columns in the results (the parameters, one set per study, are in its config)."""
 
 
-def perturbation(shape: str, spec: str, rng: np.random.Generator, episode: EpisodeParams = EpisodeParams()
-                 ) -> tuple[tuple[float, float, float], float]:
-    """The paper's perception errors, times ``episode.perception_scale``: yaw about the vertical
-    for boxes, a horizontal offset (across the closing direction) for cylinders, a vertical
-    offset for ellipsoids; every object also turns by ``episode.yaw_deg`` (of the same sign)."""
+def perturbation(shape: str, spec: str, rng: np.random.Generator, episode: EpisodeParams = EpisodeParams(),
+                 closing: np.ndarray = np.array([0.0, 1.0, 0.0])) -> tuple[tuple[float, float, float], float]:
+    """The paper's perception errors, times ``episode.perception_scale``, laid out along the
+    scene's ``closing`` direction (horizontal, unit; the built-in hand closes along world y): yaw
+    about the vertical for boxes, a horizontal offset across the closing direction for cylinders,
+    a vertical offset for ellipsoids; every object also turns by ``episode.yaw_deg`` (of the same
+    sign). A box's and an ellipsoid's y sides (the study's sizes name y the closing direction)
+    are first turned onto the closing direction."""
     sign = 1.0 if rng.random() < 0.5 else -1.0
     size = [float(v) for v in spec.partition(":")[2].split("x")]
     scale, yaw = episode.perception_scale, (sign * episode.yaw_deg if episode.yaw_deg else 0.0)
+    facing = math.degrees(math.atan2(closing[1], closing[0])) - 90.0  # turns y onto the closing direction
     if shape == "box":
-        return (0.0, 0.0, 0.0), scale * (sign * rng.uniform(15.0, 35.0)) + yaw
+        return (0.0, 0.0, 0.0), facing + (scale * (sign * rng.uniform(15.0, 35.0)) + yaw)
     if shape == "cylinder":
-        return (scale * (sign * rng.uniform(0.4, 0.7) * size[0]), 0.0, 0.0), yaw
+        across = scale * (sign * rng.uniform(0.4, 0.7) * size[0])
+        return (across * closing[1] + 0.0, -across * closing[0] + 0.0, 0.0), yaw  # closing × z
     if shape == "ellipsoid":
         # Upward only: the reach keeps the fingertips 3 cm above the table, which would
         # swallow a downward error on objects this small.
-        return (0.0, 0.0, scale * (rng.uniform(0.35, 0.6) * size[2])), yaw
+        return (0.0, 0.0, scale * (rng.uniform(0.35, 0.6) * size[2])), facing + yaw
     raise ValueError(f"unknown shape {shape!r}; expected one of {SHAPES}")
 
 
@@ -83,6 +90,7 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
     sizes = sorted(set(range(5) if sizes is None else sizes))
     if not sizes or not all(0 <= s < 5 for s in sizes):
         raise ValueError(f"sizes are indices 0 to 4, got {sizes}")
+    closing = RobotModel(load_scene(scene)).closing_direction
     out = []
     for shape in shapes:
         if shape not in SIZES:
@@ -92,7 +100,7 @@ def trials(n: int, seed: int = 0, shapes: Iterable[str] = SHAPES, methods: Itera
             for k in range(n):
                 key = zlib.crc32(f"{shape}/{s}/{k}".encode())
                 rng = np.random.default_rng([seed, key])
-                offset, yaw = perturbation(shape, spec, rng, episode)
+                offset, yaw = perturbation(shape, spec, rng, episode, closing)
                 episode_seed = int(rng.integers(2**31))
                 out += [Trial(shape, s, k, m, spec, offset, yaw, episode_seed, scene, log_dir,
                               replace(controller, method=m), sensor, episode) for m in methods]
@@ -119,10 +127,10 @@ def run_trial(trial: Trial) -> dict:
                         yaw_deg=trial.yaw_deg, seed=trial.seed, controller=trial.controller, sensor=trial.sensor,
                         log=log, scene=Path(trial.scene) if trial.scene else None,
                         mass=trial.episode.mass, friction=trial.episode.friction)
-    result = run_episode(cfg, _SIMS[trial.scene])
+    result = run_episode(cfg, _SIMS[trial.scene], trajectory=False)
     row = {k: getattr(trial, k) for k in ROW}
     # The loop's timers are a bench figure (wall time, not the trial's): a record is its trial's.
-    return {**row, **{k: v for k, v in result.items() if k not in row and k != "tick_times_s"}, "log": result.get("log")}
+    return {**row, **{k: v for k, v in result.as_dict().items() if k not in row and k != "tick_times_s"}}
 
 
 def failed_row(trial: Trial, failure: Failure) -> dict:
@@ -132,30 +140,23 @@ def failed_row(trial: Trial, failure: Failure) -> dict:
 
 
 def progress_bar(total: int, done: int = 0, stream=sys.stderr) -> Callable[[int], None]:
-    """A bar of trials done out of ``total`` with the rate and time to go, fed by the driver as each
-    trial comes back (from local workers or a cluster alike); ``done`` trials were done before
-    (a resumed run: the rate counts this run's only). Redrawn in place on a terminal; one line
-    per 10 % into a file or a pipe."""
-    start, before = time.perf_counter(), done
+    """tqdm's bar of trials done out of ``total`` (a notebook's widget in a notebook), with the
+    rate and time to go, fed by the driver as each trial comes back (from local workers or a
+    cluster alike); ``done`` trials were done before (a resumed run: the rate counts this run's
+    only). Redrawn in place on a terminal; into a file or a pipe, at most every 10 %."""
+    from tqdm.auto import tqdm
+
     tty = hasattr(stream, "isatty") and stream.isatty()
-    shown = [-1]
+    bar = tqdm(total=total, initial=done, file=stream, unit="trial", smoothing=0, dynamic_ncols=tty,
+               mininterval=0.1 if tty else 0.0, miniters=None if tty else max(1, total // 10), ascii=not tty)
+    if done >= total:
+        bar.close()
 
-    def show(done: int) -> None:
-        step = done * 10 // max(1, total)
-        if not tty and done != total and step == shown[0]:
-            return
-        shown[0] = step
-        filled = int(30 * done / max(1, total))
-        elapsed = time.perf_counter() - start
-        rate = (done - before) / elapsed if elapsed > 0 and done > before else 0.0
-        eta = f"{(total - done) / rate:5.0f} s" if rate else "    ? s"
-        stream.write(f"{chr(13) if tty else ''}[{'#' * filled}{'.' * (30 - filled)}] {done}/{total}  "
-                     f"{rate:5.2f} trials/s  {elapsed:5.0f} s  eta {eta}")
-        if done == total or not tty:
-            stream.write("\n")
-        stream.flush()
+    def show(n: int) -> None:
+        bar.update(n - bar.n)
+        if n >= total:
+            bar.close()
 
-    show(done)
     return show
 
 
