@@ -145,7 +145,8 @@ def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
                     and r["success_rate"] is not None]
             x = [where[r["value"]] + 0.07 * (k - (len(lines) - 1) / 2) for r in cell]
             style = dict(marker=markers[m], color=COLOURS[m], ms=5, lw=1.5, ls="--" if d == "paper" else "-",
-                         label=m if d == "averaged" else f"{m}, paper's rule")
+                         label=f"{m}, paper's rule" if d == "paper" else (f"{m}, averaged" if len(lines) > len(
+                             {mm for mm, _ in lines}) and m != "vanilla" else m))
             top.fill_between(x, [r["success_low"] for r in cell], [r["success_high"] for r in cell],
                              color=COLOURS[m], alpha=0.12 if d == "averaged" else 0.06, lw=0)
             top.plot(x, [r["success_rate"] for r in cell], **style)
