@@ -766,7 +766,8 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
             arm(session)
             session.reach(target=np.array([0.5, 0.0, 0.05]))
             assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), session.frame.phase
-            time.sleep(0.3)
+            held = session.frame.time  # the robot's clock: 60 ticks of holding in the log
+            assert wait(lambda: session.frame.time >= held + 0.3, timeout=30)
     rec = Recording.load(path)
     phases = list(dict.fromkeys(rec.phase))
     assert phases[:2] == ["idle", "reaching"] and phases[-2:] == ["lifting", "holding"], phases
