@@ -108,8 +108,13 @@ def _segments(server: viser.ViserServer, name: str, rgb: tuple[int, int, int], t
                                           thickness_units="screen", visible=False)
 
 
-def _arrows(server: viser.ViserServer, name: str, rgb: tuple[int, int, int], shaft: float, head: float, length: float):
-    return server.scene.add_arrows(name, HIDDEN, arrow_colours(HIDDEN, rgb), shaft_radius=shaft, head_radius=head,
+def _arrows(server: viser.ViserServer, name: str, rgb: tuple[int, int, int], shaft: float, head: float, length: float,
+            count: int = 1):
+    """``count`` arrows, the number every update sends: a batch whose count changes sends its points
+    and its colours apart, and a page that connects between the two logs "Invalid batched_colors
+    length" and draws none."""
+    hidden = np.zeros((count, 2, 3))
+    return server.scene.add_arrows(name, hidden, arrow_colours(hidden, rgb), shaft_radius=shaft, head_radius=head,
                                    head_length=length, visible=False)
 
 
@@ -202,7 +207,7 @@ class Overlays:
                                     anchor="center-center") for i in range(num_tips)]
         self.mean_label = sc.add_label("/overlays/mean_angle", "", visible=False, font_screen_scale=1.3,
                                        anchor="center-center")  # as the fingers': drawn in one group with them
-        self.velocities = _arrows(server, "/overlays/velocities", VELOCITY, 0.001, 0.0025, 0.005)
+        self.velocities = _arrows(server, "/overlays/velocities", VELOCITY, 0.001, 0.0025, 0.005, num_tips)
         self.spring = _segments(server, "/overlays/spring", SPRING, 3.0)
 
     def set_enabled(self, name: str, on: bool) -> None:
