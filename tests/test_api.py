@@ -55,8 +55,10 @@ def test_the_readme_snippet_runs_and_its_result_is_typed_frozen_and_whole(tmp_pa
     scope: dict = {}
     exec(compile(readme_snippet("From Python"), "README.md", "exec"), scope)
     result, traj = scope["result"], scope["traj"]
-    printed = capsys.readouterr().out.split("\n")
-    assert printed[0].startswith("lifted ") and result.outcome == "lifted"
+    # The snippet's own lines (a viser server of an earlier test may say "(viser) Server stopped"
+    # on its thread while this one runs).
+    printed = [line for line in capsys.readouterr().out.split("\n") if not line.startswith("(viser)")]
+    assert printed[0].startswith("lifted ") and result.outcome == "lifted", printed
     with pytest.raises(dataclasses.FrozenInstanceError):
         result.outcome = "dropped"
     assert isinstance(result.steps, int) and isinstance(result.true_angle_at_lift_deg, float)

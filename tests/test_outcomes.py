@@ -96,7 +96,7 @@ def test_a_finger_pressing_outside_its_sensing_area_still_holds(tmp_path):
 
     log = tmp_path / "small-box.jsonl"
     r = run_episode(EpisodeConfig(object="box:0.05x0.04x0.10", yaw_deg=34.06265709589461, seed=423028141, log=log))
-    assert r["outcome"] == "lifted" and r["held"], r["outcome"]
+    assert r.outcome == "lifted" and r.held, r.outcome
     _, ticks, _ = read_log(log)
     unplaced = [t for t in ticks if t["phase"] in ("lifting", "holding")
                 and any(a["probability"] < 0.5 and a["force"] >= 2.0 for a in t["tactile"])]
