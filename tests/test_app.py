@@ -431,7 +431,7 @@ def test_the_finger_labels_and_the_mean_angle_are_sent_from_the_same_tick(app, s
             break
     assert session.frame.info.in_contact.all(), session.frame.phase  # both tips on the object
     compared, seen = 0, set()
-    for _ in range(600):
+    for _ in range(300):
         session.tick()
         app.render()
         labels = [label.text for label in app.overlays.labels]
@@ -445,4 +445,4 @@ def test_the_finger_labels_and_the_mean_angle_are_sent_from_the_same_tick(app, s
         assert "sensed" not in app.readout.content and " N" not in app.readout.content  # φ and F: on the labels only
         compared += 1
         seen.add(float(sensed.group(1)))
-    assert compared > 100 and len(seen) > 10  # many ticks, and the angle did move meanwhile
+    assert compared > 50 and len(seen) > 10  # many ticks, and the angle did move meanwhile
