@@ -18,6 +18,8 @@ from typing import Literal, get_args
 
 Method = Literal["vanilla", "pgd", "cfgd"]
 METHODS: tuple[Method, ...] = get_args(Method)
+StabilityEstimate = Literal["mean", "debiased"]
+STABILITY_ESTIMATES: tuple[StabilityEstimate, ...] = get_args(StabilityEstimate)
 
 
 def _p(default: float, lo: float, hi: float, unit: str, label: str, doc: str, slider: bool = False):
@@ -50,12 +52,17 @@ class ControllerParams:
                                 "lift once every finger has touched with ½f below the threshold this long "
                                 "(0: the paper's rule, on the first such sample)", slider=True)
     stability_window_ms: float = _p(50.0, 0.0, 1000.0, "ms", "Stability window τ",
-                                    "judge stability on contacts averaged in each tip's frame over this time constant, "
-                                    "lifting once f̂ + z·σ_f is below the threshold (0: the paper's rule, "
+                                    "judge stability on the angles φ_j (eq. 10) averaged over this time constant, "
+                                    "lifting once f̄ + t·σ_f̄ is below the threshold (0: the paper's rule, "
                                     "on one sample's f)", slider=True)
     stability_confidence: float = _p(0.95, 0.5, 0.999, "", "Stability confidence",
-                                     "how sure the averaged f must be to lie below the threshold (z = its normal "
-                                     "quantile)", slider=True)
+                                     "how sure the averaged f must be to lie below the threshold (t = Student's "
+                                     "quantile of it)", slider=True)
+    stability_estimate: StabilityEstimate = _choice(
+        "mean", STABILITY_ESTIMATES, "Stability estimate",
+        "what the window estimates: mean, the average of each φ_j (the noise reads it high: lifts late, and from "
+        "2.5 mm of noise never), or debiased, √(mean φ_j² − B_j) with B_j the noise's share of φ_j² read off "
+        "consecutive samples (grasp.estimate)")
     contact_debounce_ms: float = _p(50.0, 0.0, 500.0, "ms", "Contact debounce",
                                     "while adjusting, ride out a contact loss shorter than this on the last contact "
                                     "points (0: the paper's rule, back to closing at once)", slider=True)

@@ -1,5 +1,6 @@
 """The stability decision through the sensor's noise (reflexviz.grasp.estimate): with a known
-noise model, the average's noise estimate, its variance and the bound on f hold."""
+noise model, the average's noise estimate, its variance and the bound on f hold, and so do the
+de-biased estimate's."""
 
 from __future__ import annotations
 
@@ -9,19 +10,22 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from reflexviz.grasp import stability_angles
-from reflexviz.grasp.estimate import AngleAverage, student_t
+from reflexviz.grasp import AntipodalStability, stability_angles
+from reflexviz.grasp.estimate import AngleAverage, deviations, student_t
+from reflexviz.grasp.stability import opposition
 
 RADIUS = 0.01
 CENTRES = np.array([[0.0, -0.03, 0.0], [0.0, 0.03, 0.0]])  # two tips 6 cm apart, frames aligned with the world
 TRUE = np.array([[0.12, 1.0, 0.05], [0.05, -1.0, -0.08]])
 TRUE /= np.linalg.norm(TRUE, axis=1, keepdims=True)  # contact directions, about 7° and 5° off the chord
 PERIOD, TAU, SIGMA = 0.005, 0.05, 0.05  # 200 Hz; 50 ms; 0.5 mm of point noise on a 10 mm tip
+HIGH = 0.25  # 2.5 mm on a 10 mm tip: 14° on each contact direction
+TWO = opposition((0, 1))
 
 
-def noisy(rng: np.random.Generator, d: np.ndarray) -> np.ndarray:
+def noisy(rng: np.random.Generator, d: np.ndarray, sigma: float = SIGMA) -> np.ndarray:
     """The sensor's model: Gaussian noise on the point, projected back onto the tip sphere."""
-    p = d + SIGMA * rng.standard_normal(d.shape)
+    p = d + sigma * rng.standard_normal(d.shape)
     return p / np.linalg.norm(p, axis=1, keepdims=True)
 
 
@@ -108,3 +112,61 @@ def test_the_average_is_warm_after_one_window_of_contact():
 @pytest.mark.parametrize("dof", [5, 9, 19, 100])
 def test_the_margins_quantile_is_students(confidence, dof):
     assert student_t(confidence, dof) == pytest.approx(stats.t.ppf(confidence, dof), rel=0.02)
+
+
+def debiased(rng: np.random.Generator, samples: int, sigma: float, tau: float = TAU) -> AngleAverage:
+    """An average fed with the deviation vectors, as the controller feeds it under ``debiased``."""
+    avg = AngleAverage.empty(2)
+    for k in range(samples):
+        d = noisy(rng, TRUE, sigma)
+        c = CENTRES + RADIUS * d
+        avg = avg.update(stability_angles(c, d), k * PERIOD, tau, deviations=deviations(c, d, TWO))
+    return avg
+
+
+def test_the_deviation_vectors_norm_is_the_angle():
+    """|u_j| = φ_j (eq. 10), for two fingers and for three on two sides (the mean normal of a side)."""
+    rng = np.random.default_rng(5)
+    for groups in ((0, 1), (0, 0, 1)):
+        for _ in range(20):
+            c = rng.normal(size=(len(groups), 3)) * 0.03
+            n = rng.normal(size=(len(groups), 3))
+            n /= np.linalg.norm(n, axis=1, keepdims=True)
+            phi = AntipodalStability(groups).angles(c, n)
+            np.testing.assert_allclose(np.linalg.norm(deviations(c, n, opposition(groups)), axis=1), phi, atol=1e-12)
+
+
+@pytest.mark.parametrize("sigma, tau, samples, runs, tolerance", [(SIGMA, TAU, 40, 150, 0.5), (HIGH, 0.25, 200, 40, 1.0)])
+def test_the_debiased_estimate_reads_the_true_f_where_the_mean_reads_high(sigma, tau, samples, runs, tolerance):
+    """The average of φ_j reads f high (about 2° at 0.5 mm, three times over at 2.5 mm: 48° for
+    16°); mean φ_j² − B_j is unbiased for φ_j², so over independent runs its mean gives each true
+    φ_j, and at 0.5 mm the de-biased f̂ itself is within 0.5° of the truth (at 2.5 mm its square
+    root reads low, E√q < √E q, which the bound, taken on q, does not). The bound f̂ + margin lies
+    above the true f in at least 95 % of the runs, and under the plain average's bound in every
+    one (a bound that lets a grasp lift)."""
+    rng = np.random.default_rng(6)
+    phi_true = angles(TRUE)
+    f_true = float(phi_true.sum())
+    done = [debiased(rng, samples, sigma, tau) for _ in range(runs)]
+    estimates = [r.debiased(0.95) for r in done]
+    plain = np.mean([r.f for r in done])
+    squares = np.mean([r.squares.squares - r.squares.spread for r in done], axis=0)
+    assert plain - f_true > math.radians(1.5)
+    np.testing.assert_allclose(np.degrees(np.sqrt(squares)), np.degrees(phi_true), atol=tolerance)
+    if sigma == SIGMA:
+        assert abs(np.mean([phi.sum() for phi, _ in estimates]) - f_true) < math.radians(tolerance)
+    upper = np.array([phi.sum() + margin for phi, margin in estimates])
+    assert np.mean(f_true <= upper) >= 0.95 and (upper < np.array([r.f + r.bound(0.95) for r in done])).all()
+
+
+def test_a_loss_restarts_the_debiased_averages_with_the_plain_ones():
+    rng = np.random.default_rng(8)
+    avg = debiased(rng, 20, SIGMA)
+    assert avg.squares is not None and (avg.squares.spread > 0).all()
+    lost = np.array([angles(TRUE)[0], np.nan])
+    later = avg.update(lost, 20 * PERIOD + 0.06, TAU, hold=0.05)
+    assert later.count == 0 and later.squares is None
+    again = later.update(angles(TRUE), 20 * PERIOD + 0.065, TAU, deviations=deviations(CENTRES + RADIUS * TRUE, TRUE, TWO))
+    assert again.squares is not None and (again.squares.spread == 0).all()
+    with pytest.raises(ValueError, match="deviation vectors"):
+        averaged(rng, 5).debiased(0.95)

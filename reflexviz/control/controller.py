@@ -33,7 +33,7 @@ from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.control import kernels
 from reflexviz.grasp import Phase, ReflexState, angles_and_gradients_from_directions, closing_field, orientation_field
-from reflexviz.grasp.estimate import AngleAverage
+from reflexviz.grasp.estimate import AngleAverage, deviations
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
 
@@ -412,15 +412,23 @@ class ReflexController:
 
     def _averaged(self, sensed: Sensed, now: float) -> tuple[np.ndarray, float]:
         """The stability decision's view of a sample (grasp.estimate): the angles φ̄_j averaged
-        over the window τ (NaN unless every finger touches) and the margin t σ_f̄ / m on the mean
-        angle (NaN until the average is warm)."""
+        over the window τ, or de-biased, φ̂_j = √(mean φ_j² − B_j) (``stability_estimate``), NaN
+        unless every finger touches, and the margin on the mean angle, t σ_f̄ / m or the de-biased
+        estimate's (NaN until the average is warm)."""
         p, s, m = self.params, self.state, self.robot.num_fingers
         tau = p.stability_window_ms / 1000.0
-        s.average = s.average.update(sensed.angles, now, tau, p.contact_debounce_ms / 1000.0)
+        debiased = p.stability_estimate == "debiased"
+        u = deviations(sensed.c, sensed.n, self.robot.opposition) if debiased and sensed.every else None
+        s.average = s.average.update(sensed.angles, now, tau, p.contact_debounce_ms / 1000.0, u)
         if not sensed.every:
             return self._no_angles, math.nan
+        if debiased and s.average.squares is None:  # switched to de-biased mid-grasp: its averages start now
+            s.average = AngleAverage.empty(m).update(sensed.angles, now, tau, deviations=u)
         if not s.average.warm(now, tau):
             return s.average.angles, math.nan
+        if debiased:
+            angles, margin = s.average.debiased(p.stability_confidence)
+            return angles, margin / m
         return s.average.angles, s.average.bound(p.stability_confidence) / m
 
     def _watch(self, now: float) -> Progress:

@@ -17,13 +17,21 @@ true ones while CFGD adjusts on an ellipsoid (the lift then fired at 10.5° true
 of 8.6°). An average of the angles lags too, but while the adjustment descends f it lags
 *above* the current value: the lift fires late, never early.
 
+The noise reads each φ_j high: φ_j is the norm of the deviation of n̄_j from the chord d_j (eq.
+10), and E|v + e|² = |v|² + E|e|² for zero-mean noise e, so E φ_j is above the true φ_j, by about
+σ²/(2φ_j) where the noise is small against it and by up to √(π/2) σ at a grasp the noise
+swamps. The de-biased estimate (:class:`SquareAverage`) averages φ_j² too and subtracts the
+noise's share of it, B_j = E|e_j|² = ½ E|Δu_j|² from the consecutive differences of each
+finger's deviation vector u_j (:func:`deviations`, |u_j| = φ_j): still no sensor model, only
+the noise the samples show.
+
 Pure numpy, no I/O; the controller updates an :class:`AngleAverage` once per tactile sample.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from statistics import NormalDist
 
 import numpy as np
@@ -49,6 +57,8 @@ class AngleAverage:
     seen: float = math.nan
     stamp: float = math.nan
     alpha: float = 1.0
+    squares: "SquareAverage | None" = None
+    """The de-biased estimate's averages (None unless the samples came with deviation vectors)."""
 
     @staticmethod
     def empty(m: int) -> "AngleAverage":
@@ -59,27 +69,31 @@ class AngleAverage:
         """f̄ = Σ φ̄_j."""
         return math.fsum(self.angles.tolist())
 
-    def update(self, angles: np.ndarray, now: float, tau: float, hold: float = 0.0) -> "AngleAverage":
+    def update(self, angles: np.ndarray, now: float, tau: float, hold: float = 0.0,
+               deviations: np.ndarray | None = None) -> "AngleAverage":
         """One sample taken at ``now`` (s), averaged with time constant ``tau`` (s): ``angles``
-        (m,), NaN unless every finger touches. The average is kept through a loss shorter than
-        ``hold`` (s; the controller's contact debounce: a sensor near its force floor drops a
+        (m,), NaN unless every finger touches, and for the de-biased estimate each finger's
+        deviation vector u_j (m, 3; :func:`deviations`). The average is kept through a loss shorter
+        than ``hold`` (s; the controller's contact debounce: a sensor near its force floor drops a
         contact for a tick or two) and restarts after a longer one. The difference of two
         consecutive samples has twice one sample's variance."""
         a = [float(v) for v in angles]  # plain floats: a handful of fingers, fewer than numpy's overhead
         f = math.fsum(a)
         if not math.isfinite(f):
             if self.count > 0 and now - self.seen < hold - 1e-9:
-                return AngleAverage(self.angles, self.w2, self.noise, self.count, self.since, self.last, self.seen, now,
-                                    self.alpha)
+                return replace(self, stamp=now)
             return AngleAverage(np.full(len(a), np.nan), stamp=now)
         if self.count == 0:
-            return AngleAverage(np.array(a), 1.0, 0.0, 1, now, f, now, now)
+            first = None if deviations is None else SquareAverage.first(np.array(a), deviations)
+            return AngleAverage(np.array(a), 1.0, 0.0, 1, now, f, now, now, squares=first)
         alpha = 1.0 - math.exp(-(now - self.stamp) / tau)
         beta = max(alpha, 1.0 / self.count)  # the differences' own average: a plain mean until 1/α of them
         noise = (1 - beta) * self.noise + beta * 0.5 * (f - self.last) ** 2
         mean = np.array([(1 - alpha) * old + alpha * new for old, new in zip(self.angles.tolist(), a)])
+        squares = None if deviations is None or self.squares is None else \
+            self.squares.update(np.array(a), deviations, alpha, beta)
         return AngleAverage(mean, (1 - alpha) ** 2 * self.w2 + alpha ** 2, noise, self.count + 1, self.since, f, now,
-                            now, alpha)
+                            now, alpha, squares)
 
     def warm(self, now: float, tau: float) -> bool:
         """Every finger's contact has lasted WARM_WINDOWS windows τ."""
@@ -90,8 +104,73 @@ class AngleAverage:
         Student's quantile for the differences the noise rests on: count − 1 of them, at most the
         2/α − 1 that an exponential average of weight α keeps, two thirds of that in effect (the
         squares of neighbouring differences, which share a sample, correlate by ρ² = 1/4)."""
-        dof = max(1.0, min(self.count - 1.0, 2.0 / self.alpha - 1.0) / 1.5)
-        return student_t(confidence, dof) * math.sqrt(self.w2 * self.noise)
+        return self.quantile(confidence) * math.sqrt(self.w2 * self.noise)
+
+    def quantile(self, confidence: float) -> float:
+        """t: Student's quantile for the differences the noise estimates rest on (see :meth:`bound`)."""
+        return student_t(confidence, max(1.0, min(self.count - 1.0, 2.0 / self.alpha - 1.0) / 1.5))
+
+    def debiased(self, confidence: float) -> tuple[np.ndarray, float]:
+        """The de-biased angles φ̂_j = √max(q_j, 0), q_j = mean φ_j² − B_j, and the margin on
+        f̂ = Σ φ̂_j at ``confidence``: each finger's bound on q_j, q_j + t σ_q, taken back to an
+        angle, √max(q_j + t σ_q, 0) − φ̂_j = δ_j, combined as √Σ δ_j² (the fingers' noises are
+        independent). σ_q² = w2 V_j + 1.5 w2 B_j², V_j one sample's variance of φ_j² and the
+        second term the noise estimate's own (its samples χ²-distributed, neighbours sharing
+        one). In squares the bound stays finite at φ → 0, where a margin on √q would not.
+        Needs :attr:`squares` (samples with deviation vectors)."""
+        sq = self.squares
+        if sq is None:
+            raise ValueError("the de-biased estimate needs samples with deviation vectors")
+        q = sq.squares - sq.spread
+        spread = self.quantile(confidence) * np.sqrt(self.w2 * (sq.square_noise + 1.5 * sq.spread ** 2))
+        phi = np.sqrt(np.maximum(q, 0.0))
+        delta = np.sqrt(np.maximum(q + spread, 0.0)) - phi
+        return phi, math.sqrt(float(delta @ delta))
+
+
+@dataclass(frozen=True)
+class SquareAverage:
+    """The de-biased estimate's running averages, with the weights of :class:`AngleAverage`: of
+    φ_j² (``squares``), of the noise's share of φ_j², B_j = ½ |Δu_j|² (``spread``), of one sample's
+    variance of φ_j², ½ (Δφ_j²)² (``square_noise``), and the last sample's u_j and φ_j²."""
+
+    squares: np.ndarray
+    spread: np.ndarray
+    square_noise: np.ndarray
+    last_deviations: np.ndarray
+    last_squares: np.ndarray
+
+    @staticmethod
+    def first(angles: np.ndarray, deviations: np.ndarray) -> "SquareAverage":
+        sq = angles ** 2
+        return SquareAverage(sq, np.zeros_like(sq), np.zeros_like(sq), np.array(deviations, dtype=float), sq)
+
+    def update(self, angles: np.ndarray, deviations: np.ndarray, alpha: float, beta: float) -> "SquareAverage":
+        """One more sample: φ_j² averaged with weight α, the differences with weight β."""
+        u, sq = np.array(deviations, dtype=float), angles ** 2
+        jump = 0.5 * np.sum((u - self.last_deviations) ** 2, axis=1)
+        return SquareAverage((1 - alpha) * self.squares + alpha * sq, (1 - beta) * self.spread + beta * jump,
+                             (1 - beta) * self.square_noise + beta * 0.5 * (sq - self.last_squares) ** 2, u, sq)
+
+
+def deviations(c: np.ndarray, n: np.ndarray, opposition: np.ndarray) -> np.ndarray:
+    """Each finger's deviation vector u_j (m, 3): the rotation vector φ_j (n̄_j × d̂_j) / ‖n̄_j × d̂_j‖,
+    |u_j| = φ_j (eq. 10), zero where n̄_j ∥ d̂_j; d_j = Σ_i W[j, i] c_i, W = ``opposition``
+    (:func:`reflexviz.grasp.stability.opposition`), n̄_j the unit mean normal of j's side (the i
+    with W[j, i] < 0), as the angles are computed. Its consecutive differences show the noise on
+    φ_j in both tangent directions (a scalar φ_j's show one, and less of it where the noise swamps
+    φ_j); as a rotation vector rather than sin φ_j its noise adds to φ_j² as it does to |u_j|² up to
+    large noise (at 2.5 mm on a 10 mm tip, 14° a direction, √(mean φ² − B) is within 5 % of φ, where
+    the sine's reads 10 % low and the plain mean of φ 2.6 times high)."""
+    W = np.asarray(opposition, dtype=float)
+    d = W @ c
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    side = np.where(W < 0.0, 1.0, 0.0) @ n
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-300)
+    axis = np.cross(side, d)
+    sin = np.linalg.norm(axis, axis=1)
+    phi = np.arctan2(sin, np.sum(side * d, axis=1))
+    return axis * np.where(sin > 1e-12, phi / np.maximum(sin, 1e-12), 0.0)[:, None]
 
 
 def student_t(confidence: float, dof: float) -> float:
