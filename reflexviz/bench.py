@@ -300,7 +300,7 @@ class _MinkIK:
                 task.set_target(mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(R), x + v * self.dt))
             return [*self.tips, self.damping]
         if info.phase is Phase.REACHING:
-            twist = controller._reach_tasks(kin)[0].target  # world-aligned (v, ω) at the palm
+            twist = info.palm_twist  # world-aligned (v, ω) at the palm, as the controller reports it
             palm = kin.palm_pose()
             R = mink.SO3.exp(twist[3:] * self.dt) @ mink.SO3.from_matrix(palm.rotation)
             self.palm.set_target(mink.SE3.from_rotation_and_translation(R, palm.translation + twist[:3] * self.dt))
@@ -543,9 +543,9 @@ def _app() -> dict:
             still_kib = (sum(received) - b0) / 6.0 / 1024
             session.reach()  # the hand moves for seconds: reach, close, adjust, lift
             time.sleep(0.5)
-            n0, s0, w0, b0 = app._rendered, session.frame.time, time.perf_counter(), sum(received)
+            n0, s0, w0, b0 = app.rendered, session.frame.time, time.perf_counter(), sum(received)
             moving_hz = _page_frames_hz(page, 6.0)
-            render_hz = (app._rendered - n0) / (time.perf_counter() - w0)
+            render_hz = (app.rendered - n0) / (time.perf_counter() - w0)
             rtf = (session.frame.time - s0) / (time.perf_counter() - w0)
             moving_kib = (sum(received) - b0) / (time.perf_counter() - w0) / 1024
             session.reset()

@@ -1,7 +1,6 @@
 """The session and the app's GUI wiring, headless (the browser layer is test_browser.py)."""
 
 import math
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -97,19 +96,26 @@ def test_reset_rebuilds_the_episode(session):
 
 
 def test_pause_holds_the_control_loop_and_step_once_runs_one_tick(session):
+    runner = session.runner
+
+    def rounds_held(n: int) -> bool:
+        """The paused thread went round ``n`` more times looking for a Step, and ran no tick."""
+        start = runner.held_rounds
+        return wait(lambda: runner.held_rounds >= start + n)
+
     session.set_paused(True)
     session.start()  # the session's own loop, paused from its first tick
     session.grasp()
-    time.sleep(0.3)  # sixty control periods
+    assert rounds_held(20)
     assert session.frame.tick == 0 and session.frame.phase is Phase.IDLE  # nothing ran, the request waits
     session.step_once()
     assert wait(lambda: session.frame.tick == 1)
-    time.sleep(0.3)
+    assert rounds_held(20)
     one = session.frame
     assert one.tick == 1 and one.paused and one.phase is Phase.CLOSING  # one tick, which took the request
     session.step_once()
     assert wait(lambda: session.frame.tick == 2)
-    time.sleep(0.3)
+    assert rounds_held(20)
     two = session.frame
     assert two.tick == 2 and two.time == pytest.approx(2 * one.time)
     session.set_paused(False)

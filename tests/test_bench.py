@@ -143,3 +143,18 @@ def test_json_is_all_that_goes_to_stdout(capsys, monkeypatch):
     out, err = capsys.readouterr()
     assert json.loads(out) == {"noisy": {"x": 1.0}}
     assert "8531" in err
+
+
+def test_the_bench_reads_only_public_surfaces():
+    """``bench`` times what the QP, the controller and the app report about themselves: no
+    attribute of another object's whose name starts with an underscore (a private internal that
+    would move under it)."""
+    import ast
+
+    import reflexviz.bench
+
+    tree = ast.parse(open(reflexviz.bench.__file__).read())
+    private = [f"line {n.lineno}: {ast.unparse(n)}" for n in ast.walk(tree)
+               if isinstance(n, ast.Attribute) and n.attr.startswith("_") and not n.attr.startswith("__")
+               and not (isinstance(n.value, ast.Name) and n.value.id == "self")]
+    assert private == []

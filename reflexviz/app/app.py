@@ -316,6 +316,11 @@ class App:
             return {}
         return dict(clear_right_px=STATUS_WIDTH + 12, canvas_px=(1280 - PANEL_WIDTH, 720))
 
+    @property
+    def rendered(self) -> int:
+        """Scene updates sent to the viewers since the app started (the render rate's count)."""
+        return self._rendered
+
     @staticmethod
     def _focus(frame: Frame) -> np.ndarray:
         return focus(frame.tip_x, frame.object_position)

@@ -79,6 +79,7 @@ class StepInfo:
     outcome: str = ""  # how the last motion ended when not as asked (controller.OUTCOMES), else ""
     estimated_angles: np.ndarray | None = None  # φ̂_j at the averaged contacts (m,), None without the window
     stability_margin: float = math.nan  # z σ_f / m (rad): how far below the threshold ½f̂ must lie to lift
+    palm_twist: np.ndarray | None = None  # the reach's world-aligned palm twist (v, ω) (eq. 13), None in other phases
 
     @staticmethod
     def empty(phase: Phase, m: int, reason: str = "") -> "StepInfo":
@@ -123,11 +124,13 @@ class Sensed:
 
 @dataclass
 class Targets:
-    """What one phase asks of the QP: its tasks (None: hold still) and the fingertip twists."""
+    """What one phase asks of the QP: its tasks (None: hold still), the fingertip twists and,
+    while reaching, the palm's."""
 
     tasks: list[VelocityTask] | None
     linear: np.ndarray
     angular: np.ndarray
+    palm_twist: np.ndarray | None = None
 
 
 @dataclass
@@ -273,7 +276,8 @@ class ReflexController:
         targets = self._targets(kin, sensed)
         s, p = self.state, self.params
         info = StepInfo(s.phase, sensed.touch, sensed.c, sensed.n, sensed.angles, sensed.theta,
-                        targets.linear, targets.angular, reason=s.reason, outcome=s.outcome)
+                        targets.linear, targets.angular, reason=s.reason, outcome=s.outcome,
+                        palm_twist=targets.palm_twist)
         if estimate is not None:
             info.estimated_angles, info.stability_margin = estimate
         if targets.tasks is None:
@@ -475,7 +479,8 @@ class ReflexController:
         if phase is Phase.IDLE:
             return Targets(self._idle_tasks(kin), zero, zero)
         if phase is Phase.REACHING:
-            return Targets(self._reach_tasks(kin), zero, zero)
+            tasks = self._reach_tasks(kin)
+            return Targets(tasks, zero, zero, tasks[0].target)
         if phase is Phase.HOMING:
             return Targets([self._joint_task(self._identity, self._home - kin.q)], zero, zero)
         if phase is Phase.RELEASING:

@@ -25,6 +25,8 @@ class Runner:
         self.scheduling = "not started"
         self._paused = False
         self._single_steps = 0
+        self.held_rounds = 0
+        """Times the paused thread looked for a Step or a resume and ran no tick, in total."""
         self._holding = threading.Event()
         self._running = threading.Event()
         self._thread: threading.Thread | None = None
@@ -54,6 +56,7 @@ class Runner:
                 self._holding.set()  # requests wait for the next tick (Step one tick, or resume)
                 time.sleep(0.01)
                 pace.reset()
+                self.held_rounds += 1
                 continue
             self._holding.clear()
             if self._single_steps:
