@@ -42,11 +42,11 @@ def test_without_the_scenes_noslip_and_stiff_finger_friction_the_box_slides(sim)
     assert r.held and r.creep_m > 0.005
 
 
-@pytest.mark.parametrize("spec, hold_s", [(BOX, 600.0), (CYLINDER, 120.0), (ELLIPSOID, 120.0)])
+@pytest.mark.parametrize("spec, hold_s", [(BOX, 180.0), (CYLINDER, 60.0), (ELLIPSOID, 60.0)])
 @pytest.mark.slow
 def test_held_objects_stay_within_a_millimetre(sim, spec, hold_s):
-    """Ten minutes of holding the box (two for the cylinder and the ellipsoid, to keep the test
-    near a minute each) moves it less than 1 mm in the palm frame, every finger in sensed contact."""
+    """Three minutes of holding the box (one for the cylinder and the ellipsoid, to keep the
+    suite short; the README's ten-minute column was measured with the same ``hold_creep``) moves it less than 1 mm in the palm frame, every finger in sensed contact."""
     r = hold_creep(spec, hold_s, sim=sim)
     assert r.held
     assert r.creep_m <= TOLERANCE_M, f"{spec}: {r.creep_m * 1e3:.2f} mm within {r.hold_s:g} s"

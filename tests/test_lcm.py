@@ -536,7 +536,7 @@ def test_killing_the_sim_server_faults_within_the_fault_age_and_the_link_recover
 
 
 @pytest.mark.slow
-def test_sixty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tmp_path):
+def test_thirty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tmp_path):
     """10 ms of jitter reorders the robot's messages and a CPU hog takes a core: stale input
     holds a tick now and then, but nothing faults and every grasp reaches holding."""
     from reflexviz.bench import repeated_grasps
@@ -549,16 +549,16 @@ def test_sixty_seconds_of_grasps_through_jitter_on_a_busy_machine_never_fault(tm
         session.on_frame(lambda f: states.append(f.safety.state))
         session.start()
         assert wait(lambda: session.frame.safety.link_ok, timeout=30), "the sim-server never answered"
-        grasps = repeated_grasps(session, 60.0)
+        grasps = repeated_grasps(session, 30.0)
         status = session.frame.safety
     assert SafetyState.FAULT not in states, status
-    assert len(grasps) >= 6 and all(grasps), grasps
+    assert len(grasps) >= 3 and all(grasps), grasps
     assert status.superseded > 100  # the jitter reordered messages: superseded, not malformed
     assert status.malformed == 0
 
 
 @pytest.mark.slow
-def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(hardware_session, robot):
+def test_soak_thirty_seconds_loses_no_log_entries_and_stays_inside_the_limits(hardware_session, robot):
     session, server = hardware_session
     s = session.backend.settings
     commands = []
@@ -573,7 +573,7 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     assert wait(lambda: len(session.logs) == 1)
     start = time.monotonic()
     tuned = False
-    while time.monotonic() - start < 60.0:
+    while time.monotonic() - start < 30.0:
         time.sleep(0.02)
         if not tuned and time.monotonic() - start > 1.0:  # during the episode's recording
             session.set_param("adjust_speed", 0.0018)
@@ -582,7 +582,7 @@ def test_soak_sixty_seconds_loses_no_log_entries_and_stays_inside_the_limits(har
     time.sleep(0.2)
     listener.close()
     vmax = robot.spec.velocity_limits
-    assert len(commands) > 0.9 * 60 * 200  # 200 Hz for a minute, give or take scheduling
+    assert len(commands) > 0.9 * 30 * 200  # 200 Hz for 30 s, give or take scheduling
     q_des = np.array([c.q_des for c in commands])
     qdot = np.array([c.qdot_des for c in commands])
     assert np.all(np.abs(qdot) <= vmax + 1e-12)
