@@ -579,7 +579,8 @@ def test_soak_thirty_seconds_loses_no_log_entries_and_stays_inside_the_limits(ha
             session.set_param("adjust_speed", 0.0018)
             tuned = True
     session.close()
-    time.sleep(0.2)
+    last = session.backend.last_command.seq  # the listener hears through the session's last command
+    wait(lambda: commands[-1].seq >= last, timeout=2)  # (bounded: multicast on loopback may lose that one)
     listener.close()
     vmax = robot.spec.velocity_limits
     assert len(commands) > 0.9 * 30 * 200  # 200 Hz for 30 s, give or take scheduling
@@ -651,20 +652,29 @@ def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets
         session.close()
 
 
+def robot_log(path, robot, each=None, ticks: int = 20):
+    """An open ``lcm.EventLog`` as lcm-logger writes a robot's channels: per 5 ms tick, the joint
+    state (the home posture plus 1 mrad a tick) and a tactile sample (``each(log, utime)`` adds
+    more); with its first utime."""
+    s = settings()
+    log = lcm.EventLog(str(path), "w")
+    t0 = wall_utime()
+    for k in range(ticks):
+        utime = t0 + 5000 * k
+        log.write_event(utime, s.channel(STATE), state_msg(robot.spec.home + 0.001 * k, utime=utime).encode())
+        log.write_event(utime + 100, s.channel(TACTILE), tactile_msg(utime=utime).encode())
+        if each is not None:
+            each(log, utime)
+    return log, t0
+
+
 def test_an_lcm_log_of_the_robots_channels_opens_as_an_episode(tmp_path, robot):
     """lcm.EventLog writes the file format lcm-logger writes: joint state and tactile only, one tick per state."""
     from reflexviz.recording import Recording
 
-    s = settings()
     path = tmp_path / "robot.lcmlog"
-    log = lcm.EventLog(str(path), "w")
-    t0 = wall_utime()
-    for k in range(20):
-        q = robot.spec.home + 0.001 * k
-        log.write_event(t0 + 5000 * k, s.channel(STATE), state_msg(q, utime=t0 + 5000 * k).encode())
-        log.write_event(t0 + 5000 * k + 100, s.channel(TACTILE), tactile_msg(utime=t0 + 5000 * k).encode())
-        log.write_event(t0 + 5000 * k + 200, "OTHER_TOOL_CHANNEL", b"not ours")
-    log.write_event(t0 + 200_000, s.channel(STATE), b"\x00garbage")
+    log, t0 = robot_log(path, robot, lambda log, utime: log.write_event(utime + 200, "OTHER_TOOL_CHANNEL", b"not ours"))
+    log.write_event(t0 + 200_000, settings().channel(STATE), b"\x00garbage")
     log.close()
     rec = Recording.load(path)
     assert len(rec.t) == 20 and set(rec.phase) == {"idle"} and rec.header["backend"] == "lcm"

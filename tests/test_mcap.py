@@ -4,7 +4,6 @@ decoded by the schema the file carries), and what it draws is what the controlle
 import json
 from pathlib import Path
 
-import lcm
 import numpy as np
 import pytest
 from mcap.reader import make_reader
@@ -17,7 +16,7 @@ from reflexviz.grasp.geometry import angle
 from reflexviz.recording import Recording
 from reflexviz.studies.episode import EpisodeConfig, Simulation, run_episode
 
-from test_lcm import STATE, TACTILE, settings, state_msg, tactile_msg, wall_utime
+from test_lcm import robot_log
 
 PER_TICK = ("/tf", "/overlays/contacts", "/overlays/normals", "/overlays/contact_line", "/overlays/arcs",
             "/tactile", "/angles", "/mode", "/qp", "/joints")
@@ -141,14 +140,8 @@ def _export(log: Path, folder: Path) -> Path:
 
 def test_an_lcm_log_from_a_robot_exports_the_same_way(tmp_path, robot):
     """A robot's recording has no object and no truth: those channels are absent, the rest there."""
-    s = settings()
     path = tmp_path / "robot.lcmlog"
-    log = lcm.EventLog(str(path), "w")
-    t0 = wall_utime()
-    for k in range(20):
-        q = robot.spec.home + 0.001 * k
-        log.write_event(t0 + 5000 * k, s.channel(STATE), state_msg(q, utime=t0 + 5000 * k).encode())
-        log.write_event(t0 + 5000 * k + 100, s.channel(TACTILE), tactile_msg(utime=t0 + 5000 * k).encode())
+    log, t0 = robot_log(path, robot)
     log.close()
     channels, messages, _ = read_mcap(_export(path, tmp_path))
     assert set(channels) == set(SCHEMAS) - {"/scene/object", "/overlays/true_contacts"}
