@@ -652,11 +652,11 @@ def test_the_app_on_hardware_tells_the_safety_state_and_reaches_a_target_it_sets
         session.close()
 
 
-def robot_log(path, robot, each=None, ticks: int = 20):
-    """An open ``lcm.EventLog`` as lcm-logger writes a robot's channels: per 5 ms tick, the joint
-    state (the home posture plus 1 mrad a tick) and a tactile sample (``each(log, utime)`` adds
-    more); with its first utime."""
-    s = settings()
+def robot_log(path, robot, each=None, ticks: int = 20, s: BridgeSettings | None = None):
+    """An open ``lcm.EventLog`` as lcm-logger writes a robot's channels (``s``'s, else a test's
+    own): per 5 ms tick, the joint state (the home posture plus 1 mrad a tick) and a tactile
+    sample (``each(log, utime)`` adds more); with its first utime."""
+    s = settings() if s is None else s
     log = lcm.EventLog(str(path), "w")
     t0 = wall_utime()
     for k in range(ticks):
@@ -672,9 +672,9 @@ def test_an_lcm_log_of_the_robots_channels_opens_as_an_episode(tmp_path, robot):
     """lcm.EventLog writes the file format lcm-logger writes: joint state and tactile only, one tick per state."""
     from reflexviz.recording import Recording
 
-    path = tmp_path / "robot.lcmlog"
-    log, t0 = robot_log(path, robot, lambda log, utime: log.write_event(utime + 200, "OTHER_TOOL_CHANNEL", b"not ours"))
-    log.write_event(t0 + 200_000, settings().channel(STATE), b"\x00garbage")
+    s, path = settings(), tmp_path / "robot.lcmlog"
+    log, t0 = robot_log(path, robot, lambda log, utime: log.write_event(utime + 200, "OTHER_TOOL_CHANNEL", b"not ours"), s=s)
+    log.write_event(t0 + 200_000, s.channel(STATE), b"\x00garbage")
     log.close()
     rec = Recording.load(path)
     assert len(rec.t) == 20 and set(rec.phase) == {"idle"} and rec.header["backend"] == "lcm"
