@@ -28,3 +28,18 @@ def robot(scene):
 @pytest.fixture(scope="session")
 def collision(robot):
     return CollisionModel(robot)
+
+
+WALL_CLOCK = {"test_access", "test_app", "test_browser", "test_browser_reach", "test_browser_safety",
+              "test_control_process", "test_lcm", "test_pacing", "test_page_updates", "test_plugin", "test_reach",
+              "test_truth_app"}
+"""The modules whose tests run in wall-clock time (a robot's period, a page drawing, a server)."""
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under xdist (``-n auto --dist loadgroup``, the project's default) the wall-clock tests run
+    one after another on one worker, so that no two of them share the machine's cores, while the
+    simulated-time tests spread over every worker."""
+    for item in items:
+        if item.path.stem in WALL_CLOCK:
+            item.add_marker(pytest.mark.xdist_group("wall_clock"))
