@@ -1,9 +1,12 @@
-"""An episode as an MCAP file that Foxglove opens with no reflexviz installed.
+"""An episode as an MCAP file that Foxglove opens with no reflexviz installed, and the channels
+and messages of the live stream (:mod:`reflexviz.app.foxglove_live`): one :class:`FoxgloveScene`
+builds both, a tick's messages from a :class:`TickState` (a log's tick or a live frame).
 
 The 3D scene uses Foxglove's well-known schemas (protobuf, their descriptors embedded in the
 file): ``/tf`` holds every body's pose as ``foxglove.FrameTransforms`` (``world`` → body name, one
 message per tick); ``/scene/robot`` and ``/scene/object`` are ``foxglove.SceneUpdate`` entities,
-sent once, locked to those frames (each geom's surface as a triangle list, as the app draws it);
+sent once (live: to each new subscriber), locked to those frames (each geom's surface as a
+triangle list, as the app draws it);
 ``/overlays/contacts``, ``/overlays/normals``, ``/overlays/contact_line`` and ``/overlays/arcs``
 are ``SceneUpdate`` entities in ``world`` at every tick — what the controller sensed: cᵢ, nᵢ, the
 contact line and the angle arcs φᵢ (eq. 10), green below the threshold and red above, as in the
@@ -20,8 +23,9 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -34,8 +38,11 @@ from reflexviz.app.replay import ReplayScene, params_at
 from reflexviz.app.scene_view import COLLISION_GROUP, geom_mesh
 from reflexviz.app.truth_overlay import COLOUR as TRUTH_COLOUR
 from reflexviz.backends.mujoco_sim import OBJECT_BODY
+from reflexviz.backends.truth import ContactTruth
 from reflexviz.log import plain
 from reflexviz.recording import Recording
+from reflexviz.robot import SceneSpec
+from reflexviz.runtime.session import Frame
 
 PROFILE = "reflexviz"
 CONTACT_RADIUS = 0.004  # m, as the app's contact markers
@@ -121,15 +128,6 @@ def _body_entity(model: mujoco.MjModel, b: int, shown: set[int], stamp: fg.Times
     return fg.SceneEntity(timestamp=stamp, frame_id=name, id=name, frame_locked=True, triangles=triangles)
 
 
-def _frames(scene: ReplayScene, i: int, bodies: list[int], stamp: fg.Timestamp) -> fg.FrameTransforms:
-    frame = scene.frame(i)
-    return fg.FrameTransforms(transforms=[
-        fg.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=body_name(scene.model, b),
-                          translation=fg.Vector3(x=float(frame.body_xpos[b][0]), y=float(frame.body_xpos[b][1]),
-                                                 z=float(frame.body_xpos[b][2])),
-                          rotation=_quat(frame.body_xquat[b])) for b in bodies])
-
-
 def _entity(stamp: fg.Timestamp, id: str, **primitives) -> fg.SceneEntity:
     return fg.SceneEntity(timestamp=stamp, frame_id="world", id=id, **primitives)
 
@@ -166,8 +164,8 @@ def contact_entities(c: np.ndarray, n: np.ndarray, phi: np.ndarray, threshold_de
             "/overlays/arcs": [_entity(stamp, "arcs", lines=arcs)]}
 
 
-def _true_entity(rec: Recording, i: int, stamp: fg.Timestamp) -> fg.SceneEntity:
-    c, n = rec.true_contacts[i], rec.true_normals[i]
+def _true_entity(truth: ContactTruth, stamp: fg.Timestamp) -> fg.SceneEntity:
+    c, n = truth.contacts, truth.normals
     touch = np.all(np.isfinite(c), axis=1) & np.all(np.isfinite(n), axis=1)
     colour = _colour(TRUTH_COLOUR, 0.6)
     return _entity(stamp, "true_contacts",
@@ -187,76 +185,167 @@ def _mean_degrees(x: np.ndarray) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _json(record: dict) -> bytes:
+    return json.dumps(plain(record), allow_nan=False).encode()
+
+
+def event_message(t: float, event: dict) -> bytes:
+    """An ``/events`` message: a parameter change, an outcome or an episode's result at ``t``."""
+    return _json({"t": t, "event": event})
+
+
+@dataclass(frozen=True)
+class TickState:
+    """What one tick's messages are built from: a log's tick (:func:`logged_tick`) or a live
+    frame (:func:`frame_tick`). NaN where the source has no value (null in the JSON channels)."""
+
+    t: float  # s: the source's clock (simulated time, or the robot's)
+    q: np.ndarray  # (n,) joint positions
+    phase: str  # the controller's mode
+    body_xpos: np.ndarray  # (nbody, 3) MuJoCo body positions
+    body_xquat: np.ndarray  # (nbody, 4) wxyz
+    contacts: np.ndarray  # (m, 3) the sensed cᵢ in the world
+    normals: np.ndarray  # (m, 3) nᵢ
+    angles: np.ndarray  # (m,) φᵢ (eq. 10), rad
+    estimated_angles: np.ndarray  # (m,) φ̂ᵢ at the averaged contacts, as the stability decision judged them
+    truth: ContactTruth | None  # the simulator's contacts (None on a robot)
+    probability: np.ndarray  # (m,) each tip's reading
+    force: np.ndarray
+    stamp: np.ndarray
+    point_tip: np.ndarray  # (m, 3)
+    qp_status: str
+    qp_iterations: float
+    qdot_cmd: np.ndarray  # (n,) the commanded joint velocities
+    threshold_deg: float  # the stable threshold in force
+
+
+def logged_tick(rec: Recording, scene: ReplayScene, i: int) -> TickState:
+    """Tick ``i`` of a recorded episode, its bodies posed on the episode's model, under the threshold it ran with."""
+    frame = scene.frame(i)
+    t = float(rec.t[i])
+    threshold = float(params_at(rec, t - float(rec.t[0])).get("stable_threshold_deg", math.nan))
+    return TickState(t, rec.q[i], rec.phase[i], frame.body_xpos, frame.body_xquat, rec.contacts[i], rec.normals[i],
+                     rec.angles[i], rec.estimated_angles[i], rec.truth_at(i), rec.probability[i], rec.force[i],
+                     rec.stamp[i], rec.point_tip[i], rec.qp_status[i], float(rec.qp_iterations[i]), rec.qdot_cmd[i],
+                     threshold)
+
+
+def frame_tick(frame: Frame, threshold_deg: float) -> TickState:
+    """A live frame (a session's, a control process's or a replay's) as a tick. A frame carries no
+    commanded velocities and no reading's stamp or tip point: those are NaN (the log has them)."""
+    info, m, n = frame.info, frame.robot.num_fingers, len(frame.q)
+    none = np.full((m, 3), np.nan)
+    estimated = info.estimated_angles if info is not None and info.estimated_angles is not None else np.full(m, np.nan)
+    return TickState(frame.time, frame.q, frame.phase.value, frame.body_xpos, frame.body_xquat,
+                     info.contacts if info is not None else none, info.normals if info is not None else none,
+                     info.angles if info is not None else np.full(m, np.nan), estimated, frame.truth,
+                     frame.probabilities, frame.forces, np.full(m, np.nan), none, info.qp_status if info else "",
+                     float(info.qp_iterations) if info is not None else math.nan, np.full(n, np.nan), threshold_deg)
+
+
+class ChannelSpec(NamedTuple):
+    topic: str
+    schema_name: str
+    schema_encoding: str  # "protobuf" (a FileDescriptorSet) or "jsonschema"
+    schema: bytes
+    message_encoding: str  # "protobuf" or "json"
+
+
+class FoxgloveScene:
+    """A model's channels and messages, the same for a file (:func:`export_mcap`) and a live
+    stream (:mod:`reflexviz.app.foxglove_live`): the bodies ``/tf`` moves, the robot's and the
+    object's entities, and each tick's frames, overlays and JSON records."""
+
+    def __init__(self, model: mujoco.MjModel, spec: SceneSpec):
+        self.model = model
+        self.tips = {model.geom(t.geom).id for t in spec.fingertips}  # drawn whatever their geom group
+        self.object_id = next((b for b in range(model.nbody) if body_name(model, b) == OBJECT_BODY), None)
+        self.bodies = [b for b in range(1, model.nbody) if np.any(model.geom_bodyid == b)]
+
+    def channels(self, has_truth: bool) -> list[ChannelSpec]:
+        """Every channel of the module's docstring (``/scene/object`` with an object, the true
+        contacts with the simulator's truth)."""
+        out = []
+        for topic, cls in (("/tf", fg.FrameTransforms), *((t, fg.SceneUpdate) for t in SCENE_TOPICS)):
+            if (topic == "/overlays/true_contacts" and not has_truth) or (topic == "/scene/object" and self.object_id is None):
+                continue
+            schema = cls.get_schema()
+            out.append(ChannelSpec(topic, schema.name, schema.encoding, schema.data, "protobuf"))
+        out += [ChannelSpec(t, f"reflexviz{t.replace('/', '.')}", "jsonschema", _json_schema(t), "json")
+                for t in JSON_CHANNELS]
+        return out
+
+    def scene_messages(self, t: float) -> dict[str, bytes]:
+        """``/scene/robot`` and ``/scene/object``: each body's geoms locked to its frame (the object translucent)."""
+        stamp = _time(t)[1]
+        model = self.model
+        robot = [e for b in [0, *self.bodies] if b != self.object_id
+                 for e in [_body_entity(model, b, self.tips, stamp, None)] if e is not None]
+        out = {"/scene/robot": fg.SceneUpdate(entities=robot).encode()}
+        if self.object_id is not None:
+            out["/scene/object"] = fg.SceneUpdate(entities=[_body_entity(model, self.object_id, self.tips, stamp,
+                                                                         OBJECT_ALPHA)]).encode()
+        return out
+
+    def tick_messages(self, tick: TickState) -> dict[str, bytes]:
+        """One tick's message on every per-tick channel: the bodies' frames, the sensed overlays
+        (and the true contacts, with truth) and the JSON records."""
+        t, model = tick.t, self.model
+        stamp = _time(t)[1]
+        out = {"/tf": fg.FrameTransforms(transforms=[
+            fg.FrameTransform(timestamp=stamp, parent_frame_id="world", child_frame_id=body_name(model, b),
+                              translation=fg.Vector3(x=float(tick.body_xpos[b][0]), y=float(tick.body_xpos[b][1]),
+                                                     z=float(tick.body_xpos[b][2])),
+                              rotation=_quat(tick.body_xquat[b])) for b in self.bodies]).encode()}
+        for topic, entities in contact_entities(tick.contacts, tick.normals, tick.angles, tick.threshold_deg,
+                                                stamp).items():
+            out[topic] = fg.SceneUpdate(entities=entities).encode()
+        if tick.truth is not None:
+            out["/overlays/true_contacts"] = fg.SceneUpdate(entities=[_true_entity(tick.truth, stamp)]).encode()
+        true_angles = tick.truth.angles if tick.truth is not None else np.full(len(tick.angles), np.nan)
+        out["/tactile"] = _json({"t": t, "tips": [
+            {"stamp": tick.stamp[k], "probability": tick.probability[k], "force": tick.force[k],
+             "point_tip": tick.point_tip[k]} for k in range(len(tick.force))]})
+        out["/angles"] = _json({"t": t, "sensed_deg": _degrees(tick.angles), "sensed_mean_deg": _mean_degrees(tick.angles),
+                                "averaged_deg": _degrees(tick.estimated_angles),
+                                "averaged_mean_deg": _mean_degrees(tick.estimated_angles),
+                                "true_deg": _degrees(true_angles), "true_mean_deg": _mean_degrees(true_angles),
+                                "stable_threshold_deg": tick.threshold_deg})
+        out["/mode"] = _json({"t": t, "mode": tick.phase})
+        qdot = tick.qdot_cmd
+        out["/qp"] = _json({"t": t, "status": tick.qp_status, "iterations": tick.qp_iterations, "qdot_cmd": qdot,
+                            "max_abs_qdot_cmd": float(np.max(np.abs(qdot))) if np.isfinite(qdot).all() else None})
+        out["/joints"] = _json({"t": t, "q": tick.q})
+        return out
+
+
 def export_mcap(rec: Recording, path: Path) -> Path:
     """Write ``rec`` to the MCAP file ``path`` (the channels of this module's docstring)."""
     scene = ReplayScene(rec)
-    model = scene.model
+    foxglove = FoxgloveScene(scene.model, scene.spec)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tips = {model.geom(t.geom).id for t in scene.spec.fingertips}
-    object_id = next((b for b in range(model.nbody) if body_name(model, b) == OBJECT_BODY), None)
-    bodies = [b for b in range(1, model.nbody) if np.any(model.geom_bodyid == b)]
     with path.open("wb") as f:
         writer = Writer(f)
         writer.start(profile=PROFILE, library="reflexviz")
         channels: dict[str, int] = {}
-
-        def channel(topic: str, schema_name: str, encoding: str, data: bytes, message_encoding: str) -> None:
-            sid = writer.register_schema(name=schema_name, encoding=encoding, data=data)
-            channels[topic] = writer.register_channel(topic=topic, message_encoding=message_encoding, schema_id=sid)
-
-        for topic, cls in (("/tf", fg.FrameTransforms), *((t, fg.SceneUpdate) for t in SCENE_TOPICS)):
-            if topic == "/overlays/true_contacts" and not rec.has_truth:
-                continue
-            if topic == "/scene/object" and object_id is None:
-                continue
-            schema = cls.get_schema()
-            channel(topic, schema.name, schema.encoding, schema.data, "protobuf")
-        for topic in JSON_CHANNELS:
-            channel(topic, f"reflexviz{topic.replace('/', '.')}", "jsonschema", _json_schema(topic), "json")
+        for c in foxglove.channels(rec.has_truth):
+            sid = writer.register_schema(name=c.schema_name, encoding=c.schema_encoding, data=c.schema)
+            channels[c.topic] = writer.register_channel(topic=c.topic, message_encoding=c.message_encoding, schema_id=sid)
         sequence = 0
 
-        def put(topic: str, ns: int, data: bytes) -> None:
+        def put(messages: dict[str, bytes], t: float) -> None:
             nonlocal sequence
-            writer.add_message(channel_id=channels[topic], log_time=ns, publish_time=ns, data=data, sequence=sequence)
-            sequence += 1
+            ns = _time(t)[0]
+            for topic, data in messages.items():
+                writer.add_message(channel_id=channels[topic], log_time=ns, publish_time=ns, data=data, sequence=sequence)
+                sequence += 1
 
-        def put_json(topic: str, ns: int, record: dict) -> None:
-            put(topic, ns, json.dumps(plain(record), allow_nan=False).encode())
-
-        t0, stamp0 = _time(float(rec.t[0]))
-        robot = [e for b in [0, *bodies] if b != object_id
-                 for e in [_body_entity(model, b, tips, stamp0, None)] if e is not None]
-        put("/scene/robot", t0, fg.SceneUpdate(entities=robot).encode())
-        if object_id is not None:
-            put("/scene/object", t0, fg.SceneUpdate(entities=[_body_entity(model, object_id, tips, stamp0,
-                                                                           OBJECT_ALPHA)]).encode())
-        events = sorted((float(e.get("t", rec.t[-1])), e) for e in rec.events)
+        put(foxglove.scene_messages(float(rec.t[0])), float(rec.t[0]))  # once: a file is read from its start
         for i in range(len(rec.t)):
-            t = float(rec.t[i])
-            ns, stamp = _time(t)
-            threshold = float(params_at(rec, t - float(rec.t[0])).get("stable_threshold_deg", math.nan))
-            put("/tf", ns, _frames(scene, i, bodies, stamp).encode())
-            for topic, entities in contact_entities(rec.contacts[i], rec.normals[i], rec.angles[i], threshold,
-                                                    stamp).items():
-                put(topic, ns, fg.SceneUpdate(entities=entities).encode())
-            if rec.has_truth:
-                put("/overlays/true_contacts", ns, fg.SceneUpdate(entities=[_true_entity(rec, i, stamp)]).encode())
-            put_json("/tactile", ns, {"t": t, "tips": [
-                {"stamp": rec.stamp[i, k], "probability": rec.probability[i, k], "force": rec.force[i, k],
-                 "point_tip": rec.point_tip[i, k]} for k in range(rec.force.shape[1])]})
-            put_json("/angles", ns, {"t": t, "sensed_deg": _degrees(rec.angles[i]), "sensed_mean_deg": _mean_degrees(rec.angles[i]),
-                                     "averaged_deg": _degrees(rec.estimated_angles[i]),
-                                     "averaged_mean_deg": _mean_degrees(rec.estimated_angles[i]),
-                                     "true_deg": _degrees(rec.true_angles[i]), "true_mean_deg": _mean_degrees(rec.true_angles[i]),
-                                     "stable_threshold_deg": threshold})
-            put_json("/mode", ns, {"t": t, "mode": rec.phase[i]})
-            qdot = rec.qdot_cmd[i]
-            put_json("/qp", ns, {"t": t, "status": rec.qp_status[i], "iterations": rec.qp_iterations[i], "qdot_cmd": qdot,
-                                 "max_abs_qdot_cmd": float(np.max(np.abs(qdot))) if np.isfinite(qdot).all() else None})
-            put_json("/joints", ns, {"t": t, "q": rec.q[i]})
-        for t, e in events:
-            put_json("/events", _time(t)[0], {"t": t, "event": e})
+            put(foxglove.tick_messages(logged_tick(rec, scene, i)), float(rec.t[i]))
+        for t, e in sorted(((float(e.get("t", rec.t[-1])), e) for e in rec.events), key=lambda te: te[0]):
+            put({"/events": event_message(t, e)}, t)
         writer.add_metadata("reflexviz", {k: json.dumps(plain(v)) for k, v in rec.header.items()})
         writer.finish()
     return path
