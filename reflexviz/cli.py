@@ -23,8 +23,8 @@ from typing import Annotated, Any, Literal, Union
 import tyro
 
 from reflexviz.backends.objects import DEFAULT_OBJECT, SPEC_HELP
-from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, EpisodeParams, Method, Preset, SensorParams,
-                              ViewSettings, validated)
+from reflexviz.config import (METHODS, BridgeSettings, ControllerParams, EpisodeParams, FoxgloveSettings, Method,
+                              Preset, SensorParams, ViewSettings, metadata, validated)
 
 ObjectArg = Annotated[str, tyro.conf.arg(help=f"Object to grasp: {SPEC_HELP}.")]
 SceneArg = Annotated[Path | None, tyro.conf.arg(
@@ -373,8 +373,33 @@ class Sweep(Engines):
         return 0
 
 
+@dataclass(kw_only=True)
+class Foxglove:
+    """The live stream to Foxglove (the flags of ``app``, ``hw`` and ``replay``)."""
+
+    foxglove: bool = False
+    """Also stream the session to Foxglove (its WebSocket protocol, the channels of export --format mcap): in Foxglove, Open connection → Foxglove WebSocket → ws://127.0.0.1:8765."""
+    foxglove_port: Annotated[int, tyro.conf.arg(help=metadata(FoxgloveSettings, "port")["help"])] = \
+        FoxgloveSettings.port
+    foxglove_host: str = FoxgloveSettings.host
+    """Interface the Foxglove stream serves on (it has no token: 0.0.0.0 shows the session to anyone who reaches the port)."""
+    foxglove_rate: Annotated[float | None, tyro.conf.arg(
+        help="Foxglove rate: frames sent per second at most, each a new control tick (default: the view's, "
+             "--view.moving-hz); in [1.0, 200.0] Hz")] = None
+
+    def foxglove_settings(self, view: ViewSettings = ViewSettings()) -> FoxgloveSettings | None:
+        """The stream asked for (None without --foxglove), its values in range."""
+        if not self.foxglove:
+            return None
+        rate = view.moving_hz if self.foxglove_rate is None else self.foxglove_rate
+        try:
+            return validated(FoxgloveSettings(self.foxglove_host, self.foxglove_port, rate))
+        except ValueError as e:
+            raise BadInput(str(e)) from None
+
+
 @dataclass
-class App:
+class App(Foxglove):
     """The web app on the simulated scene (the default verb): open the printed URL in a browser."""
 
     port: int = 8080
@@ -400,7 +425,7 @@ class App:
     def run(self) -> int:
         from reflexviz.app.server import serve
 
-        return serve(self)
+        return serve(self, self.foxglove_settings(self.view))
 
 
 @dataclass
@@ -543,7 +568,7 @@ class Scene:
 
 
 @dataclass
-class Replay:
+class Replay(Foxglove):
     """Open an episode log in the app's timeline (robot, object, overlays, plots), or --verify it."""
 
     file: tyro.conf.Positional[Path]
@@ -576,7 +601,7 @@ class Replay:
             return 2
         from reflexviz.app.server import serve_replay
 
-        return serve_replay(self, rec)
+        return serve_replay(self, rec, self.foxglove_settings())
 
 
 @dataclass

@@ -154,6 +154,19 @@ class ViewSettings:
     """Fine spheres, capsules and cylinders (coarse ones have a quarter of the triangles)."""
 
 
+@dataclass(frozen=True)
+class FoxgloveSettings:
+    """The live stream to Foxglove's WebSocket protocol (``reflexviz app --foxglove``): where its
+    server listens and how often it sends the latest frame."""
+
+    host: str = "127.0.0.1"
+    """Interface the stream serves on (it has no token: 0.0.0.0 shows the session to anyone who reaches the port)."""
+    port: int = _p(8765, 0, 65535, "", "Foxglove port",
+                   "port of the WebSocket server (Foxglove's default; 0: any free one)")
+    rate_hz: float = _p(30.0, 1.0, 200.0, "Hz", "Foxglove rate",
+                        "frames sent per second at most (each a new control tick)")
+
+
 def metadata(cls: type, name: str):
     """The metadata (label, unit, range, doc, …) of the field ``name`` of ``cls``."""
     for f in fields(cls):

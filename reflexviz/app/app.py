@@ -20,6 +20,7 @@ import time
 from dataclasses import fields
 from datetime import datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -42,9 +43,13 @@ from reflexviz.app.safety_panel import SafetyPanel, control_readout, safety_bann
 from reflexviz.app.scene_view import MujocoSceneView
 from reflexviz.app.timeline import Timeline
 from reflexviz.app.truth_overlay import TruthOverlay
-from reflexviz.config import ControllerParams, Preset, SensorParams, ViewSettings, metadata, validated
+from reflexviz.config import (ControllerParams, FoxgloveSettings, Preset, SensorParams, ViewSettings, metadata,
+                              validated)
 from reflexviz.control.controller import Phase
 from reflexviz.runtime.session import Frame, FrameSource
+
+if TYPE_CHECKING:
+    from reflexviz.app.foxglove_live import FoxgloveStream
 
 PHASE_COLOURS = {
     Phase.IDLE: "#6c757d", Phase.REACHING: "#0d6efd", Phase.CLOSING: "#fd7e14", Phase.ADJUSTING: "#d63384",
@@ -146,6 +151,7 @@ class App:
         self._settle_lock = threading.Lock()
         self._plotted: tuple | None = None
         self._plotted_at = -math.inf
+        self.streams: list[FoxgloveStream] = []  # what else shows the session, closed with the app
         self._build_status()
         self.feedback = Feedback(self.server, self.message)
         self._build_tabs()
@@ -520,6 +526,25 @@ class App:
         replayed = self.timeline.current()
         return (replayed, True) if replayed is not None else (self.session.frame, False)
 
+    def streamed(self) -> tuple[Frame, float, bool]:
+        """What a stream beside the page shows now: the frame the views show (a replay's at its
+        cursor), the stable threshold (deg) it is judged by, and whether it is a replay's."""
+        replayed, params = self.timeline.shown(), self.timeline.overlay_params()
+        if replayed is not None and params is not None:
+            return replayed, params[0], True
+        return self.session.frame, self.session.params.stable_threshold_deg, False
+
+    def stream_to_foxglove(self, settings: FoxgloveSettings = FoxgloveSettings()) -> FoxgloveStream:
+        """Serve what the app shows to Foxglove as well (:mod:`reflexviz.app.foxglove_live`),
+        from ``start`` until ``close``; a port in use is an ``OSError`` here."""
+        from reflexviz.app.foxglove_live import FoxgloveStream  # the SDK's server, only when asked
+
+        stream = FoxgloveStream(self.session, settings, shown=self.streamed)
+        self.streams.append(stream)
+        if self._running.is_set():
+            stream.start()
+        return stream
+
     def _banner(self, frame: Frame, replaying: bool) -> str:
         return safety_banner_html(frame) or banner_html(frame.phase, told(frame), replay=replaying)
 
@@ -655,6 +680,8 @@ class App:
         self._running.set()
         self._thread = threading.Thread(target=self._render_loop, name="reflexviz-render", daemon=True)
         self._thread.start()
+        for stream in self.streams:
+            stream.start()
 
     def close(self) -> None:
         with self._settle_lock:
@@ -663,6 +690,8 @@ class App:
         self._running.clear()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        for stream in self.streams:
+            stream.close()
         self.server.stop()
 
     @property

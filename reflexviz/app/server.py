@@ -12,7 +12,7 @@ from pathlib import Path
 from reflexviz.app.access import is_local
 from reflexviz.app.app import App
 from reflexviz.app.replay import RecordingSource
-from reflexviz.config import validated
+from reflexviz.config import FoxgloveSettings, validated
 from reflexviz.log import LogError
 from reflexviz.runtime.control_process import ControlOptions, ControlProcess
 from reflexviz.runtime.session import Session
@@ -64,8 +64,22 @@ def _run_until_stopped(app: App, session: Session) -> int:
     return 0
 
 
-def serve_replay(args, rec) -> int:
-    """The app on the log's scene and object, paused, with the log open in the timeline."""
+def _with_stream(app: App, foxglove: FoxgloveSettings | None) -> bool:
+    """The app's Foxglove stream, if asked; False (the app closed, the error logged) if its port is taken."""
+    if foxglove is None:
+        return True
+    try:
+        app.stream_to_foxglove(foxglove)
+    except OSError as e:
+        app.close()
+        log.error("error: %s", e)
+        return False
+    return True
+
+
+def serve_replay(args, rec, foxglove: FoxgloveSettings | None = None) -> int:
+    """The app on the log's scene and object, paused, with the log open in the timeline (and
+    streamed to Foxglove as it plays, with ``foxglove``)."""
     warning = host_warning(args.host)
     if warning:
         log.warning(warning)
@@ -75,6 +89,8 @@ def serve_replay(args, rec) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     app = App(session, host=args.host, port=args.port, page_reads=page_reads(args, rec.path, *args.ghost))
+    if not _with_stream(app, foxglove):
+        return 2
     app.timeline.open(rec.path, tuple(args.ghost))
     app.timeline.play.value = True
     session.start()
@@ -83,7 +99,8 @@ def serve_replay(args, rec) -> int:
     return _run_until_stopped(app, session)
 
 
-def serve(args) -> int:
+def serve(args, foxglove: FoxgloveSettings | None = None) -> int:
+    """``reflexviz app`` / ``hw``: the session, the app on it (and a Foxglove stream, with ``foxglove``), until Ctrl-C."""
     warning = host_warning(args.host)
     if warning:
         log.warning(warning)
@@ -93,6 +110,8 @@ def serve(args) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     app = App(session, host=args.host, port=args.port, page_reads=page_reads(args), view=args.view)
+    if not _with_stream(app, foxglove):
+        return 2
     try:
         session.start()
     except (OSError, EOFError, ValueError) as e:  # a controller to attach to that is not there

@@ -223,6 +223,13 @@ class Timeline:
                 self._pose_ghost(g, r.t)
             return frame
 
+    def shown(self) -> Frame | None:
+        """The replay frame at the cursor, or None when live (the playback clock left as it is:
+        a stream beside the page reads what the page shows)."""
+        with self._lock:
+            r = self.replay
+            return None if r is None else r.scene.frame(r.rec.index_at(r.t))
+
     def _pose_ghost(self, g: Ghost, t: float) -> None:
         gf = g.scene.frame(g.rec.index_at(t))
         g.view.update(gf.body_xpos, gf.body_xquat)
