@@ -159,6 +159,29 @@ def test_a_live_grasp_reaches_foxglove_clients_as_its_frames_held_it(reflexviz_s
             second.close()
 
 
+def test_a_control_process_streams_the_robot_without_object_or_truth(tmp_path):
+    """``reflexviz hw --foxglove``: the robot's frames, as its LCM recording exports (no object, no truth)."""
+    from reflexviz.config import BridgeSettings, ControllerParams, SensorParams
+    from reflexviz.runtime.control_process import ControlOptions, ControlProcess
+
+    source = ControlProcess(ControlOptions(None, BridgeSettings(), ControllerParams(), SensorParams(), tmp_path), None)
+    stream = FoxgloveStream(source, FoxgloveSettings(port=0))
+    client = Client(stream.url)
+    try:
+        _sent_until(stream, lambda: client.count("/scene/robot") and client.count("/tf"), "the robot at the client")
+    finally:
+        stream.close()
+        client.close()
+    assert {c["topic"] for c in client.channels.values()} == set(SCHEMAS) - {"/scene/object", "/overlays/true_contacts"}
+    model, frame = source.frame.model, source.frame
+    (_, tf), = client.decoded("/tf")[-1:]
+    assert {t.child_frame_id for t in tf.transforms} == {body_name(model, b) for b in range(1, model.nbody)
+                                                         if np.any(model.geom_bodyid == b)}
+    last = next(t for t in tf.transforms if t.child_frame_id == body_name(model, model.nbody - 1))
+    np.testing.assert_allclose([last.translation.x, last.translation.y, last.translation.z],
+                               frame.body_xpos[model.nbody - 1], atol=1e-12)
+
+
 def test_the_app_streams_on_its_thread_and_closing_it_stops_the_server(reflexviz_session, tmp_path):
     from reflexviz.app._quiet import quiet_viser
     from reflexviz.app.app import App
@@ -190,3 +213,49 @@ def test_a_foxglove_port_in_use_is_an_error_at_start(caplog, tmp_path):
 def test_foxglove_flags_out_of_range_are_refused(capsys):
     assert main(["app", "--foxglove", "--foxglove-rate", "0"]) == 2
     assert "Foxglove rate" in capsys.readouterr().err
+
+
+def test_a_replay_streams_the_logged_tick_at_its_cursor(reflexviz_session, tmp_path):
+    """``reflexviz replay --foxglove``: the stream reads what the timeline shows, the log's ticks."""
+    from reflexviz.app._quiet import quiet_viser
+    from reflexviz.app.app import App
+    from reflexviz.app.replay import ReplayScene, RecordingSource
+    from reflexviz.recording import Recording
+
+    s = reflexviz_session
+    s.reach()
+    for _ in range(300):
+        s.tick()
+    s.reset()
+    s.tick()
+    rec = Recording.load(s.logs[0])
+    with quiet_viser():
+        app = App(RecordingSource(rec), port=free_port(), presets_dir=tmp_path / "presets")
+    try:
+        app.timeline.open(rec.path)
+        stream = app.stream_to_foxglove(FoxgloveSettings(port=0))
+        client = Client(stream.url)
+        cursor = iter(range(100, len(rec.t)))
+
+        def scrubbed() -> bool:  # a tick further each round, as a playing replay moves
+            app.timeline.time.value = float(rec.t[next(cursor)] - rec.t[0])
+            stream.send()
+            return min(client.count("/joints"), client.count("/tf"), client.count("/mode")) >= 5
+
+        wait_for(scrubbed, 10, "replayed ticks at the client")
+    finally:
+        app.close()
+        client.close()
+    ticks = {round(t * 1e9): i for i, t in enumerate(rec.t)}
+    scene = ReplayScene(rec)
+    model = scene.model
+    palm = int(model.site_bodyid[model.site(scene.spec.palm_site).id])
+    for ns, joints in client.decoded("/joints"):
+        np.testing.assert_array_equal(joints["q"], rec.q[ticks[ns]])
+    for ns, mode in client.decoded("/mode"):
+        assert mode["mode"] == rec.phase[ticks[ns]]
+    for ns, tf in client.decoded("/tf"):
+        f = next(t for t in tf.transforms if t.child_frame_id == body_name(model, palm))
+        np.testing.assert_allclose([f.translation.x, f.translation.y, f.translation.z],
+                                   scene.frame(ticks[ns]).body_xpos[palm], atol=1e-12)
+    assert not client.count("/events")  # a replay's events are its log's, not the live session's
