@@ -37,6 +37,7 @@ class Client:
         self.ws = connect(url, subprotocols=["foxglove.websocket.v1", "foxglove.sdk.v1"], open_timeout=10)
         self.channels: dict[int, dict] = {}
         self.messages: dict[str, list[tuple[int, bytes]]] = {}
+        self.sessions: list[str] = []  # the server's session ids, as told (a new one: start afresh)
         self.closed = threading.Event()
         self._thread = threading.Thread(target=self._read, daemon=True)
         self._thread.start()
@@ -46,7 +47,9 @@ class Client:
             for m in self.ws:
                 if isinstance(m, str):
                     op = json.loads(m)
-                    if op["op"] == "advertise":
+                    if op["op"] == "serverInfo":
+                        self.sessions.append(op["sessionId"])
+                    elif op["op"] == "advertise":
                         new = [c for c in op["channels"] if c["id"] not in self.channels]
                         self.channels.update({c["id"]: c for c in new})
                         self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [
@@ -152,6 +155,12 @@ def test_a_live_grasp_reaches_foxglove_clients_as_its_frames_held_it(reflexviz_s
         assert body_name(model, palm) in {e.frame_id for e in robot.entities}
         for topic in (*PER_TICK, "/overlays/true_contacts"):
             assert first.count(topic) == len(angles), topic
+
+        scenes = first.count("/scene/robot")
+        s.reset()  # the session's clock starts again: so does each client's session, the scene sent anew
+        s.tick()
+        _sent_until(stream, lambda: len(first.sessions) == 2 and first.count("/scene/robot") > scenes, "a new session")
+        assert first.sessions[0] != first.sessions[1]
     finally:
         stream.close()
         first.close()

@@ -25,7 +25,7 @@ from foxglove.websocket import ServerListener
 
 from reflexviz._pacing import Deadline
 from reflexviz.app.access import is_local
-from reflexviz.app.mcap_export import FoxgloveScene, event_message, frame_tick
+from reflexviz.app.mcap_export import ChannelSpec, FoxgloveScene, event_message, frame_tick
 from reflexviz.config import FoxgloveSettings, validated
 from reflexviz.log import outcome_event
 from reflexviz.runtime.session import Frame, FrameSource
@@ -95,8 +95,7 @@ class FoxgloveStream:
         """Ticks sent so far."""
         frame = self._shown()[0]
         self._use(frame)
-        log.info("Foxglove: ws://%s:%d (in Foxglove: Open connection → Foxglove WebSocket)",
-                 "127.0.0.1" if host in ("0.0.0.0", "") else host, self.port)
+        log.info("Foxglove: %s (in Foxglove: Open connection → Foxglove WebSocket)", self.url)
 
     @property
     def port(self) -> int:
@@ -104,7 +103,9 @@ class FoxgloveStream:
 
     @property
     def url(self) -> str:
-        return f"ws://{self.settings.host}:{self.port}"
+        """The address a Foxglove on this machine opens."""
+        host = self.settings.host
+        return f"ws://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
 
     # Channels and the scene ------------------------------------------------------------------
     def _use(self, frame: Frame) -> None:
@@ -114,9 +115,7 @@ class FoxgloveStream:
         scene = FoxgloveScene(frame.model, frame.robot.spec)
         for c in scene.channels(has_truth):
             if c.topic not in self._channels:
-                self._channels[c.topic] = foxglove.Channel(
-                    c.topic, schema=foxglove.Schema(name=c.schema_name, encoding=c.schema_encoding, data=c.schema),
-                    message_encoding=c.message_encoding, context=self._context)
+                self._advertise(c)
         replaced = self._scene is not None
         self._scene, self._model = scene, frame.model
         self._send_scene(set(SCENE), frame.time, replaced)
@@ -132,12 +131,15 @@ class FoxgloveStream:
             if topic in messages:
                 self._channels[topic].log(messages[topic], log_time=ns)
 
+    def _advertise(self, c: ChannelSpec) -> None:
+        self._channels[c.topic] = foxglove.Channel(
+            c.topic, schema=foxglove.Schema(name=c.schema_name, encoding=c.schema_encoding, data=c.schema),
+            message_encoding=c.message_encoding, context=self._context)
+
     def _channel(self, topic: str) -> foxglove.Channel:
         if topic not in self._channels:  # a frame with truth where none was expected (a simulated log replayed on a robot)
-            c = next(c for c in self._scene.channels(True) if c.topic == topic)
-            self._channels[topic] = foxglove.Channel(
-                topic, schema=foxglove.Schema(name=c.schema_name, encoding=c.schema_encoding, data=c.schema),
-                message_encoding=c.message_encoding, context=self._context)
+            assert self._scene is not None
+            self._advertise(next(c for c in self._scene.channels(True) if c.topic == topic))
         return self._channels[topic]
 
     # One round -------------------------------------------------------------------------------
