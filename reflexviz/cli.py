@@ -384,8 +384,7 @@ class Foxglove:
     foxglove_host: str = FoxgloveSettings.host
     """Interface the Foxglove stream serves on (it has no token: 0.0.0.0 shows the session to anyone who reaches the port)."""
     foxglove_rate: Annotated[float | None, tyro.conf.arg(
-        help="Foxglove rate: frames sent per second at most, each a new control tick (default: the view's, "
-             "--view.moving-hz); in [1.0, 200.0] Hz")] = None
+        help=metadata(FoxgloveSettings, "rate_hz")["help"] + " (default: the view's, --view.moving-hz)")] = None
 
     def foxglove_settings(self, view: ViewSettings = ViewSettings()) -> FoxgloveSettings | None:
         """The stream asked for (None without --foxglove), its values in range."""
