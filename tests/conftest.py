@@ -31,7 +31,7 @@ def collision(robot):
 
 
 WALL_CLOCK = {"test_access", "test_app", "test_browser", "test_browser_reach", "test_browser_safety",
-              "test_control_process", "test_lcm", "test_pacing", "test_page_updates", "test_plugin", "test_reach",
+              "test_control_process", "test_foxglove_live", "test_lcm", "test_pacing", "test_page_updates", "test_plugin", "test_reach",
               "test_truth_app"}
 """The modules whose tests run in wall-clock time (a robot's period, a page drawing, a server)."""
 
