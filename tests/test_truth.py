@@ -160,3 +160,20 @@ def test_the_truth_s_float_angles_are_the_antipodal_stability_angles():
         np.testing.assert_allclose(stability_angles(c.tolist(), n.tolist()), ANTIPODAL.angles(c, n), atol=1e-12)
     same = [[0.1, 0.0, 0.0]] * 2
     assert stability_angles(same, [[1.0, 0.0, 0.0]] * 2) == [math.pi / 2] * 2  # coincident contacts
+
+
+@pytest.mark.slow
+def test_the_debiased_decision_lifts_under_the_threshold_at_a_noise_where_the_average_never_lifts():
+    """2.5 mm of noise on a 10 mm tip (14° on each direction): the average of φ_j reads the grasp
+    far above the threshold and never lifts within the grasp time; the de-biased estimate, over a
+    250 ms window, lifts, and the true angle at lift is under the threshold (the study's first
+    box of the smallest size, seed 0)."""
+    from reflexviz.studies.study import run_trial, trials
+
+    noisy = SensorParams(noise_m=0.0025)
+    window = ControllerParams(stability_window_ms=250.0)
+    mean, = trials(1, 0, shapes=["box"], methods=["cfgd"], sizes=[0], controller=window, sensor=noisy)
+    fair = replace(mean, controller=replace(window, stability_estimate="debiased"))
+    plain, debiased = run_trial(mean), run_trial(fair)
+    assert plain["outcome"] == "not_stable" and not plain["lifted"]
+    assert debiased["held"] and debiased["true_angle_at_lift_deg"] < 10.0, debiased
