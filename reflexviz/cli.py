@@ -303,8 +303,8 @@ class Sweep(Engines):
     progress: bool = True
     """Show a progress bar on stderr (trials done, rate, time to go)."""
     scene: SceneArg = None
-    decisions: tuple[Literal["averaged", "paper"], ...] = ()
-    """Run every PGD and CFGD trial under each of these stability decisions, side by side: averaged (at --controller.stability-window-ms) and paper (the window 0). Default: the one the window sets."""
+    decisions: tuple[Literal["averaged", "debiased", "paper"], ...] = ()
+    """Run every PGD and CFGD trial under each of these stability decisions, side by side: averaged and debiased (--controller.stability-estimate, both at --controller.stability-window-ms) and paper (the window 0). Default: the one the window and the estimate set."""
 
     def spec(self):
         from reflexviz.studies.sweep import BUILTIN, SweepSpec

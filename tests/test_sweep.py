@@ -75,7 +75,11 @@ def test_the_decisions_run_side_by_side_on_the_same_trials_and_vanilla_once():
     assert all(len(s) == 1 for s in starts.values())
     assert SweepSpec("sensor.noise_m", (0.0,)).decisions == ("averaged",)
     assert SweepSpec("sensor.noise_m", (0.0,), controller=ControllerParams(stability_window_ms=0)).decisions == ("paper",)
-    with pytest.raises(ValueError, match="decisions are averaged, paper; got mine"):
+    assert SweepSpec("sensor.noise_m", (0.0,), controller=ControllerParams(stability_estimate="debiased")).decisions \
+        == ("debiased",)
+    both = SweepSpec("sensor.noise_m", (0.0,), trials=1, sizes=(1,), methods=("cfgd",), decisions=("averaged", "debiased"))
+    assert sorted(t.controller.stability_estimate for _, t in both.todo()) == ["debiased"] * 3 + ["mean"] * 3
+    with pytest.raises(ValueError, match="decisions are averaged, debiased, paper; got mine"):
         SweepSpec("sensor.noise_m", (0.0,), decisions=("mine",))
     records = [{**_record(0.0, "cfgd", True, 9.0, true_angle_at_lift_deg=a), "decision": d}
                for d, a in (("averaged", 6.0), ("averaged", 8.0), ("averaged", 10.0), ("paper", 12.0))]

@@ -67,7 +67,7 @@ def summarise(records: list[dict]) -> list[dict]:
     cells: dict[tuple, list[dict]] = {}
     for r in records:
         cells.setdefault((r["value"], r["method"], r.get("decision", "averaged"), r["shape"]), []).append(r)
-    order = {m: i for i, m in enumerate(METHODS)} | {s: i for i, s in enumerate(SHAPES)} | {"averaged": 0, "paper": 1}
+    order = {m: i for i, m in enumerate(METHODS)} | {s: i for i, s in enumerate(SHAPES)} | {"averaged": 0, "debiased": 1, "paper": 2}
     rows = []
     for (value, method, decision, shape), every in sorted(
             cells.items(), key=lambda c: (c[0][0], order[c[0][1]], order[c[0][2]], order[c[0][3]])):
@@ -132,7 +132,7 @@ def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
 
     shapes = [s for s in SHAPES if any(r["shape"] == s for r in rows)]
     lines = sorted({(r["method"], r.get("decision", "averaged")) for r in rows},
-                   key=lambda md: (METHODS.index(md[0]), md[1] != "averaged"))
+                   key=lambda md: (METHODS.index(md[0]), ("averaged", "debiased", "paper").index(md[1])))
     values = sorted({r["value"] for r in rows})
     where = {v: i for i, v in enumerate(values)}
     markers = {"vanilla": "s", "pgd": "^", "cfgd": "o"}
@@ -144,8 +144,9 @@ def curves_figure(path: Path, rows: list[dict], label: str) -> Path:
             cell = [r for r in rows if r["shape"] == shape and r["method"] == m and r.get("decision", "averaged") == d
                     and r["success_rate"] is not None]
             x = [where[r["value"]] + 0.07 * (k - (len(lines) - 1) / 2) for r in cell]
-            style = dict(marker=markers[m], color=COLOURS[m], ms=5, lw=1.5, ls="--" if d == "paper" else "-",
-                         label=f"{m}, paper's rule" if d == "paper" else (f"{m}, averaged" if len(lines) > len(
+            style = dict(marker=markers[m], color=COLOURS[m], ms=5, lw=1.5,
+                         ls={"paper": "--", "debiased": ":"}.get(d, "-"),
+                         label=f"{m}, paper's rule" if d == "paper" else (f"{m}, {d}" if len(lines) > len(
                              {mm for mm, _ in lines}) and m != "vanilla" else m))
             top.fill_between(x, [r["success_low"] for r in cell], [r["success_high"] for r in cell],
                              color=COLOURS[m], alpha=0.12 if d == "averaged" else 0.06, lw=0)

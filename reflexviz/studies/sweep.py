@@ -20,14 +20,17 @@ from reflexviz.studies.journal import Journal
 from reflexviz.studies.study import Trial, failed_row, progress_bar, run_trial, trials
 
 SECTIONS: dict[str, type] = {"controller": ControllerParams, "sensor": SensorParams, "episode": EpisodeParams}
-DECISIONS = ("averaged", "paper")
+DECISIONS = ("averaged", "debiased", "paper")
 """The stability decisions a sweep can set side by side: the averaged one at the sweep's
-``controller.stability_window_ms`` (grasp.estimate), and the paper's rule (the window 0: the first
-sample with f under the threshold lifts)."""
+``controller.stability_window_ms`` (grasp.estimate), the de-biased one at the same window
+(``stability_estimate`` debiased), and the paper's rule (the window 0: the first sample with f
+under the threshold lifts)."""
 
 
 def decision_of(controller: ControllerParams) -> str:
-    return "paper" if controller.stability_window_ms == 0 else "averaged"
+    if controller.stability_window_ms == 0:
+        return "paper"
+    return "debiased" if controller.stability_estimate == "debiased" else "averaged"
 
 
 @dataclass(frozen=True)
@@ -90,8 +93,9 @@ class SweepSpec:
         object.__setattr__(self, "decisions", tuple(dict.fromkeys(self.decisions or (decision_of(self.controller),))))
         if not self.decisions or not set(self.decisions) <= set(DECISIONS):
             raise ValueError(f"decisions are {', '.join(DECISIONS)}; got {', '.join(self.decisions) or 'none'}")
-        if "averaged" in self.decisions and self.controller.stability_window_ms == 0:
-            raise ValueError("the averaged decision needs controller.stability_window_ms above 0")
+        windowed = [d for d in self.decisions if d != "paper"]
+        if windowed and self.controller.stability_window_ms == 0:
+            raise ValueError(f"the {windowed[0]} decision needs controller.stability_window_ms above 0")
         if not self.values:
             raise ValueError(f"give {self.param} at least one value")
         section, _, key = self.param.partition(".")
@@ -127,7 +131,8 @@ class SweepSpec:
             p = self.at(v)
             for d in self.decisions:
                 window = {"paper": 0.0}.get(d, p["controller"].stability_window_ms)
-                controller = replace(p["controller"], stability_window_ms=window)
+                estimate = "debiased" if d == "debiased" else "mean"
+                controller = replace(p["controller"], stability_window_ms=window, stability_estimate=estimate)
                 methods = [m for m in self.methods if m != "vanilla" or d == self.decisions[0]]
                 out += [(v, t) for t in trials(self.trials, self.seed, self.shapes, methods, self.scene, None,
                                                controller, p["sensor"], p["episode"], self.sizes)]
