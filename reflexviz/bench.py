@@ -659,27 +659,42 @@ def _until(predicate, timeout_s: float) -> bool:
     return False
 
 
-def repeated_grasps(session, seconds: float, target=STAND_IN_TARGET) -> list[bool]:
+def repeated_grasps(session, seconds: float, target=STAND_IN_TARGET, told: list[str] | None = None) -> list[bool]:
     """On a stand-in robot (``reflexviz sim-server``): arm, Reach + grasp the target, then Reset
     (which disarms and puts the simulated robot and object back), for ``seconds``. Whether each
-    grasp reached holding; a grasp cut short by a fault counts as not."""
+    grasp reached holding; a grasp cut short by a fault counts as not. For each that did not,
+    ``told`` (if given) gets what the session said: where it stopped, the phase, the controller's
+    outcome and reason, the message and the safety state."""
     from reflexviz.backends.base import SafetyState
     from reflexviz.grasp import Phase
+
+    def tell(k: int, why: str) -> None:
+        results.append(False)
+        if told is not None:
+            f = session.frame
+            info = f.info
+            said = "" if info is None else f", outcome {info.outcome or 'none'}, reason {info.reason!r}"
+            told.append(f"grasp {k}: {why}; phase {f.phase.value}{said}, message {f.message!r}, "
+                        f"safety {f.safety.state.value if f.safety else 'none'} {f.safety.reason if f.safety else ''}")
 
     home = session.robot.spec.home
     results: list[bool] = []
     end = time.monotonic() + seconds
     while time.monotonic() < end:
+        k = len(results)
         if not _until(lambda: session.frame.safety.link_ok and np.allclose(session.frame.q, home, atol=1e-3), 10):
-            results.append(False)
+            tell(k, "the robot not back home with the link up within 10 s")
             continue
         try:
             session.arm()
             session.reach(target=np.array(target))
-        except ValueError:  # the link went in between
-            results.append(False)
+        except ValueError as e:  # the link went in between
+            tell(k, f"refused: {e}")
             continue
-        results.append(_until(lambda: session.frame.phase is Phase.HOLDING, 30))
+        if _until(lambda: session.frame.phase is Phase.HOLDING, 30):
+            results.append(True)
+        else:
+            tell(k, "not holding within 30 s")
         session.reset()
         _until(lambda: session.frame.safety.state is not SafetyState.ARMED, 2)
     return results
@@ -983,8 +998,9 @@ if __name__ == "__main__":
     control.start()
     app.start()
     print("SOAK", app.url, flush=True)
-    grasps = repeated_grasps(control, float(sys.argv[2]))
-    print("GRASPS", json.dumps(grasps), flush=True)
+    told = []
+    grasps = repeated_grasps(control, float(sys.argv[2]), told=told)
+    print("GRASPS", json.dumps({"held": grasps, "told": told}), flush=True)
     app.close()
     control.close()
 """
@@ -1013,6 +1029,7 @@ def _soak(seconds: float) -> dict:
     import subprocess
     import sys
     import tempfile
+    import threading
 
     from reflexviz._realtime import above
     from reflexviz.backends.lcm_bridge import STATUS, LcmLink
@@ -1030,7 +1047,13 @@ def _soak(seconds: float) -> dict:
     hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     app = subprocess.Popen([sys.executable, "-c", SOAK_APP, bridge.channel_prefix, str(seconds), "8530"],
                            stdout=subprocess.PIPE, text=True)
-    loads = []
+    loads = []  # the load average, every second of the run
+    sampling = threading.Event()
+
+    def sample_load() -> None:
+        while not sampling.wait(1.0):
+            loads.append(_load())
+    threading.Thread(target=sample_load, daemon=True).start()
     try:
         url = _said(app, "SOAK")
         with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
@@ -1042,15 +1065,16 @@ def _soak(seconds: float) -> dict:
                 for at, who, hold in ((seconds / 3, browser, 10.0), (2 * seconds / 3, app, 2.0)):
                     while time.monotonic() - start < at:
                         time.sleep(1.0)
-                        loads.append(_load())
                     who.send_signal(signal.SIGSTOP)
                     time.sleep(hold)
                     who.send_signal(signal.SIGCONT)
-                grasps = json.loads(_said(app, "GRASPS") or "[]")
+                said = json.loads(_said(app, "GRASPS") or '{"held": [], "told": []}')
+                grasps, told = said["held"], said["told"]
             finally:
                 browser.terminate()
                 browser.wait(timeout=10)
     finally:
+        sampling.set()
         for p in (app, server, hog):
             if p.poll() is None:
                 p.kill()
@@ -1061,7 +1085,8 @@ def _soak(seconds: float) -> dict:
     faults = sum(b == "fault" and a != "fault" for a, b in zip(modes, modes[1:]))
     return {"control_period_ms": {"median": float(np.median(period)), "p99": float(np.percentile(period, 99)),
                                   "max": float(np.max(period))},
-            "faults": faults, "grasps_holding": f"{sum(grasps)}/{len(grasps)}", "seconds": seconds,
+            "faults": faults, "grasps_holding": f"{sum(grasps)}/{len(grasps)}",
+            "not_held": "; ".join(told) or "none", "seconds": seconds,
             "load": float(np.mean(loads)) if loads else _load()}
 
 
@@ -1088,8 +1113,9 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
     "hw_stall": ("the app process SIGSTOPped 2 s mid-hold, then killed: the loop in the app's process beside "
                  "its own control process (longest command gap ms, period ms, still holding; kill → zero "
                  "command, → control process gone ms)", _app_stalls),
-    "hw_soak": ("reflexviz hw + Chromium at 10 ms jitter, 5 % loss, a CPU hog, 30 minutes of grasps; the page "
-                "stopped 10 s, the app 2 s (control period ms, faults, grasps holding)", lambda: _soak(1800.0)),
+    "hw_soak": ("reflexviz hw + Chromium at 10 ms jitter, 5 % loss, a CPU hog, 30 minutes of grasps (--soak-minutes); "
+                "the page stopped 10 s, the app 2 s (control period ms, faults, grasps holding, how the others ended)",
+                lambda: _soak(SOAK_S)),
     "hold": ("creep over a 60 s hold, box / cylinder / ellipsoid (mm; target ≤ 1 over 600 s), × real time", _hold),
     "study": ("default study, 450 episodes on all cores (s; target ≤ 600)", _study),
     "engines": ("episodes/s: 1 and 2 local workers, 2-worker Dask LocalCluster (and start-up s)", _engines),
@@ -1097,9 +1123,12 @@ ROWS: dict[str, tuple[str, Callable[[], dict]]] = {
 
 
 OPT_IN = {"hw_in_process", "hw_5min", "hw_stall", "hw_soak"}  # long rows, run only when named
+SOAK_S = 1800.0  # the hw_soak row's length (run_bench's soak_s)
 
 
-def run_bench(only: list[str], as_json: bool) -> int:
+def run_bench(only: list[str], as_json: bool, soak_s: float = 1800.0) -> int:
+    global SOAK_S
+    SOAK_S = soak_s
     unknown = sorted(set(only) - set(ROWS))
     if unknown:
         raise SystemExit(f"unknown bench rows {unknown}; known: {sorted(ROWS)}")

@@ -120,11 +120,15 @@ class Bench:
     json: bool = False
     """Print one JSON object of figures instead of a table."""
     only: Annotated[list[str], tyro.conf.arg(help="Run only these rows (by name).")] = field(default_factory=list)
+    soak_minutes: float = 30.0
+    """How long the hw_soak row grasps (the issue's figure is 30 minutes)."""
 
     def run(self) -> int:
         from reflexviz.bench import run_bench
 
-        return run_bench(self.only, as_json=self.json)
+        if not 1.0 <= self.soak_minutes <= 600.0:
+            raise SystemExit(f"--soak-minutes must be 1 to 600, got {self.soak_minutes}")
+        return run_bench(self.only, as_json=self.json, soak_s=60.0 * self.soak_minutes)
 
 
 @dataclass

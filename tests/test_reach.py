@@ -146,6 +146,19 @@ def test_reach_and_grasp_holds_again_after_a_release(session):
     np.testing.assert_allclose(arrivals[2][arm], arrivals[1][arm], atol=0.01)
 
 
+def _told(session, cycle: int, what: str) -> str:
+    """What a failed wait on a live session has to say: the requests applied lately (the
+    journal: refused, or never taken?), the frame's phase, message and step info (its outcome and
+    reason), the safety status and the episode log's outcome events."""
+    f = session.frame
+    info = f.info
+    said = "no step yet" if info is None else f"step phase {info.phase.value}, outcome {info.outcome!r}, reason {info.reason!r}"
+    journal = "; ".join(f"#{a.seq} {a.what} at tick {a.tick}" + (f" refused: {a.error}" if a.error else "")
+                        for a in list(session.journal)[-8:])
+    return (f"cycle {cycle}, after {what}: phase {f.phase.value}, message {f.message!r}, {said}; "
+            f"tick {f.tick}; journal: {journal}; safety: {f.safety}")
+
+
 @pytest.mark.slow
 def test_reach_and_grasp_holds_five_times_on_a_stand_in_robot_and_home_brings_the_hand_back(tmp_path):
     """Through ``reflexviz sim-server``: the cycle that, before the reach pre-shaped the hand,
@@ -166,15 +179,23 @@ def test_reach_and_grasp_holds_five_times_on_a_stand_in_robot_and_home_brings_th
         fingers, home = robot.finger_joints, robot.spec.home
         home_palm = robot.kinematics(home, robot.create_data()).palm_position()
         for cycle in range(5):
+            if cycle:
+                # The box back where it stood: each Release drops it from the lift height, and it lands
+                # about 2 cm on and turned a few degrees more each time (a 14-cycle run: 2.2 cm, then
+                # -1° to -8°); grasped again at the same fixed target, one cycle in 10–20 closed on it
+                # off-centre and turned, one finger pushing it away (told: closed_on_nothing).
+                session.reset()
+                assert wait(lambda: session.frame.safety.state is SafetyState.DISARMED
+                                and np.allclose(session.frame.q, home, atol=1e-3), timeout=10), _told(session, cycle, "reset")
+                arm(session)
             session.reach(target=OBJECT_CENTRE)
-            assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=40), \
-                (cycle, session.frame.phase, session.frame.message, session.frame.safety)
+            assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=40), _told(session, cycle, "reach")
             session.release()
-            assert wait(lambda: session.frame.phase is Phase.IDLE, timeout=30), (cycle, session.frame.phase)
+            assert wait(lambda: session.frame.phase is Phase.IDLE, timeout=30), _told(session, cycle, "release")
             assert np.abs(session.frame.q[fingers] - home[fingers]).max() < 0.02
             session.home()
-            assert wait(lambda: session.frame.phase is Phase.HOMING, timeout=10)
-            assert wait(lambda: session.frame.phase is Phase.IDLE, timeout=30), (cycle, session.frame.phase)
+            assert wait(lambda: session.frame.phase is Phase.HOMING, timeout=10), _told(session, cycle, "home")
+            assert wait(lambda: session.frame.phase is Phase.IDLE, timeout=30), _told(session, cycle, "home")
             f = session.frame
             assert f.info.outcome == "", (cycle, f.info.reason)
             assert np.linalg.norm(f.palm.translation - home_palm) < 0.01 and np.abs(f.q[fingers] - home[fingers]).max() < 0.05

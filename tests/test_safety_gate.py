@@ -215,3 +215,27 @@ def test_a_new_state_is_never_needed_to_stop(robot):
         sub.lc.publish(s.channel(STATE), state_msg(robot.spec.home, utime=wall_utime()).encode())
         assert sub.until(lambda c: len(c) >= 3)  # heard now, held every period
         np.testing.assert_allclose(sub.commands[-1].q_des, robot.spec.home)
+
+
+def test_a_tick_that_raises_stops_the_robot_and_says_so_in_the_frame(armed_robot):
+    """The loop's tick failing (here an observer of its own raising) must not leave the frame of
+    the tick before — IDLE, armed, no word — nor the robot to its own command timeout: the frame
+    says FAULT and why, the gate faults and publishes the zero command every period, the runner
+    holds (no tick runs until resumed)."""
+    session, sub = armed_robot
+
+    def fails(_tick) -> None:
+        raise RuntimeError("a broken observer")
+    session.loop.observers.append(fails)
+    assert wait(lambda: session.runner.holding)
+    frame = session.frame
+    assert frame.phase is Phase.FAULT and frame.paused
+    assert frame.message == frame.info.reason == "internal error: RuntimeError('a broken observer')"
+    assert session.safety.status().state is SafetyState.FAULT
+    session.loop.observers.remove(fails)
+    seq = session.backend.last_command.seq  # the gate's zero command, the loop holding
+    assert np.all(np.asarray(session.backend.last_command.qdot_des) == 0)
+    assert sub.until(lambda c: any(m.seq == seq for m in c))
+    stop = next(i for i, m in enumerate(sub.commands) if m.seq == seq)
+    assert sub.until(lambda c: len(c) >= stop + 20)  # and every period after
+    assert all(np.all(np.asarray(m.qdot_des) == 0) for m in sub.commands[stop:])

@@ -158,6 +158,10 @@ class Safety(Protocol):
         """Zero velocity published and held, every period, until a re-arm."""
         ...
 
+    def fault(self, reason: str) -> None:
+        """Stop moving (zero velocity while armed, at once and every period), keep the reason until a re-arm."""
+        ...
+
     def check_watchdog(self) -> str | None:
         """Once per tick: armed with the link lost (state or tactile older than the fault age, the
         silence watched by a side that was running), fault; the reason when that happened now, else None."""

@@ -60,10 +60,10 @@ class Runner:
                 self._single_steps -= 1
             try:
                 self._tick()
+                pace.wait(self.period)
             except Exception as e:  # never let the loop die silently: stop the robot, report
                 self._on_error(e)
                 self._paused = True
-            pace.wait(self.period)
 
     @property
     def started(self) -> bool:

@@ -644,9 +644,20 @@ class Session:
 
     # The thread ------------------------------------------------------------------------------------
     def _tick_failed(self, e: Exception) -> None:
-        """A tick raised: stop the robot (the controller faults), say why; the runner pauses."""
-        self.controller.fault(f"internal error: {e!r}")
-        self._message = f"internal error: {e!r}"
+        """A tick raised: stop the robot — the controller faults and, on a robot, so does the
+        safety gate (the zero command now and every period, the loop stopped or not) — and say
+        why in a frame of its own; the runner pauses. The frame of the tick before would show the
+        phase as it was, with no word: a reach whose first tick raised showed IDLE, armed, silent."""
+        reason = f"internal error: {e!r}"
+        self.controller.fault(reason)
+        if self.safety is not None:
+            self.safety.fault(reason)
+        self._message = reason
+        info = StepInfo.empty(Phase.FAULT, self.robot.num_fingers, reason=reason)
+        try:
+            self._frame = self._snapshot(info, self.loop.ticks)
+        except Exception:  # the snapshot's own parts failing: the last frame, saying so
+            self._frame = replace(self._frame, phase=Phase.FAULT, info=info, message=reason)
 
     def start(self) -> None:
         self.runner.start()
