@@ -15,7 +15,7 @@ import pytest
 from reflexviz.app.script import drag
 from reflexviz.backends.base import SafetyState
 from reflexviz.config import BridgeSettings
-from reflexviz.control.controller import PRESHAPE_TOLERANCE, Phase
+from reflexviz.control.controller import CLOSED_ON_NOTHING, PRESHAPE_TOLERANCE, Phase
 from reflexviz.robot.workspace import ReachBound
 from reflexviz.runtime.session import Session
 
@@ -144,6 +144,25 @@ def test_reach_and_grasp_holds_again_after_a_release(session):
     # (the fingers exactly home) differs by 0.02 rad, and each next by 0.004 (the arm's null space).
     np.testing.assert_allclose(arrivals[1][arm], arrivals[0][arm], atol=0.03)
     np.testing.assert_allclose(arrivals[2][arm], arrivals[1][arm], atol=0.01)
+
+
+def test_a_reach_whose_closing_line_meets_the_boxs_edge_closes_on_nothing_and_says_which_finger_pressed(session):
+    """The path of the stand-in test's failures (simulated time): a box that earlier drops had
+    walked 2.7 cm along x and turned 8.3°, grasped at the fixed target. The reach is taken (the
+    journal), arrives and closes; finger 2 touches the box's face, finger 1 presses its side on the
+    box's edge outside its sensing area for the whole closing budget. The reach never ends IDLE
+    silently: the outcome is told, naming the finger that pressed."""
+    session.set_object(np.array([0.527, -0.005, 0.05]), np.radians(-8.3))
+    session.tick()
+    session.reach(target=OBJECT_CENTRE)
+    phases = set()
+    assert session.run_until(lambda f: phases.add(f.phase) or (f.phase is Phase.IDLE and f.info.outcome != ""), 15)
+    assert {Phase.REACHING, Phase.CLOSING, Phase.RELEASING} <= phases and Phase.HOLDING not in phases
+    assert [a.what for a in session.journal][-2:] == ["move object", "reach"] and not session.journal[-1].error
+    info = session.frame.info
+    assert info.outcome == CLOSED_ON_NOTHING, info.reason
+    assert "no contact on finger 1 within the closing budget, finger 1 pressing" in info.reason, info.reason
+    assert info.reason.endswith("N with no contact placed (outside its sensing area)"), info.reason
 
 
 def _told(session, cycle: int, what: str) -> str:

@@ -352,10 +352,12 @@ class ReflexController:
             progress = self._watch(now)
             if now - s.phase_since >= p.closing_budget_s - 1e-9:
                 self._end(CLOSED_ON_NOTHING, f"closed on nothing at t = {now:.2f} s: no contact on "
-                          f"{self._untouched_fingers(sensed)} within the closing budget", None, Phase.RELEASING)
+                          f"{self._untouched_fingers(sensed)} within the closing budget{self._pressing(sensed)}",
+                          None, Phase.RELEASING)
             elif progress.points_stalled(kin.x, now, PROGRESS_M, p.stall_s):
                 self._end(CLOSED_ON_NOTHING, f"closed on nothing at t = {now:.2f} s: no contact on "
-                          f"{self._untouched_fingers(sensed)}, the fingertips stopped", kin, Phase.RELEASING)
+                          f"{self._untouched_fingers(sensed)}, the fingertips stopped{self._pressing(sensed)}",
+                          kin, Phase.RELEASING)
         if s.phase in (Phase.CLOSING, Phase.ADJUSTING):
             # The stable test on the mean of the m angles φ_i (½(φ₁+φ₂) < threshold for two fingers,
             # f = φ₁ + φ₂ < 2·threshold as the paper writes it; a sum against twice the threshold
@@ -446,6 +448,16 @@ class ReflexController:
             return False
         touching = {g for g, t in zip(self.robot.finger_groups, sensed.touch.tolist()) if t}
         return len(touching) == 2
+
+    def _pressing(self, sensed: Sensed) -> str:
+        """", finger 1 pressing 10.3 N with no contact placed (outside its sensing area)" for the
+        fingers without a sensed contact that press with half the grip force or more: a closing
+        line at an object's edge (a reach target 2.7 cm off a box turned 8°) pressed a fingertip's
+        side 10 N against the box for the whole budget, and "no contact" alone said nothing of it."""
+        half = 0.5 * self.params.grip_force
+        pressing = [f"finger {i + 1} pressing {f:.1f} N" for i, (t, f) in
+                    enumerate(zip(sensed.touch.tolist(), sensed.force.tolist())) if not t and f >= half]
+        return f", {' and '.join(pressing)} with no contact placed (outside its sensing area)" if pressing else ""
 
     @staticmethod
     def _untouched_fingers(sensed: Sensed) -> str:
