@@ -988,7 +988,7 @@ def _app_stalled(where: str, stop_s: float = 2.0) -> dict:
 SOAK_APP = """
 import json, sys
 from reflexviz.app.app import App
-from reflexviz.bench import repeated_grasps
+from reflexviz.bench import _until, repeated_grasps
 from reflexviz.config import BridgeSettings
 from reflexviz.runtime.control_process import ControlOptions, ControlProcess
 
@@ -998,6 +998,7 @@ if __name__ == "__main__":
     control.start()
     app.start()
     print("SOAK", app.url, flush=True)
+    _until(lambda: control.frame.safety.link_ok, 60)  # the control process up, the robot heard (20 s at load 14)
     told = []
     grasps = repeated_grasps(control, float(sys.argv[2]), told=told)
     print("GRASPS", json.dumps({"held": grasps, "told": told}), flush=True)
