@@ -16,7 +16,7 @@ from reflexviz.backends.objects import parse_object
 from reflexviz.robot import RobotModel, load_scene
 from reflexviz.runtime.session import Session
 from reflexviz.cli import with_default_verb
-from reflexviz.config import METHODS, ControllerParams, SensorParams
+from reflexviz.config import METHODS, STABILITY_ESTIMATES, ControllerParams, SensorParams
 from reflexviz.control.controller import Phase
 
 from conftest import wait
@@ -127,11 +127,14 @@ def test_the_gui_drives_the_session(app, session):
     assert app.sliders["closing_speed"].label == "V_c closing (m/s)"  # from the field's metadata
     assert set(app.sliders) == {f.name for cls in (ControllerParams, SensorParams) for f in gui_fields(cls)}
     assert tuple(app.method.options) == METHODS
+    assert tuple(app.stability_estimate.options) == STABILITY_ESTIMATES
     app.method.value = "pgd"
+    app.stability_estimate.value = "debiased"
     app.sliders["delta_deg"].value = 30.0
     app.sliders["noise_m"].value = 0.001
     session.tick()
     assert session.params.method == "pgd" and session.params.delta_deg == 30.0 and session.sensor.noise_m == 0.001
+    assert session.params.stability_estimate == "debiased"
     app.sliders["stable_threshold_deg"].value = 500.0
     assert app.message.content == ("**Refused: Stable threshold:** Stable threshold = 500.0 deg is outside its range "
                                    "[0.5, 90.0] deg; it stays 10.0 deg")

@@ -243,6 +243,9 @@ class App:
         with gui.add_form(None) as self.tune_form:  # Enter applies what is being typed
             for f in gui_fields(ControllerParams):
                 self.sliders[f.name] = self._slider(f, getattr(s.params, f.name), "controller")
+            estimate = metadata(ControllerParams, "stability_estimate")
+            self.stability_estimate = gui.add_dropdown(estimate["label"], estimate["choices"],
+                                                       initial_value=s.params.stability_estimate, hint=estimate["doc"])
             with gui.add_folder("Sensor", expand_by_default=False, visible=not self.hardware):
                 for f in gui_fields(SensorParams):
                     self.sliders[f.name] = self._slider(f, getattr(s.sensor, f.name), "sensor")
@@ -255,6 +258,8 @@ class App:
     def _wire(self) -> None:
         s, fb = self.session, self.feedback
         self.method.on_update(lambda e: fb.guard(lambda: s.set_param("method", self.method.value), e.client))
+        self.stability_estimate.on_update(lambda e: fb.guard(
+            lambda: s.set_param("stability_estimate", self.stability_estimate.value), e.client))
         self.btn_reach.on_click(lambda e: fb.guard(lambda: s.reach(
             np.array(self.perception_error.value), target=self.reach_target.value if self.reach_target else None), e.client))
         self.btn_grasp.on_click(lambda e: fb.guard(s.grasp, e.client))
@@ -399,6 +404,7 @@ class App:
             for name, h in self.sliders.items():
                 h.value = getattr(s.params if hasattr(s.params, name) else s.sensor, name)
             self.method.value = s.params.method
+            self.stability_estimate.value = s.params.stability_estimate
         finally:
             self._reverting = False
 
