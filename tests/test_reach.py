@@ -183,7 +183,9 @@ def test_reach_and_grasp_holds_five_times_on_a_stand_in_robot_and_home_brings_th
     """Through ``reflexviz sim-server``: the cycle that, before the reach pre-shaped the hand,
     crept for 50 s with the palm on the box and never arrived; each Release opens the fingers to
     the home posture and each Home brings the palm within 1 cm and the fingers within 0.05 rad of
-    home (the hand used to drift further from home with every cycle)."""
+    home (the hand used to drift further from home with every cycle). Between cycles Reset puts
+    the stand-in's box back: the reach target is fixed, and a box each Release drops walks away
+    from it (the test below)."""
     from test_lcm import arm, settings, stopped_at_exit
 
     s = settings()
