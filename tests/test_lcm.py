@@ -285,6 +285,34 @@ def receive_thread_held_up(hw: HardwareBackend):
         hw.transport.robot = real
 
 
+def test_a_tick_on_the_sample_held_reads_it_at_the_stamp_it_arrived(robot):
+    """On an injected clock: the readings carry their message's arrival, the observation the
+    tick's time; a tick with no new sample reads the held one at its old stamp (so the stability
+    estimate does not average it twice), the next sample a newer one."""
+    s, clock = settings(), ManualClock()
+    hw = HardwareBackend(robot.spec, robot, s, clock=clock)
+    lc = lcm.LCM(URL)
+
+    def robot_speaks() -> None:
+        n = hw.received
+        lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
+        lc.publish(s.channel(TACTILE), tactile_msg().encode())
+        assert wait(lambda: hw.received == n + 2)
+
+    try:
+        robot_speaks()
+        first = hw.observe()
+        clock.advance(hw.control_period)  # a period on, no new sample: the held one
+        held = hw.observe()
+        assert held.stamp == pytest.approx(first.stamp + hw.control_period)
+        assert [r.stamp for r in held.tactile] == [r.stamp for r in first.tactile]
+        assert all(r.stamp <= first.stamp for r in first.tactile)
+        robot_speaks()
+        assert all(r.stamp > f.stamp for r, f in zip(hw.observe().tactile, first.tactile))
+    finally:
+        hw.close()
+
+
 def test_messages_waiting_for_a_late_receive_thread_are_not_a_lost_link(robot):
     """On a busy machine the receive thread can be kept from running (the CPU, the GIL) while the
     robot goes on publishing: the input is then stale and the ticks hold, but the link is not lost

@@ -170,3 +170,28 @@ def test_a_loss_restarts_the_debiased_averages_with_the_plain_ones():
     assert again.squares is not None and (again.squares.spread == 0).all()
     with pytest.raises(ValueError, match="deviation vectors"):
         averaged(rng, 5).debiased(0.95)
+
+
+def test_a_sample_held_for_a_second_tick_is_not_averaged_again():
+    """A robot's tick that ran on the sample held (at 5 % loss, four ticks in ten on a loaded
+    machine) reads it again at its old stamp: it leaves the average as it was, so the noise
+    estimate is the sensor's, not lowered by the zero difference of a sample with itself."""
+    rng = np.random.default_rng(3)
+    held = plain = AngleAverage.empty(2)
+    for k in range(80):
+        sample = angles(noisy(rng, TRUE))
+        plain = plain.update(sample, k * PERIOD, TAU)
+        held = held.update(sample, k * PERIOD, TAU)
+        if k % 2:  # the next tick finds no new sample: the same one, its stamp unchanged
+            assert held.update(sample, k * PERIOD, TAU) is held
+    assert held.count == plain.count == 80 and held.noise == plain.noise
+    # Taken as new samples (the tick's own stamp), one difference in three would be zero: the
+    # noise estimate about a third low (0.75× here), the margin √ of that.
+    rng = np.random.default_rng(3)
+    naive = AngleAverage.empty(2)
+    t = 0.0
+    for k in range(80):
+        sample = angles(noisy(rng, TRUE))
+        for _ in range(1 + k % 2):
+            naive, t = naive.update(sample, t, TAU), t + PERIOD
+    assert naive.noise < 0.85 * plain.noise

@@ -85,6 +85,7 @@ class FoxgloveStream:
         self._scene: FoxgloveScene | None = None
         self._model = None
         self._last: tuple | None = None  # the tick sent last
+        self._listening: set[str] = set()  # the topics someone subscribed to, as the last round saw them
         self._time = -math.inf  # the live clock last seen
         self._outcome = ""
         self._params = None
@@ -160,13 +161,17 @@ class FoxgloveStream:
         for e in [] if replaying else self._events(frame):
             self._channels["/events"].log(event_message(frame.time, e), log_time=ns)
         key = (frame.episode, frame.tick, frame.time, id(frame.model))
-        if key == self._last or not any(c.has_sinks() for c in self._channels.values()):
-            return False  # the tick sent last (paused, or no new tick yet), or nobody subscribes: nothing built
+        listening = {t for t, c in self._channels.items() if c.has_sinks()}
+        fresh, self._listening = listening - self._listening, listening
+        if not listening or (key == self._last and not fresh):
+            return False  # nobody subscribes, or the tick sent last (paused, or no new tick yet): nothing built
+        again = key == self._last  # the tick sent, to the channels that got their first subscriber since
         self._last = key
         for topic, data in self._scene.tick_messages(frame_tick(frame, threshold)).items():
-            self._channel(topic).log(data, log_time=ns)
-        self.sent += 1
-        return True
+            if not again or topic in fresh:
+                self._channel(topic).log(data, log_time=ns)
+        self.sent += not again
+        return not again
 
     def _events(self, frame: Frame) -> list[dict]:
         """The live session's events since the last round: the parameters when they change (and

@@ -98,13 +98,18 @@ def decode_tactile(data: bytes, m: int) -> tactile_t:
     return msg
 
 
-def observation(state: joint_state_t, tactile: tactile_t | None, stamp: float, num_tips: int) -> Observation:
-    """What the controller is given from a robot's validated messages (no tactile message yet: no contact)."""
+def observation(state: joint_state_t, tactile: tactile_t | None, stamp: float, num_tips: int,
+                sampled: float | None = None) -> Observation:
+    """What the controller is given from a robot's validated messages (no tactile message yet: no
+    contact): the tick's ``stamp``, the readings stamped when their message arrived (``sampled``,
+    on the same clock; the tick's stamp if not given), so that a tick on the sample held reads
+    the earlier stamp again and the controller can tell it is no new sample."""
+    sampled = stamp if sampled is None else sampled
     if tactile is None:
-        readings = tuple(TactileReading.none(stamp) for _ in range(num_tips))
+        readings = tuple(TactileReading.none(sampled) for _ in range(num_tips))
     else:
         readings = tuple(
-            TactileReading(stamp, float(tactile.probability[i]), np.asarray(tactile.point[i], dtype=float),
+            TactileReading(sampled, float(tactile.probability[i]), np.asarray(tactile.point[i], dtype=float),
                            float(np.linalg.norm(tactile.force[i]))) for i in range(num_tips))
     return Observation(stamp, np.asarray(state.q, dtype=float), np.asarray(state.qdot, dtype=float), readings)
 
@@ -545,7 +550,7 @@ class HardwareBackend:
         self.late += not new  # input younger than the hold age: the link is not lost
         self.input_sender_age_s = (wall_utime() - min(state.msg.utime, tactile.msg.utime)) * 1e-6
         self.read_utimes = (state.msg.utime, tactile.msg.utime)
-        return observation(state.msg, tactile.msg, now - self._t0, self.robot.num_fingers)
+        return observation(state.msg, tactile.msg, now - self._t0, self.robot.num_fingers, tactile.arrival - self._t0)
 
     def _state_q(self) -> np.ndarray | None:
         state, _ = self.transport.latest()

@@ -267,6 +267,7 @@ class ReflexController:
         for request in requests:
             self._apply(request, kin)
         sensed = self.sense(obs, kin)
+        self._sampled = obs.tactile[0].stamp if obs.tactile else obs.stamp  # when the tactile sample was taken
         estimate = self._transition(kin, sensed, obs.stamp)
         if self.state.phase is Phase.ADJUSTING:
             if self.state.reflex.holding:
@@ -370,7 +371,7 @@ class ReflexController:
             m = self.robot.num_fingers
             f = math.fsum(sensed.angles.tolist()) / m if sensed.every else math.nan
             if p.stability_window_ms > 0 and p.method != "vanilla":  # vanilla lifts on contact, judging nothing
-                estimate = self._averaged(sensed, now)
+                estimate = self._averaged(sensed, self._sampled)
                 if sensed.every:  # the decision's mean: the averaged mean's upper bound (inf until the average is warm)
                     f = math.fsum(estimate[0].tolist()) / m + estimate[1] if math.isfinite(estimate[1]) else math.inf
             dwell = 0.0 if p.method == "vanilla" else p.stable_dwell_ms / 1000.0  # vanilla lifts on contact
@@ -417,7 +418,8 @@ class ReflexController:
         return estimate
 
     def _averaged(self, sensed: Sensed, now: float) -> tuple[np.ndarray, float]:
-        """The stability decision's view of a sample (grasp.estimate): the angles φ̄_j averaged
+        """The stability decision's view of the tactile sample taken at ``now`` (a sample held
+        from the tick before is not averaged again; grasp.estimate): the angles φ̄_j averaged
         over the window τ, or de-biased, φ̂_j = √(mean φ_j² − B_j) (``stability_estimate``), NaN
         unless every finger touches, and the margin on the mean angle, t σ_f̄ / m or the de-biased
         estimate's (NaN until the average is warm)."""

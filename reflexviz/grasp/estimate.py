@@ -76,7 +76,11 @@ class AngleAverage:
         deviation vector u_j (m, 3; :func:`deviations`). The average is kept through a loss shorter
         than ``hold`` (s; the controller's contact debounce: a sensor near its force floor drops a
         contact for a tick or two) and restarts after a longer one. The difference of two
-        consecutive samples has twice one sample's variance."""
+        consecutive samples has twice one sample's variance. A sample no newer than the last
+        (``now`` ≤ its time: a robot's tick that ran on the sample held) is no new information
+        and leaves the average as it is; taken again, its difference would read no noise."""
+        if now <= self.stamp:
+            return self
         a = [float(v) for v in angles]  # plain floats: a handful of fingers, fewer than numpy's overhead
         f = math.fsum(a)
         if not math.isfinite(f):
