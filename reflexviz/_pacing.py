@@ -1,9 +1,42 @@
-"""The loops' pacing: a fixed rate (:class:`Deadline`), or a robot's sensor rate (:class:`OnSample`)."""
+"""The loops' pacing: a fixed rate (:class:`Deadline`), or a robot's sensor rate (:class:`OnSample`);
+and the thread a loop runs on (:class:`LoopThread`)."""
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
+
+
+class LoopThread:
+    """One daemon thread running ``target`` (a loop that goes on while :attr:`running`): started
+    once, stopped and joined on :meth:`close`."""
+
+    def __init__(self, target: Callable[[], None], name: str):
+        self._target, self._name = target, name
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._running.is_set()
+
+    @property
+    def started(self) -> bool:
+        return self._thread is not None
+
+    def start(self) -> None:
+        if self._thread is not None:
+            return
+        self._running.set()
+        self._thread = threading.Thread(target=self._target, name=self._name, daemon=True)
+        self._thread.start()
+
+    def close(self, timeout_s: float = 2.0) -> None:
+        self._running.clear()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout_s)
+            self._thread = None
 
 
 class Deadline:

@@ -212,6 +212,14 @@ class ManualClock:
         self.now += dt
 
 
+def speaks(hw: HardwareBackend, lc: lcm.LCM, s: BridgeSettings, q: np.ndarray) -> None:
+    """The robot's side publishes one state (at ``q``) and one tactile sample; until ``hw`` has both."""
+    n = hw.received
+    lc.publish(s.channel(STATE), state_msg(q).encode())
+    lc.publish(s.channel(TACTILE), tactile_msg().encode())
+    assert wait(lambda: hw.received == n + 2)
+
+
 def test_stale_input_holds_still_and_lost_input_faults(robot, collision):
     """On an injected clock: input older than the hold age holds a tick (counted, not a fault);
     older than the fault age by the silence watched, the link is lost and the armed robot faults;
@@ -223,10 +231,7 @@ def test_stale_input_holds_still_and_lost_input_faults(robot, collision):
     lc.subscribe(s.channel(COMMAND), lambda _c, data: commands.append(joint_command_t.decode(data)))
 
     def robot_speaks() -> None:
-        n = hw.received
-        lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
-        lc.publish(s.channel(TACTILE), tactile_msg().encode())
-        assert wait(lambda: hw.received == n + 2)
+        speaks(hw, lc, s, robot.spec.home)
 
     try:
         robot_speaks()
@@ -294,10 +299,7 @@ def test_a_tick_on_the_sample_held_reads_it_at_the_stamp_it_arrived(robot):
     lc = lcm.LCM(URL)
 
     def robot_speaks() -> None:
-        n = hw.received
-        lc.publish(s.channel(STATE), state_msg(robot.spec.home).encode())
-        lc.publish(s.channel(TACTILE), tactile_msg().encode())
-        assert wait(lambda: hw.received == n + 2)
+        speaks(hw, lc, s, robot.spec.home)
 
     try:
         robot_speaks()

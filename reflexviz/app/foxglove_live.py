@@ -23,7 +23,7 @@ import foxglove
 from foxglove import messages as fg
 from foxglove.websocket import ServerListener
 
-from reflexviz._pacing import Deadline
+from reflexviz._pacing import Deadline, LoopThread
 from reflexviz.app.access import is_local
 from reflexviz.app.mcap_export import ChannelSpec, FoxgloveScene, event_message, frame_tick
 from reflexviz.config import FoxgloveSettings, validated
@@ -89,8 +89,7 @@ class FoxgloveStream:
         self._time = -math.inf  # the live clock last seen
         self._outcome = ""
         self._params = None
-        self._running = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = LoopThread(self._run, "reflexviz-foxglove")
         self._closed = False
         self.sent = 0
         """Ticks sent so far."""
@@ -193,7 +192,7 @@ class FoxgloveStream:
         period = 1.0 / self.settings.rate_hz
         deadline = Deadline(max_lag=period)  # fell behind: skip rounds rather than burst
         failed = ""
-        while self._running.is_set():
+        while self._thread.running:
             try:
                 self.send()
                 failed = ""
@@ -204,18 +203,11 @@ class FoxgloveStream:
             deadline.wait(period)
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="reflexviz-foxglove", daemon=True)
         self._thread.start()
 
     def close(self) -> None:
         """Stop the thread and the server (the clients are disconnected)."""
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._thread.close()
         if not self._closed:
             self._closed = True
             self.server.stop()

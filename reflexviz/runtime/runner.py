@@ -11,6 +11,7 @@ import threading
 import time
 from collections.abc import Callable
 
+from reflexviz._pacing import LoopThread
 from reflexviz._realtime import prioritise
 
 
@@ -28,8 +29,7 @@ class Runner:
         self.held_rounds = 0
         """Times the paused thread looked for a Step or a resume and ran no tick, in total."""
         self._holding = threading.Event()
-        self._running = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = LoopThread(self._run, "reflexviz-control")
 
     @property
     def paused(self) -> bool:
@@ -51,7 +51,7 @@ class Runner:
     def _run(self) -> None:
         self.scheduling = prioritise(self.priority)
         pace = self.pace
-        while self._running.is_set():
+        while self._thread.running:
             if self._paused and self._single_steps == 0:
                 self._holding.set()  # requests wait for the next tick (Step one tick, or resume)
                 time.sleep(0.01)
@@ -70,17 +70,10 @@ class Runner:
 
     @property
     def started(self) -> bool:
-        return self._thread is not None
+        return self._thread.started
 
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._running.set()
-        self._thread = threading.Thread(target=self._run, name="reflexviz-control", daemon=True)
         self._thread.start()
 
     def close(self) -> None:
-        self._running.clear()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self._thread.close()
