@@ -1,3 +1,4 @@
+import signal
 import time
 
 import pytest
@@ -13,6 +14,14 @@ def wait(predicate, timeout: float = 10.0, every: float = 0.005) -> bool:
             return True
         time.sleep(every)
     return False
+
+
+def ctrl_c_reaches_it() -> None:
+    """``preexec_fn`` for a child that a test stops with SIGINT, as Ctrl-C at a terminal would: a
+    test run started in the background (``pytest &`` in a script, nohup) ignores SIGINT, and every
+    child inherits that (the SIGINT then never reaches it: a sweep ran to its end, lcm-logger never
+    stopped)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 @pytest.fixture(scope="session")

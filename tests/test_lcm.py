@@ -33,7 +33,7 @@ from reflexviz.control.controller import Phase, ReflexController
 from reflexviz.control.signals import Command
 from reflexviz.log import read_log
 
-from conftest import wait
+from conftest import ctrl_c_reaches_it, wait
 
 URL = "udpm://239.255.76.67:7667?ttl=0"
 TYPES = Path(__file__).parents[1] / "reflexviz" / "backends" / "lcm_types"
@@ -797,7 +797,7 @@ def test_a_grasp_recorded_with_lcm_logger_replays_and_exports(tmp_path):
     s = settings()
     path = tmp_path / "grasp.lcmlog"
     logger = subprocess.Popen([logger_exe, "-l", s.url, "-c", f"{s.channel_prefix}.*", str(path)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=ctrl_c_reaches_it)
     with stopped_at_exit(logger, signal.SIGINT):
         with stopped_at_exit(_sim_server(s, "--yaw", "20")), \
                 closing(Session.on_robot(record_dir=None, bridge=s)) as session:

@@ -12,6 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
+from conftest import ctrl_c_reaches_it
 from reflexviz.cli import main, parse
 from reflexviz.config import ControllerParams, EpisodeParams
 from reflexviz.studies.curves import summarise, wilson
@@ -201,7 +202,7 @@ def test_a_killed_sweep_loses_only_the_trials_in_flight(tmp_path):
     out = tmp_path / "latency"
     cmd = [sys.executable, "-m", "reflexviz.cli", "sweep", "latency", "--values", "0", "50", *TINY,
            "--workers", "1", "--out", str(out), "--json"]
-    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    run = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=ctrl_c_reaches_it)
     journal = out / "trials.jsonl"
     end = time.monotonic() + 120
     while time.monotonic() < end and not (journal.exists() and journal.read_text().count("\n") >= 2):
