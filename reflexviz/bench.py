@@ -1063,9 +1063,11 @@ def _soak(seconds: float) -> dict:
                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             try:
                 start = time.monotonic()
-                for at, who, hold in ((seconds / 3, browser, 10.0), (2 * seconds / 3, app, 2.0)):
+                stops = {}  # when each was stopped, in the listener's clock (s)
+                for at, who, hold, name in ((seconds / 3, browser, 10.0, "browser"), (2 * seconds / 3, app, 2.0, "app")):
                     while time.monotonic() - start < at:
                         time.sleep(1.0)
+                    stops[name] = time.time()
                     who.send_signal(signal.SIGSTOP)
                     time.sleep(hold)
                     who.send_signal(signal.SIGCONT)
@@ -1081,13 +1083,18 @@ def _soak(seconds: float) -> dict:
                 p.kill()
                 p.wait(timeout=10)
         listener.close()
-    period = np.diff([m.utime for m in statuses]) * 1e-3  # stamped by the control loop as it published
+    stamps = np.array([m.utime for m in statuses], dtype=float) * 1e-6  # stamped by the control loop as it published
+    period = np.diff(stamps) * 1e3
+    worst = np.argsort(period)[::-1][:5]
     modes = [m.mode for m in statuses]
     faults = sum(b == "fault" and a != "fault" for a, b in zip(modes, modes[1:]))
     return {"control_period_ms": {"median": float(np.median(period)), "p99": float(np.percentile(period, 99)),
                                   "max": float(np.max(period))},
             "faults": faults, "grasps_holding": f"{sum(grasps)}/{len(grasps)}",
             "not_held": "; ".join(told) or "none", "seconds": seconds,
+            "worst_periods": [{"ms": float(period[i]), "at_s": float(stamps[i] - stamps[0]), "mode": modes[i + 1]}
+                              for i in worst],
+            "stopped_at_s": {k: float(v - stamps[0]) for k, v in stops.items()},
             "load": float(np.mean(loads)) if loads else _load()}
 
 

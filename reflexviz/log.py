@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
+from functools import cache
 from importlib.metadata import version
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Literal
@@ -36,7 +37,7 @@ from typing import IO, TYPE_CHECKING, Any, Literal
 import numpy as np
 
 from reflexviz.control.signals import TactileReading
-from reflexviz.robot.scene import SceneError, find_scene, installed_scenes, load_scene, scene_hash
+from reflexviz.robot.scene import SceneError, SceneSpec, find_scene, installed_scenes, scene_hash
 
 if TYPE_CHECKING:  # a reader of logs needs none of these
     from reflexviz.backends.objects import ObjectSpec
@@ -57,21 +58,24 @@ class LogError(ValueError):
     pass
 
 
-def header(*, source: Source, backend: Literal["sim", "lcm"], scene: Path, object_spec: str, obj: ObjectSpec,
+def header(*, source: Source, backend: Literal["sim", "lcm"], scene: SceneSpec, object_spec: str, obj: ObjectSpec,
            method: str, seed: int, yaw_deg: float, offset: tuple[float, float, float] | None,
            params: ControllerParams, sensor: SensorParams, object_start: np.ndarray, q_start: np.ndarray,
            request: Request | None, sim_state: dict | None = None) -> dict:
     """The header every writer puts first: what is needed to rebuild the scene and, for a
     simulated log, to run the episode again from the same state (``sim_state``: the
-    simulation's snapshot when the episode began mid-session, as the app's do)."""
-    return {"format": FORMAT, "source": source, "backend": backend, "scene": str(scene),
-            "scene_name": load_scene(scene).name, "scene_hash": scene_hash(scene),
+    simulation's snapshot when the episode began mid-session, as the app's do). It reads no
+    file: a session opens a log inside a control tick (reading the scene's files and the
+    packages' metadata there took 12–20 ms, the longest period of a robot's soak)."""
+    return {"format": FORMAT, "source": source, "backend": backend, "scene": str(scene.path),
+            "scene_name": scene.name, "scene_hash": scene.hash,
             "config": {"object": object_spec, "method": method, "offset": offset, "yaw_deg": yaw_deg, "seed": seed},
             "object": asdict(obj) if obj is not None else None, "params": asdict(params), "sensor": asdict(sensor),
             "object_start": object_start, "q_start": q_start, "request": request, "sim_state": sim_state,
             "versions": versions()}
 
 
+@cache
 def versions() -> dict[str, str]:
     """What a re-run must match to repeat a simulated log bit for bit: the physics (MuJoCo's
     results change in the last bits between releases: 4.0.1 → 4.1.0 moved a finger joint by
@@ -139,14 +143,19 @@ def plain(x: Any) -> Any:
 
 
 class EpisodeLog:
-    """Writes a log as the episode runs (flushed every line)."""
+    """Writes a log as the episode runs (flushed every line); its first line is ``head``, given
+    here or, by a writer that opens the file first, to :meth:`header`."""
 
-    def __init__(self, path: Path, head: dict):
+    def __init__(self, path: Path, head: dict | None = None):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: IO[str] = self.path.open("w")
-        self._write(head)
         self.ticks = 0
+        if head is not None:
+            self.header(head)
+
+    def header(self, head: dict) -> None:
+        self._write(head)
 
     def _write(self, record: dict) -> None:
         self._f.write(json.dumps(plain(record), allow_nan=False) + "\n")
@@ -158,6 +167,10 @@ class EpisodeLog:
 
     def event(self, record: dict) -> None:
         self._write({"type": "event", **record})
+
+    @property
+    def closed(self) -> bool:
+        return self._f.closed
 
     def close(self) -> None:
         if not self._f.closed:

@@ -420,7 +420,7 @@ def test_a_recording_ends_with_its_episode(tmp_path):
         s.tick()
         s.reset()
         s.tick()
-        assert s.recording is None and read_log(s.logs[1])[2][-1]["closed"] == "reset"
+        assert s.flush_logs() and s.recording is None and read_log(s.logs[1])[2][-1]["closed"] == "reset"
     finally:
         s.close()
 

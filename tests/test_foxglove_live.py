@@ -237,6 +237,7 @@ def test_a_replay_streams_the_logged_tick_at_its_cursor(reflexviz_session, tmp_p
         s.tick()
     s.reset()
     s.tick()
+    assert s.flush_logs()
     rec = Recording.load(s.logs[0])
     with quiet_viser():
         app = App(RecordingSource(rec), port=free_port(), presets_dir=tmp_path / "presets")

@@ -502,6 +502,7 @@ def test_cfgd_grasp_across_processes(hardware_session):
     assert wait(lambda: session.frame.phase is Phase.HOLDING, timeout=30), (session.frame.phase, session.frame.message,
                                                                           session.frame.safety)
     assert session.frame.safety.malformed == 0
+    assert session.flush_logs()  # the log is written on a thread of its own
     log = session.logs[-1]
     _, ticks, _ = read_log(log)
     lift = next(t for t in ticks if t["phase"] == "lifting")
@@ -621,6 +622,7 @@ def test_soak_thirty_seconds_loses_no_log_entries_and_stays_inside_the_limits(ha
     seqs = [c.seq for c in commands]
     assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
     assert seqs[-1] - seqs[0] + 1 - len(seqs) <= 0.001 * len(seqs)  # (multicast on loopback may lose a rare one)
+    assert session.flush_logs()
     header, ticks, events = read_log(session.logs[-1])
     assert header["backend"] == "lcm"
     stamps = [t["t"] for t in ticks]

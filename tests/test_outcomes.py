@@ -52,6 +52,7 @@ def test_a_close_on_nothing_is_told_opens_the_fingers_and_ends_idle(tmp_path):
         assert s.run_until(phase_is(Phase.IDLE), 5)
         assert finger_gap(s) < 0.02 and s.frame.info.outcome == CLOSED_ON_NOTHING  # told until the next motion
         s.tick()
+        assert s.flush_logs()  # the log is written on a thread of its own
         head, _, events = read_log(s.logs[-1])
         assert any(e.get("outcome") == CLOSED_ON_NOTHING and e["message"].startswith("closed on nothing") for e in events)
         assert events[-1]["closed"] == "closed on nothing"

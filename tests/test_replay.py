@@ -129,6 +129,7 @@ def test_the_app_timeline_replays_a_tuning_session_and_restores_its_settings(tmp
         assert session.params.adjust_speed == 0.0018
         session.set_param("adjust_speed", 0.001)
         session.tick()
+        assert session.flush_logs()  # the log is written on a thread of its own
         app.timeline.poll_new_logs()
         log = session.logs[-1]
         entry = app.timeline.episode.options[-1]  # method · object · outcome · angle at lift · length

@@ -58,6 +58,7 @@ def test_replay_and_export_show_the_truth_and_a_log_without_it_shows_none(graspe
     app, session = grasped
     session.reset()
     session.tick()  # the reset closes the episode's log
+    assert session.flush_logs()
     rec = Recording.load(session.logs[-1])
     assert rec.has_truth
     lift = rec.phase.index("lifting")

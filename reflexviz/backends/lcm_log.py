@@ -95,7 +95,7 @@ def read_lcm_log(path: Path, scene: Path | str | None = None) -> tuple[dict, lis
         why = f" (the first malformed message: {malformed[0]})" if malformed else ""
         raise LogError(f"{path}: no {prefix}{STATE} message to make a tick of{why}: nothing to replay")
     params = ControllerParams()
-    head = header(source="lcm-logger", backend="lcm", scene=robot.spec.path, object_spec="", obj=None,
+    head = header(source="lcm-logger", backend="lcm", scene=robot.spec, object_spec="", obj=None,
                   method=params.method, seed=0, yaw_deg=0.0, offset=None, params=params, sensor=SensorParams(),
                   object_start=np.full(3, np.nan), q_start=np.array(ticks[0]["q"]), request=None)
     return head, ticks, []

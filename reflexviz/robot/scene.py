@@ -72,6 +72,8 @@ class SceneSpec:
     """m the palm rises once the grasp is stable."""
     lift_speed: float = 0.05
     """m/s it rises at."""
+    hash: str = ""
+    """:func:`scene_hash` of the files as they were read (an episode log's ``scene_hash``)."""
 
 
 def default_scene_path() -> Path:
@@ -293,4 +295,5 @@ def load_scene(path: str | Path | None = None) -> SceneSpec:
         object_place=object_place,
         table_height=table_height,
         **_world(raw, file),
+        hash=scene_hash(file),
     )

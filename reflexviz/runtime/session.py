@@ -257,13 +257,20 @@ class Session:
 
     @property
     def recording(self) -> Path | None:
-        """The episode log being written, if any (its path is in :attr:`logs` from the start)."""
-        return self.recorder.path
+        """The episode log being written, if any: recorded, or its last records not yet on disk
+        (its path is in :attr:`logs` from the start; a log no longer named here is whole)."""
+        return self.recorder.writing
 
     @property
     def logs(self) -> list[Path]:
         """Every episode log this session has written, oldest first."""
         return self.recorder.logs
+
+    def flush_logs(self, timeout_s: float = 5.0) -> bool:
+        """Wait until every record given to the logs so far is on disk (they are written on a
+        thread of their own); False if that took over ``timeout_s``. For a reader of a log that
+        has just ended (:attr:`recording` tells when it has)."""
+        return self.recorder.flush(timeout_s)
 
     def _close_log(self, reason: str) -> None:
         self.recorder.close(reason, self.backend.time)
@@ -281,7 +288,7 @@ class Session:
         sim = self.simulation
         pose = sim.start_pose if sim is not None else None
         self.recorder.open(header(
-            source="app", backend="sim" if sim is not None else "lcm", scene=self.robot.spec.path,
+            source="app", backend="sim" if sim is not None else "lcm", scene=self.robot.spec,
             object_spec=self.object_spec, obj=self.object, method=self.params.method, seed=self.seed,
             yaw_deg=math.degrees(pose.yaw) if pose else 0.0, offset=None if offset is None else tuple(offset),
             params=self.params, sensor=self.sensor, object_start=sim.object_position() if sim else None,
@@ -665,6 +672,7 @@ class Session:
     def close(self) -> None:
         self.runner.close()
         self._close_log("closed")
+        self.recorder.stop()
         self.backend.close()
 
     def halt(self, reason: str) -> None:
@@ -674,6 +682,7 @@ class Session:
         self.estop()
         self.runner.close()
         self._close_log(reason)
+        self.recorder.stop()
 
     def run_until(self, predicate: Callable[[Frame], bool], timeout_s: float) -> bool:
         """Without the loop thread: tick until ``predicate`` or ``timeout_s`` of the backend's time

@@ -249,7 +249,7 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
     measures = Measures(truth, backend.object_position, backend.control_period)
     loop = Loop(backend, controller, [truth, outcome, measures])
     head = plain(header(
-        source="episode", backend="sim", scene=sim.robot.spec.path, object_spec=cfg.object, obj=obj, method=cfg.method,
+        source="episode", backend="sim", scene=sim.robot.spec, object_spec=cfg.object, obj=obj, method=cfg.method,
         seed=cfg.seed, yaw_deg=cfg.yaw_deg, offset=cfg.offset if request == "reach" else None, params=params,
         sensor=cfg.sensor, object_start=start, q_start=q_start, request=request,
         sim_state=initial.sim_state if initial else None)) if cfg.log or trajectory else None
