@@ -1022,7 +1022,8 @@ def _soak(seconds: float) -> dict:
     third of the way in the browser is stopped for 10 s (its websocket stops reading), at two thirds
     the app process for 2 s. As an independent LCM subscriber sees it: the period between
     status messages (the loop publishes one every tick and stamps it), the faults (entries into fault),
-    the grasps holding."""
+    the grasps holding; and, for the five longest periods, when they came and how late a probe
+    thread above every other thread of the run woke then (late too: the machine stalled)."""
     import json
     import os
     import shutil
@@ -1055,6 +1056,21 @@ def _soak(seconds: float) -> dict:
         while not sampling.wait(1.0):
             loads.append(_load())
     threading.Thread(target=sample_load, daemon=True).start()
+    stalls: list[tuple[float, float]] = []  # (wall time, s late) of the probe's wake-ups 2 ms late or more
+
+    def probe() -> None:
+        """A thread above every other of the run that sleeps 1 ms at a time: late when the machine
+        (its kernel, the hypervisor below it) or this process (its GIL) held it up."""
+        from reflexviz._realtime import prioritise
+
+        prioritise(above(bridge.priority, 4))
+        while not sampling.is_set():
+            t0 = time.time()
+            time.sleep(0.001)
+            late = time.time() - t0 - 0.001
+            if late >= 0.002:
+                stalls.append((t0, late))
+    threading.Thread(target=probe, daemon=True).start()
     try:
         url = _said(app, "SOAK")
         with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
@@ -1092,8 +1108,12 @@ def _soak(seconds: float) -> dict:
                                   "max": float(np.max(period))},
             "faults": faults, "grasps_holding": f"{sum(grasps)}/{len(grasps)}",
             "not_held": "; ".join(told) or "none", "seconds": seconds,
-            "worst_periods": [{"ms": float(period[i]), "at_s": float(stamps[i] - stamps[0]), "mode": modes[i + 1]}
+            "worst_periods": [{"ms": float(period[i]), "at_s": float(stamps[i] - stamps[0]), "mode": modes[i + 1],
+                               "probe_late_ms": 1e3 * max((late for at, late in stalls
+                                                           if stamps[i] - 0.005 <= at <= stamps[i + 1]), default=0.0)}
                               for i in worst],
+            "probe_late": {"over_10_ms": sum(late >= 0.010 for _, late in stalls),
+                           "max_ms": 1e3 * max((late for _, late in stalls), default=0.0)},
             "stopped_at_s": {k: float(v - stamps[0]) for k, v in stops.items()},
             "load": float(np.mean(loads)) if loads else _load()}
 
