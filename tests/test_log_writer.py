@@ -30,6 +30,7 @@ def test_one_writer_writes_each_log_in_order_and_names_those_not_yet_whole(tmp_p
     writer.close(b)
     writer.stop()
     assert writer.unfinished == () and a.closed and b.closed
+    assert writer.flush(0.0)  # stopped: everything is written
 
 
 def test_a_log_that_cannot_be_written_ends_and_the_writer_goes_on(tmp_path):

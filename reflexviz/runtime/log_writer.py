@@ -47,7 +47,10 @@ class LogWriter:
         self._queue.put(("close", log, None))
 
     def flush(self, timeout_s: float) -> bool:
-        """Wait until what was queued before is written (False if that took over ``timeout_s``)."""
+        """Wait until what was queued before is written (False if that took over ``timeout_s``;
+        True at once once the writer has stopped: it wrote everything before it did)."""
+        if not self._thread.is_alive():
+            return True
         done = threading.Event()
         self._queue.put(("flush", None, done))
         return done.wait(timeout_s)
