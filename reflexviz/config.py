@@ -48,6 +48,12 @@ class ControllerParams:
     normal_speed: float = _p(0.002, -0.05, 0.05, "m/s", "V_n normal",
                              "normal term V_n of eq. 14 while adjusting (> 0 eases off the object, < 0 presses in)",
                              slider=True)
+    normal_force_gain: float = _p(0.01, 0.0, 0.02, "m/(s·N)", "V_n force gain",
+                                  "while adjusting, each tip also eases off by this times its sensed normal force "
+                                  "above the adjusting force (0: eq. 14's V_n alone)", slider=True)
+    adjust_force: float = _p(2.0, 0.0, 30.0, "N", "Adjusting force",
+                             "the normal force above which a tip eases off faster while adjusting (V_n force gain)",
+                             slider=True)
     stable_dwell_ms: float = _p(0.0, 0.0, 500.0, "ms", "Stable dwell",
                                 "lift once every finger has touched with ½f below the threshold this long "
                                 "(0: the paper's rule, on the first such sample)", slider=True)

@@ -130,11 +130,12 @@ def test_adjustment_velocities_are_eq_11_or_4_with_eq_14(m, function, cross_fing
         c, n = _contacts(m)
         G = function.angles_and_gradients(c, n)[1]
         speed, normal_speed = RNG.uniform(0, 0.01), RNG.uniform(-0.01, 0.01)
+        normal_speed = normal_speed + RNG.uniform(0, 0.01, m)  # one V_n per finger (force-regulated)
         v = kernels.adjustment_velocities(G, n, speed, normal_speed, mask if cross_finger else np.ones((m, m)))
         expected = with_normal_bias(cfgd_field(G, n, speed, mask) if cross_finger else pgd_field(G, n, speed), n,
                                     normal_speed)
         np.testing.assert_allclose(v, expected, rtol=1e-12, atol=1e-15)
-        # In the tangent planes but for the normal term: ẋ_i · n_i = −V_n.
+        # In the tangent planes but for the normal term: ẋ_i · n_i = −V_n,i.
         np.testing.assert_allclose(np.vecdot(v, n), -normal_speed, atol=1e-15)
 
 

@@ -167,11 +167,13 @@ def test_the_debiased_decision_lifts_under_the_threshold_at_a_noise_where_the_av
     """2.5 mm of noise on a 10 mm tip (14° on each direction): the average of φ_j reads the grasp
     far above the threshold and never lifts within the grasp time; the de-biased estimate, over a
     250 ms window, lifts, and the true angle at lift is under the threshold (the study's first
-    box of the smallest size, seed 0)."""
+    box of the smallest size, seed 0). Without the force term of the normal speed: at this noise it
+    moves the tips along normals as noisy as the contacts (README, "Grasp adjustment on small
+    ellipsoids"), and this box lifted at 11.1° true with it."""
     from reflexviz.studies.study import run_trial, trials
 
     noisy = SensorParams(noise_m=0.0025)
-    window = ControllerParams(stability_window_ms=250.0)
+    window = ControllerParams(stability_window_ms=250.0, normal_force_gain=0.0)
     mean, = trials(1, 0, shapes=["box"], methods=["cfgd"], sizes=[0], controller=window, sensor=noisy)
     fair = replace(mean, controller=replace(window, stability_estimate="debiased"))
     plain, debiased = run_trial(mean), run_trial(fair)

@@ -32,7 +32,8 @@ from reflexviz.control.signals import Command, Observation
 from reflexviz.control.tasks import VelocityTask, bounded_twist, fingertip_tasks, frame_pose_task
 from reflexviz.control.tracking import TrackingQP
 from reflexviz.control import kernels
-from reflexviz.grasp import Phase, ReflexState, angles_and_gradients_from_directions, closing_field, orientation_field
+from reflexviz.grasp import (Phase, ReflexState, angles_and_gradients_from_directions, closing_field,
+                            force_regulated_normal_speeds, orientation_field)
 from reflexviz.grasp.estimate import AngleAverage, deviations
 from reflexviz.robot.collision import CollisionModel
 from reflexviz.robot.model import Kinematics, RobotModel
@@ -549,9 +550,11 @@ class ReflexController:
 
     def _adjusting(self, kin: Kinematics, sensed: Sensed) -> Targets:
         """CFGD (eq. 11) or PGD (eq. 4) in the tangent planes with the normal term V_n (eq. 14),
-        and the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
+        regulated on each tip's sensed normal force (:func:`force_regulated_normal_speeds`), and
+        the sensing-cap rotation (eq. 5) on the fingers past δ (α_i = 1)."""
         p = self.params
-        linear = kernels.adjustment_velocities(sensed.angle_gradients, sensed.n, p.adjust_speed, p.normal_speed,
+        normal_speeds = force_regulated_normal_speeds(sensed.force, p.normal_speed, p.normal_force_gain, p.adjust_force)
+        linear = kernels.adjustment_velocities(sensed.angle_gradients, sensed.n, p.adjust_speed, normal_speeds,
                                                self.robot.cross_mask if p.method == "cfgd" else self.robot.all_fingers)  # n unit by construction (_tactile)
         delta = math.radians(p.delta_deg)
         past = sensed.theta > delta

@@ -127,9 +127,10 @@ def antipodal_angles(c, n, W, gradients):
     return phi, G
 
 
-@njit(result(2)(arg(3), arg(2), nt.float64, nt.float64, arg(2)), cache=True)
+@njit(result(2)(arg(3), arg(2), nt.float64, arg(1), arg(2)), cache=True)
 def adjustment_velocities(G, n, speed, normal_speed, mask):
-    """ẋ_i = −V_a (I − n_i n_iᵀ) g_i − V_n n_i (eq. 14), g_i = Σ_j M[j, i] G[j, i] with ``mask`` M
+    """ẋ_i = −V_a (I − n_i n_iᵀ) g_i − V_{n,i} n_i (eq. 14, a V_n per finger:
+    :func:`reflexviz.grasp.force_regulated_normal_speeds`), g_i = Σ_j M[j, i] G[j, i] with ``mask`` M
     the cross-finger selection for CFGD (eq. 11, :func:`reflexviz.grasp.stability.cross_finger_mask`:
     the other finger for two) or all ones for PGD, g_i = ∇_{c_i} f (eq. 4):
     :func:`reflexviz.grasp.cfgd_field` / :func:`~reflexviz.grasp.pgd_field`, then
@@ -144,9 +145,9 @@ def adjustment_velocities(G, n, speed, normal_speed, mask):
                 g1 += G[j, i, 1]
                 g2 += G[j, i, 2]
         gn = g0 * n[i, 0] + g1 * n[i, 1] + g2 * n[i, 2]
-        v[i, 0] = -speed * (g0 - gn * n[i, 0]) - normal_speed * n[i, 0]
-        v[i, 1] = -speed * (g1 - gn * n[i, 1]) - normal_speed * n[i, 1]
-        v[i, 2] = -speed * (g2 - gn * n[i, 2]) - normal_speed * n[i, 2]
+        v[i, 0] = -speed * (g0 - gn * n[i, 0]) - normal_speed[i] * n[i, 0]
+        v[i, 1] = -speed * (g1 - gn * n[i, 1]) - normal_speed[i] * n[i, 1]
+        v[i, 2] = -speed * (g2 - gn * n[i, 2]) - normal_speed[i] * n[i, 2]
     return v
 
 

@@ -4,7 +4,8 @@ Pure numpy, no I/O. Arrays of contacts ``c`` and unit normals ``n`` have shape
 (..., m, 3): m fingertips, any leading batch dimensions.
 """
 
-from reflexviz.grasp.adjustment import cfgd_field, cfgd_velocities, pgd_field, pgd_velocities, with_normal_bias
+from reflexviz.grasp.adjustment import (cfgd_field, cfgd_velocities, force_regulated_normal_speeds, pgd_field,
+                                       pgd_velocities, with_normal_bias)
 from reflexviz.grasp.closing import closing_field, closing_velocities
 from reflexviz.grasp.modes import Phase, ReflexState, next_mode
 from reflexviz.grasp.orientation import (
@@ -47,4 +48,5 @@ __all__ = [
     "stability_gradients",
     "stability_value",
     "with_normal_bias",
+    "force_regulated_normal_speeds",
 ]

@@ -68,15 +68,40 @@ def _others(m: int) -> np.ndarray:
     return mask
 
 
-def with_normal_bias(v: object, n: object, normal_speed: float) -> np.ndarray:
+def with_normal_bias(v: object, n: object, normal_speed: object) -> np.ndarray:
     """Sticky-skin correction of Sec. IV-D, eq. 14: ẋ_i ↦ ẋ_i − V_n n_i.
 
     n_i is the fingertip's outward normal (toward the object), so V_n > 0 eases each
     tip back off the object, relieving the friction that tangential sliding drags
-    along; V_n < 0 presses in.
+    along; V_n < 0 presses in. ``normal_speed``: one V_n, or one per finger
+    (:func:`force_regulated_normal_speeds`).
     """
     n_ = np.asarray(n, dtype=float)
     v_ = np.asarray(v, dtype=float)
     if v_.shape != n_.shape:
         raise ValueError(f"velocities {v_.shape} and normals {n_.shape} must have the same shape")
-    return v_ - finite_scalar("normal_speed", normal_speed) * n_
+    vn = np.asarray(normal_speed, dtype=float)
+    if vn.ndim == 0:
+        return v_ - finite_scalar("normal_speed", vn) * n_
+    if vn.shape != n_.shape[:-1] or not np.all(np.isfinite(vn)):
+        raise ValueError(f"normal_speed must be finite, one per finger {n_.shape[:-1]}, got {vn!r}")
+    return v_ - vn[..., None] * n_
+
+
+def force_regulated_normal_speeds(force: object, normal_speed: float, gain: float, reference: float) -> np.ndarray:
+    """Each finger's V_n of eq. 14 while adjusting: V_n + k (F_i − F_a)⁺, F_i its sensed normal
+    force, F_a ``reference``, k ``gain`` (m/(s·N); 0: eq. 14's V_n alone). Below F_a it is
+    eq. 14's V_n; above, the tip eases off the faster the harder it presses.
+
+    Why: the adjustment's tangential motion on a curved object needs the fingers to open as
+    the tip slides (on an ellipsoid touched above its equator, down and out). A finger servo
+    builds its torque only as its target runs ahead, the arm at once; so the arm carried the
+    tips down while they stuck, pressing into the bulge, and the squeeze rose from 1 to 8.5 N
+    in 0.7 s until the object squirted out (README, "Grasp adjustment on small ellipsoids").
+    Bounded so, the squeeze stays near F_a, where the tips slide. Only above F_a: pressing in
+    below it too (a regulator both ways) moved the tips along normals as noisy as the contacts,
+    and at 2.5 mm of noise a box lifted at 11.6° true. A sensed force that is not finite counts
+    as none."""
+    f = np.nan_to_num(np.asarray(force, dtype=float), nan=0.0, posinf=0.0, neginf=0.0)
+    return finite_scalar("normal_speed", normal_speed) + finite_scalar("gain", gain) * np.maximum(
+        f - finite_scalar("reference", reference), 0.0)
