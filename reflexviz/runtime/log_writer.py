@@ -61,7 +61,7 @@ class LogWriter:
             return tuple(self._unfinished)
 
     def stop(self) -> None:
-        """Write what is queued, close the files, end the thread."""
+        """Write what is queued (the logs closed in it are closed on disk) and end the thread."""
         if self._thread.is_alive():
             self._queue.put(None)
             self._thread.join()

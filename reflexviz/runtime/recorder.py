@@ -9,8 +9,7 @@ from datetime import datetime
 from pathlib import Path
 
 from reflexviz.grasp import Phase
-from reflexviz.log import versions
-from reflexviz.log import EpisodeLog
+from reflexviz.log import EpisodeLog, versions
 from reflexviz.runtime.log_writer import LogWriter
 
 HOLD_RECORDED_S = 2.0  # a recording ends this far into the hold (an episode's hold time)
