@@ -10,6 +10,7 @@ from collections import deque
 import mujoco
 import numpy as np
 
+from reflexviz.backends._servo import follow
 from reflexviz.backends.base import Display, ObjectPose
 from reflexviz.backends.objects import ObjectSpec
 from reflexviz.backends.sensor import TactileEmulator, cap_frame, tip_contacts
@@ -318,15 +319,9 @@ class MujocoSim:
         m, d = self.model, self.data
         step = self.qdot_des * m.opt.timestep
         q_min, q_max, windup = self.robot.q_min, self.robot.q_max, self.windup
-        target, bound = self.target, np.empty_like(self.target)
-        qpos, adr, ctrl, act, clock = d.qpos, self.qpos_adr, d.ctrl, self.act, time.perf_counter
+        target, qpos, adr, ctrl, act, clock = self.target, d.qpos, self.qpos_adr, d.ctrl, self.act, time.perf_counter
         for _ in range(self.substeps):
-            q = qpos[adr]  # a view when the robot's joints are consecutive (read before the step only)
-            target += step
-            np.minimum(target, np.add(q, windup, out=bound), out=target)
-            np.maximum(target, np.subtract(q, windup, out=bound), out=target)
-            np.minimum(target, q_max, out=target)
-            np.maximum(target, q_min, out=target)
+            follow(target, step, qpos[adr], windup, q_min, q_max)  # qpos[adr]: a view when the robot's joints are consecutive
             ctrl[act] = target
             if _ == self.substeps - 1:
                 mujoco.mj_getState(m, d, self._before_last_step, STATE)

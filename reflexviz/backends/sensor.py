@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 
 import mujoco
 import numpy as np
@@ -39,9 +40,11 @@ def cap_frame(reference_direction: np.ndarray) -> tuple[tuple[float, float, floa
 
 
 CAP_FRAME = cap_frame(np.array([1.0, -1.0, 0.0]))  # the built-in hand's (and the real sensor's)
+_NO_POINT = np.full(3, np.nan)
 
 
-def in_sensing_cap(point_tip: np.ndarray, frame: tuple[tuple[float, float, float], ...] = CAP_FRAME) -> bool:
+def in_sensing_cap(point_tip: Sequence[float] | np.ndarray,
+                   frame: tuple[tuple[float, float, float], ...] = CAP_FRAME) -> bool:
     """The sensor's valid area (:func:`cap_frame`): within ±90° of azimuth of the reference
     direction and ±45° of elevation, the real sensor's."""
     x, y, z = (float(v) for v in point_tip)  # scalar math: this runs twice per control tick
@@ -102,18 +105,27 @@ class TactileEmulator:
     def reading(self, stamp: float, force: float, point_world: np.ndarray, x: np.ndarray, R: np.ndarray, radius: float,
                 cap: tuple[tuple[float, float, float], ...] = CAP_FRAME) -> TactileReading:
         """The tip's reading of a contact at ``point_world`` (tip centre x, tip frame R), with the
-        sensing ``cap`` of :func:`cap_frame`."""
+        sensing ``cap`` of :func:`cap_frame`. On plain floats (it runs for every tip in every tick):
+        the same noise draw and the same sums as ``R.T @ (p + noise − x)``."""
         p = self.params
-        if force < p.min_force or not np.isfinite(point_world).all():
-            return TactileReading(stamp, contact_probability(force, p.min_force) if force > 0 else 0.0, np.full(3, np.nan), force)
-        local = R.T @ ((point_world + p.noise_m * self.rng.standard_normal(3)) - x if p.noise_m > 0 else point_world - x)
-        norm = math.sqrt(float(local @ local))
+        px, py, pz = point_world.tolist()
+        if force < p.min_force or not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+            return TactileReading(stamp, contact_probability(force, p.min_force) if force > 0 else 0.0, _NO_POINT.copy(), force)
+        if p.noise_m > 0:
+            ex, ey, ez = self.rng.standard_normal(3).tolist()
+            px, py, pz = px + p.noise_m * ex, py + p.noise_m * ey, pz + p.noise_m * ez
+        cx, cy, cz = x.tolist()
+        dx, dy, dz = px - cx, py - cy, pz - cz
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+        u, v, w = r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz, r02 * dx + r12 * dy + r22 * dz
+        norm = math.sqrt(u * u + v * v + w * w)
         if norm < 1e-9:
-            return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
-        local = (radius / norm) * local  # on the sphere
+            return TactileReading(stamp, 0.0, _NO_POINT.copy(), force)
+        scale = radius / norm  # on the sphere
+        local = (scale * u, scale * v, scale * w)
         if p.cap_enabled and not in_sensing_cap(local, cap):
-            return TactileReading(stamp, 0.0, np.full(3, np.nan), force)
-        return TactileReading(stamp, contact_probability(force, p.min_force), local, force)
+            return TactileReading(stamp, 0.0, _NO_POINT.copy(), force)
+        return TactileReading(stamp, contact_probability(force, p.min_force), np.array(local), force)
 
     def sample(self, stamp: float, readings: tuple[TactileReading, ...]) -> tuple[TactileReading, ...]:
         """Queue this sample; deliver the newest one at least ``latency`` old (dropouts keep the last)."""

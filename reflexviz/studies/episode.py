@@ -22,7 +22,7 @@ from reflexviz.recording import Recording
 from reflexviz.robot import CollisionModel, RobotModel, load_scene
 from reflexviz.runtime.loop import Loop, Tick
 from reflexviz.runtime.truth import TruthObserver
-from reflexviz.studies.measures import Measures, measured
+from reflexviz.studies.measures import Measures
 
 REACH_TIMEOUT = 6.0
 GRASP_TIMEOUT = 12.0
@@ -245,8 +245,10 @@ def run_episode(cfg: EpisodeConfig, sim: Simulation | None = None, initial: Init
 
     spec = sim.robot.spec
     outcome = Outcome(backend, float(start[2]), LIFT_SUCCESS * spec.lift_height)
-    truth = TruthObserver(backend.simulation, None if cfg.log or trajectory else measured)  # a log and a trajectory record every tick
+    truth = TruthObserver(backend.simulation)
     measures = Measures(truth, backend.object_position, backend.control_period)
+    if not (cfg.log or trajectory):  # a log and a trajectory record every tick's truth; the measures alone need fewer
+        truth.when = measures.wants_truth
     loop = Loop(backend, controller, [truth, outcome, measures])
     head = plain(header(
         source="episode", backend="sim", scene=sim.robot.spec, object_spec=cfg.object, obj=obj, method=cfg.method,

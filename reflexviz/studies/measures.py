@@ -22,14 +22,6 @@ from reflexviz.runtime.truth import TruthObserver
 
 _MODES = (Phase.CLOSING, Phase.ADJUSTING)
 TRUTH_WINDOW_S = 0.02
-MEASURED = frozenset((*_MODES, Phase.LIFTING, Phase.HOLDING))
-"""The phases whose true contacts the measures read (the reach, the release and the ends need none)."""
-
-
-def measured(tick: Tick) -> bool:
-    """A tick whose truth the measures use (the truth observer's ``when`` in an unlogged episode)."""
-    return tick.info is not None and tick.info.phase in MEASURED
-
 
 class Measures:
     """An observer of an episode's ticks (after ``truth`` has read the tick's true contacts)."""
@@ -46,6 +38,16 @@ class Measures:
         self.true_last, self._true_last_tick = math.nan, 0
         self._hold: list[float] = []
         self._previous: Phase | None = None
+
+    def wants_truth(self, tick: Tick) -> bool:
+        """Whether these measures read ``tick``'s true contacts (the truth observer's ``when`` in an
+        episode that writes no log): in the two modes, on the first lifting tick (the angle at the
+        lift) and over the hold; not in the reach, the rest of the lift, the release or the ends."""
+        info = tick.info
+        if info is None:
+            return False
+        phase = info.phase
+        return phase in _MODES or phase is Phase.HOLDING or (phase is Phase.LIFTING and self.lift_tick is None)
 
     def __call__(self, tick: Tick) -> None:
         info = tick.info
