@@ -584,12 +584,13 @@ class ReflexController:
         at once from a contact just past the sensor's force floor let the grip sag under it for
         60 ms, below the floor)."""
         p, s = self.params, self.state
-        touched = s.squeeze.any(axis=1)
-        mean = math.fsum(force[touched].tolist()) / int(touched.sum()) if touched.any() else 0.0
+        forces = force.tolist()  # m numbers, every lifting and holding tick: plain floats
+        touched = [f for f, row in zip(forces, s.squeeze.tolist()) if any(row)]
+        mean = math.fsum(touched) / len(touched) if touched else 0.0
         gain = min(max((p.grip_force - mean) * (p.closing_speed / p.grip_force), -p.closing_speed), p.closing_speed)
-        weak = np.minimum(np.maximum((0.5 * p.grip_force - force) * (2.0 * p.closing_speed / p.grip_force), 0.0),
-                          p.closing_speed)
-        v = (gain + weak)[:, None] * s.squeeze
+        rate = 2.0 * p.closing_speed / p.grip_force
+        weak = [min(max((0.5 * p.grip_force - f) * rate, 0.0), p.closing_speed) for f in forces]
+        v = np.array([gain + w for w in weak])[:, None] * s.squeeze
         if s.phase is Phase.LIFTING:
             ready = (mean / p.grip_force - 0.5) / (GRIP_READY - 0.5)
             v[:, 2] += self.robot.spec.lift_speed * min(max(ready, 0.0), 1.0)
