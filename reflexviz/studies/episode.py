@@ -121,9 +121,10 @@ class Outcome:
             return self._end(f"fault: {info.reason}")
         if info.outcome:
             return self._end(info.outcome)
-        if info.in_contact.any():
+        contact = info.in_contact.tolist()  # m booleans: Python's any/all, a tenth of numpy's
+        if any(contact):
             self._had_contact, self._last_contact = True, t
-        if info.in_contact.all() and info.phase in (Phase.CLOSING, Phase.ADJUSTING):
+        if all(contact) and info.phase in (Phase.CLOSING, Phase.ADJUSTING):
             self.last_angle = math.degrees(info.mean_angle)
         failing = info.qp_status not in ("solved", "hold")
         self._qp_fail_since = (self._qp_fail_since if self._qp_fail_since is not None else t) if failing else None

@@ -28,7 +28,7 @@ class Measures:
 
     def __init__(self, truth: TruthObserver, object_position: Callable[[], np.ndarray], period: float):
         self.truth, self.object_position, self.period = truth, object_position, period
-        self.start_xy = np.array(object_position()[:2], dtype=float)
+        self.start_xy = tuple(float(v) for v in object_position()[:2])
         self.contact_tick: int | None = None  # the first tick with every finger in sensed contact
         self.lift_tick: int | None = None  # the first lifting tick: the stable decision
         self.switches = 0
@@ -60,11 +60,15 @@ class Measures:
                 self.switches += 1
             if self.contact_tick is None and phase in (*_MODES, Phase.LIFTING) and info.in_contact.all():
                 self.contact_tick = tick.index
-            if phase is Phase.ADJUSTING and np.isfinite(info.sensing_angles).any():
-                self.max_theta = max(self.max_theta, float(np.nanmax(info.sensing_angles)))
+            if phase is Phase.ADJUSTING:
+                for theta in info.sensing_angles.tolist():
+                    if theta > self.max_theta:  # NaN (no θ) compares False
+                        self.max_theta = theta
             if phase in (*_MODES, Phase.LIFTING) and math.isfinite(true_mean):
                 self.true_last, self._true_last_tick = true_mean, tick.index
-            self.shift = float(np.linalg.norm(self.object_position()[:2] - self.start_xy))
+            x, y, _ = self.object_position().tolist()
+            dx, dy = x - self.start_xy[0], y - self.start_xy[1]
+            self.shift = math.sqrt(dx * dx + dy * dy)
             if phase is Phase.LIFTING:
                 self.lift_tick = tick.index
                 if (tick.index - self._true_last_tick) * self.period <= TRUTH_WINDOW_S + 1e-9:
