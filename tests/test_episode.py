@@ -99,3 +99,25 @@ def test_no_robot_link_comes_closer_than_the_margin_during_a_grasp(sim, tmp_path
         kin = sim.robot.kinematics(np.array(t["q"]), data)
         closest = min(closest, float(sim.collision.distances(kin, geometry, within=0.0).values.min()))
     assert closest > 0.5 * ControllerParams().safety_margin, closest
+
+
+def test_an_unlogged_episode_reads_the_truth_only_on_the_ticks_its_measures_use():
+    """The modes, the first lifting tick (the angle at the lift) and the hold; not the reach, not
+    the rest of the lift (a study's episodes spent a tenth of their time reading it there)."""
+    import numpy as np
+
+    from reflexviz.control.controller import StepInfo
+    from reflexviz.grasp import Phase
+    from reflexviz.runtime.loop import Tick
+    from reflexviz.runtime.truth import TruthObserver
+    from reflexviz.studies.measures import Measures
+
+    measures = Measures(TruthObserver(None), lambda: np.zeros(3), 0.005)
+    phases = [Phase.REACHING, Phase.CLOSING, Phase.ADJUSTING, Phase.LIFTING, Phase.LIFTING, Phase.HOLDING]
+    wanted = []
+    for i, phase in enumerate(phases):
+        tick = Tick(i, None, None, StepInfo.empty(phase, 2))
+        wanted.append(measures.wants_truth(tick))
+        measures(tick)
+    assert wanted == [False, True, True, True, False, True]
+    assert not measures.wants_truth(Tick(len(phases), None, None, None))
