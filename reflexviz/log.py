@@ -75,12 +75,17 @@ def header(*, source: Source, backend: Literal["sim", "lcm"], scene: SceneSpec, 
             "versions": versions()}
 
 
-@cache
 def versions() -> dict[str, str]:
     """What a re-run must match to repeat a simulated log bit for bit: the physics (MuJoCo's
     results change in the last bits between releases: 4.0.1 → 4.1.0 moved a finger joint by
-    1e-20 rad in one period) and the controller."""
-    return {"reflexviz": version("reflexviz"), "mujoco": version("mujoco")}
+    1e-20 rad in one period) and the controller. A new dict each call, from metadata read once
+    per process (6 ms a package)."""
+    return dict(_versions())
+
+
+@cache
+def _versions() -> tuple[tuple[str, str], ...]:
+    return (("reflexviz", version("reflexviz")), ("mujoco", version("mujoco")))
 
 
 def tactile_record(r: TactileReading) -> dict:
