@@ -15,13 +15,13 @@ from reflexviz._compiled import arg, result
 @njit(nt.float64(nt.float64, nt.float64), cache=True, inline="always")
 def _lower(a, b):
     """numpy's minimum: NaN if either is."""
-    return a + b if math.isnan(a) or math.isnan(b) else (a if a <= b else b)
+    return math.nan if math.isnan(a) or math.isnan(b) else (a if a <= b else b)
 
 
 @njit(nt.float64(nt.float64, nt.float64), cache=True, inline="always")
 def _upper(a, b):
     """numpy's maximum: NaN if either is."""
-    return a + b if math.isnan(a) or math.isnan(b) else (a if a >= b else b)
+    return math.nan if math.isnan(a) or math.isnan(b) else (a if a >= b else b)
 
 
 @njit(nt.void(result(1), arg(1), arg(1), arg(1), arg(1), arg(1)), cache=True)
